@@ -572,12 +572,14 @@ impl GltfFile {
             Mode::TriangleFan => (2..idx.len())
                 .map(|i| [idx[0], idx[i - 1], idx[i]])
                 .collect(),
-            other => return Err(self.err(
-                item,
-                format!(
+            other => {
+                return Err(self.err(
+                    item,
+                    format!(
                     "primitive mode {other:?} is not triangles; only triangle meshes are supported"
                 ),
-            )),
+                ))
+            }
         };
         Ok(faces)
     }

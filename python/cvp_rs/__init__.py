@@ -1,0 +1,40 @@
+"""cvp_rs: give a static character mesh the skeleton, weights, UVs and animation of a rigged one.
+
+Implements Chang, Chen, Luo & Huang, *Skeleton-driven Animation Transfer based on Consistent
+Volume Parameterization*, with a Rust core. Loading and surface preparation::
+
+    import cvp_rs
+    rig = cvp_rs.load_rig("CesiumMan.glb")
+    mesh = cvp_rs.load_mesh("SMPL_human_man.obj")
+    pairs = cvp_rs.load_features("CesiumMan__SMPL_human_man.json", rig, mesh)
+    rig.surface().summary()
+"""
+
+from ._core import __version__
+from .errors import ArgumentError, CvpError, FeatureError, FileFormatError, InternalError, MeshError
+from .features import FeaturePairs, load_features, parse_features
+from .rig import Clip, Channel, Mesh, Part, Rig, load_mesh, load_rig
+from .surface import DEFAULT_WELD_TOLERANCE, Component, Surface
+
+__all__ = [
+    "DEFAULT_WELD_TOLERANCE",
+    "ArgumentError",
+    "Channel",
+    "Clip",
+    "Component",
+    "CvpError",
+    "FeatureError",
+    "FeaturePairs",
+    "FileFormatError",
+    "InternalError",
+    "Mesh",
+    "MeshError",
+    "Part",
+    "Rig",
+    "Surface",
+    "__version__",
+    "load_features",
+    "load_mesh",
+    "load_rig",
+    "parse_features",
+]

@@ -1,0 +1,43 @@
+"""Typed stubs of the Rust binding ``cvp_rs._core`` (use the façade in ``cvp_rs`` instead)."""
+
+from os import PathLike
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+class CvpError(Exception): ...
+class FileFormatError(CvpError): ...
+class MeshError(CvpError): ...
+class FeatureError(CvpError): ...
+class ArgumentError(CvpError): ...
+class InternalError(CvpError): ...
+
+def load_rig(path: str | PathLike[str]) -> dict[str, Any]:
+    """Rig arrays: positions (N,3) f64, normals (N,3) f32, uv0/uv1 (N,2) f32, faces (F,3) i64,
+    vertex_part (N,) i64, face_part (F,) i64, joints (N,8) u16, weights (N,8) f32, parts, joint_*,
+    rest_*, inverse_bind_matrices (J,4,4) f64 row-major, skin_to_world (4,4), clips."""
+
+def load_gltf_mesh(path: str | PathLike[str]) -> dict[str, Any]:
+    """positions (N,3) f64, faces (F,3) i64, vertex_part (N,) i64, part_names list[str]."""
+
+def prepare_surface(
+    name: str,
+    positions: npt.NDArray[np.float64],
+    faces: npt.NDArray[np.int64],
+    weld_tolerance: float = 1e-6,
+    main_component: int | None = None,
+) -> dict[str, Any]:
+    """Weld maps, components, boundary loops, non-manifold items and the main surface."""
+
+def require_manifold(
+    name: str,
+    positions: npt.NDArray[np.float64],
+    faces: npt.NDArray[np.int64],
+    allow_holes: bool,
+    weld_tolerance: float = 1e-6,
+    main_component: int | None = None,
+) -> None:
+    """Raises MeshError unless the main surface is an oriented 2-manifold (closed unless allow_holes)."""

@@ -1,0 +1,80 @@
+//! numpy ⇄ Rust conversions with shape and value checks that name the argument.
+
+use glam::DVec3;
+use numpy::{IntoPyArray, PyArray1, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+
+use crate::errors::ArgumentError;
+
+pub fn arr1<T: numpy::Element>(py: Python<'_>, v: Vec<T>) -> Bound<'_, PyArray1<T>> {
+    v.into_pyarray(py)
+}
+
+pub fn arr2<T: numpy::Element>(
+    py: Python<'_>,
+    v: Vec<T>,
+    cols: usize,
+) -> PyResult<Bound<'_, PyAny>> {
+    let rows = if cols == 0 { 0 } else { v.len() / cols };
+    Ok(v.into_pyarray(py).reshape([rows, cols])?.into_any())
+}
+
+pub fn arr3<T: numpy::Element>(
+    py: Python<'_>,
+    v: Vec<T>,
+    a: usize,
+    b: usize,
+) -> PyResult<Bound<'_, PyAny>> {
+    let n = v.len() / (a * b);
+    Ok(v.into_pyarray(py).reshape([n, a, b])?.into_any())
+}
+
+/// An (N, 3) float64 array as points; the error names `name` and `what`.
+pub fn points_from_numpy(
+    name: &str,
+    what: &str,
+    a: &PyReadonlyArray2<'_, f64>,
+) -> PyResult<Vec<DVec3>> {
+    let shape = a.shape();
+    if shape[1] != 3 {
+        return Err(ArgumentError::new_err(format!(
+            "{name}: {what}: expected shape (N, 3), got {shape:?}"
+        )));
+    }
+    let view = a.as_array();
+    Ok(view
+        .rows()
+        .into_iter()
+        .map(|r| DVec3::new(r[0], r[1], r[2]))
+        .collect())
+}
+
+/// An (F, 3) int64 array as faces, every index checked against `n_vertices`.
+pub fn faces_from_numpy(
+    name: &str,
+    a: &PyReadonlyArray2<'_, i64>,
+    n_vertices: usize,
+) -> PyResult<Vec<[u32; 3]>> {
+    let shape = a.shape();
+    if shape[1] != 3 {
+        return Err(ArgumentError::new_err(format!(
+            "{name}: faces: expected shape (F, 3), got {shape:?}"
+        )));
+    }
+    let view = a.as_array();
+    let mut out = Vec::with_capacity(shape[0]);
+    for (f, r) in view.rows().into_iter().enumerate() {
+        let mut face = [0u32; 3];
+        for k in 0..3 {
+            let v = r[k];
+            if v < 0 || v as usize >= n_vertices {
+                return Err(ArgumentError::new_err(format!(
+                    "{name}: face {f}: vertex index {v} is out of range (the mesh has {n_vertices} vertices)"
+                )));
+            }
+            face[k] = v as u32;
+        }
+        out.push(face);
+    }
+    Ok(out)
+}
