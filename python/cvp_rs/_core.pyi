@@ -23,6 +23,9 @@ def load_rig(path: str | PathLike[str]) -> dict[str, Any]:
 def load_gltf_mesh(path: str | PathLike[str]) -> dict[str, Any]:
     """positions (N,3) f64, faces (F,3) i64, vertex_part (N,) i64, part_names list[str]."""
 
+def load_text_mesh(path: str | PathLike[str], kind: str) -> dict[str, Any]:
+    """OBJ (kind="obj") or OFF (kind="off"): positions (N,3) f64, faces (F,3) i64, file order."""
+
 def prepare_surface(
     name: str,
     positions: npt.NDArray[np.float64],

@@ -14,7 +14,7 @@ from .geometry import forward_kinematics, linear_blend_skinning, matrix_to_trs, 
 from .surface import DEFAULT_WELD_TOLERANCE, Surface
 
 GLTF_SUFFIXES = {".glb", ".gltf"}
-TRIMESH_SUFFIXES = {".obj", ".ply", ".stl", ".off"}
+MESH_SUFFIXES = {".obj", ".ply", ".stl", ".off"}
 
 
 @dataclass(frozen=True)
@@ -187,22 +187,17 @@ def load_mesh(path: str | os.PathLike) -> Mesh:
     if suffix in GLTF_SUFFIXES:
         d = _core.load_gltf_mesh(str(p))
         return Mesh(path=str(p), **d)
-    if suffix not in TRIMESH_SUFFIXES:
+    if suffix not in MESH_SUFFIXES:
         raise FileFormatError(
             f"{p}: unsupported mesh format '{suffix}' (supported: .obj .ply .stl .off .glb .gltf)"
         )
-    import trimesh
-
-    try:
-        m = trimesh.load(str(p), process=False, maintain_order=True, force="mesh", skip_materials=True)
-    except Exception as e:  # trimesh raises many types for malformed files
-        raise FileFormatError(f"{p}: cannot parse as {suffix[1:].upper()}: {type(e).__name__}: {e}") from None
-    vertices = np.asarray(getattr(m, "vertices", np.zeros((0, 3))), dtype=np.float64)
-    faces = np.asarray(getattr(m, "faces", np.zeros((0, 3))), dtype=np.int64)
-    if len(vertices) == 0 or faces.ndim != 2 or len(faces) == 0:
+    if suffix in {".obj", ".off"}:
+        d = _core.load_text_mesh(str(p), suffix[1:])
+        vertices, faces = d["positions"], d["faces"]
+    else:
+        vertices, faces = _load_with_trimesh(p, suffix)
+    if len(vertices) == 0 or len(faces) == 0:
         raise MeshError(f"{p}: mesh: the file has no triangle faces")
-    if faces.shape[1] != 3:
-        raise MeshError(f"{p}: faces: expected triangles, got {faces.shape[1]} corners per face")
     bad = np.flatnonzero(~np.isfinite(vertices).all(axis=1))
     if len(bad):
         raise MeshError(f"{p}: vertex {bad[0]}: position {vertices[bad[0]].tolist()} is not finite")
@@ -216,6 +211,21 @@ def load_mesh(path: str | os.PathLike) -> Mesh:
         vertex_part=np.zeros(len(vertices), dtype=np.int64),
         part_names=[p.stem],
     )
+
+
+def _load_with_trimesh(p: Path, suffix: str) -> tuple[np.ndarray, np.ndarray]:
+    """PLY and STL through trimesh, without processing (no merging, no reordering)."""
+    import trimesh
+
+    try:
+        m = trimesh.load(str(p), process=False, maintain_order=True, force="mesh", skip_materials=True)
+    except Exception as e:  # trimesh raises many types for malformed files
+        raise FileFormatError(f"{p}: cannot parse as {suffix[1:].upper()}: {type(e).__name__}: {e}") from None
+    vertices = np.asarray(getattr(m, "vertices", np.zeros((0, 3))), dtype=np.float64).reshape(-1, 3)
+    faces = np.asarray(getattr(m, "faces", np.zeros((0, 3))), dtype=np.int64)
+    if faces.size and (faces.ndim != 2 or faces.shape[1] != 3):
+        raise MeshError(f"{p}: faces: expected triangles, got array of shape {faces.shape}")
+    return vertices, faces.reshape(-1, 3)
 
 
 def load_any(path_or_obj: str | os.PathLike | Rig | Mesh, prefer_rig: bool) -> Rig | Mesh:

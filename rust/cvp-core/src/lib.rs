@@ -9,6 +9,7 @@ pub mod error;
 pub mod gltf_rig;
 pub mod mesh;
 pub mod surface;
+pub mod text_mesh;
 pub mod topology;
 pub mod weld;
 

@@ -216,6 +216,23 @@ fn load_gltf_mesh(py: Python<'_>, path: PathBuf) -> PyResult<Py<PyDict>> {
     Ok(d.unbind())
 }
 
+/// Reads an OBJ or OFF file (`kind` = "obj" | "off") keeping the file's vertex order.
+#[pyfunction]
+fn load_text_mesh(py: Python<'_>, path: PathBuf, kind: &str) -> PyResult<Py<PyDict>> {
+    let obj = kind == "obj";
+    let m = run(py, "load_text_mesh", || {
+        if obj {
+            cvp_core::text_mesh::load_obj(&path)
+        } else {
+            cvp_core::text_mesh::load_off(&path)
+        }
+    })?;
+    let d = PyDict::new(py);
+    d.set_item("positions", arr2(py, m.positions.iter().flat_map(|p| p.to_array()).collect(), 3)?)?;
+    d.set_item("faces", arr2(py, m.faces.iter().flatten().map(|&v| v as i64).collect(), 3)?)?;
+    Ok(d.unbind())
+}
+
 /// Welds, analyses and extracts the main surface of a triangle mesh (see `cvp_rs.Surface`).
 #[pyfunction]
 #[pyo3(signature = (name, positions, faces, weld_tolerance=cvp_core::surface::DEFAULT_WELD_TOLERANCE, main_component=None))]
@@ -401,6 +418,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     errors::register(m)?;
     m.add_function(wrap_pyfunction!(load_rig, m)?)?;
     m.add_function(wrap_pyfunction!(load_gltf_mesh, m)?)?;
+    m.add_function(wrap_pyfunction!(load_text_mesh, m)?)?;
     m.add_function(wrap_pyfunction!(prepare_surface, m)?)?;
     m.add_function(wrap_pyfunction!(require_manifold, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
