@@ -789,6 +789,12 @@ pub fn load_rig(path: &Path) -> Result<Rig> {
                     * file.world[node.index()]
             }
         };
+        if mesh.primitives().len() == 0 {
+            return Err(file.err(
+                format!("node {} '{}' mesh {}", node.index(), file.node_name(node.index()), mesh.index()),
+                "has no primitives (an empty mesh)",
+            ));
+        }
         let normal_m = glam::DMat3::from_mat4(to_skin).inverse().transpose();
         for prim in mesh.primitives() {
             let item = format!(
