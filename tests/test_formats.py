@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import base64
+import json
 import shutil
 
 import numpy as np
@@ -9,6 +11,7 @@ import pygltflib
 import pytest
 import trimesh
 from conftest import SOURCES, TARGETS
+from gltf_edit import split_glb
 
 import cvp_rs
 
@@ -70,18 +73,15 @@ def test_static_gltf_in_world_coordinates(tmp_path, spot):
 @pytest.mark.parametrize("kind", ["datauri", "binfile"])
 def test_gltf_with_external_or_data_uri_buffers(tmp_path, kind):
     src = SOURCES / "Fox.glb"
-    gl = pygltflib.GLTF2().load(str(src))
-    gl.convert_buffers(pygltflib.BufferFormat.DATAURI if kind == "datauri" else pygltflib.BufferFormat.BINFILE)
+    doc, blob = split_glb(src.read_bytes())
     out = tmp_path / "sub dir" / "fox.gltf"
     out.parent.mkdir()
     if kind == "binfile":
-        # pygltflib writes the .bin files next to the current directory's relative URI.
-        for b in gl.buffers:
-            b.uri = "fox%20data.bin"
-        gl.save(str(out))
-        (out.parent / "fox data.bin").write_bytes(pygltflib.GLTF2().load(str(src)).binary_blob())
+        doc["buffers"][0]["uri"] = "fox%20data.bin"  # percent-encoded relative URI
+        (out.parent / "fox data.bin").write_bytes(blob)
     else:
-        gl.save(str(out))
+        doc["buffers"][0]["uri"] = "data:application/octet-stream;base64," + base64.b64encode(blob).decode()
+    out.write_text(json.dumps(doc))
     a = cvp_rs.load_rig(src)
     b = cvp_rs.load_rig(out)
     np.testing.assert_array_equal(a.positions, b.positions)

@@ -220,13 +220,14 @@ impl GltfFile {
             path: shown.clone(),
             message: e.to_string(),
         })?;
-        let gltf = gltf::Gltf::from_slice(&bytes).map_err(|e| {
+        let gltf = gltf::Gltf::from_slice_without_validation(&bytes).map_err(|e| {
             CvpError::format(&shown, "glTF", format!("not a valid glTF 2.0 file: {e}"))
         })?;
         let gltf::Gltf {
             document: doc,
             blob,
         } = gltf;
+        validate_document(&shown, &doc)?;
         let base = path.parent().unwrap_or(Path::new("."));
         let mut buffers = Vec::new();
         for buffer in doc.buffers() {
@@ -592,6 +593,80 @@ impl GltfFile {
     }
 }
 
+/// Runs `gltf`'s validation, guarded: its hooks index arrays that it has not checked yet, and
+/// it skips animation targets that its wrappers later `unwrap()` (both found by fuzzing).
+fn validate_document(shown: &str, doc: &gltf::Document) -> Result<()> {
+    use gltf::json::validation::{Checked, Validate};
+    let root = doc.as_json();
+    let n_acc = root.accessors.len();
+    for (m, mesh) in root.meshes.iter().enumerate() {
+        for (p, prim) in mesh.primitives.iter().enumerate() {
+            for (sem, acc) in &prim.attributes {
+                if acc.value() >= n_acc {
+                    let name = match sem {
+                        Checked::Valid(s) => s.to_string(),
+                        Checked::Invalid => "attribute".into(),
+                    };
+                    return Err(CvpError::format(
+                        shown,
+                        format!("mesh {m} primitive {p} {name}"),
+                        format!(
+                            "accessor {} does not exist ({n_acc} accessors)",
+                            acc.value()
+                        ),
+                    ));
+                }
+            }
+        }
+    }
+    let mut first: Option<String> = None;
+    let ran = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        root.validate(root, gltf::json::Path::new, &mut |path, err| {
+            if first.is_none() {
+                first = Some(format!("{}: {err}", path()));
+            }
+        })
+    }));
+    if ran.is_err() {
+        return Err(CvpError::format(
+            shown,
+            "glTF",
+            "not a valid glTF 2.0 file: inconsistent references",
+        ));
+    }
+    if let Some(msg) = first {
+        return Err(CvpError::format(
+            shown,
+            "glTF",
+            format!("not a valid glTF 2.0 file: {msg}"),
+        ));
+    }
+    for (a, anim) in root.animations.iter().enumerate() {
+        for (c, ch) in anim.channels.iter().enumerate() {
+            let item = || format!("animation {a} channel {c} target");
+            if ch.target.node.value() >= root.nodes.len() {
+                return Err(CvpError::format(
+                    shown,
+                    item(),
+                    format!(
+                        "node {} does not exist ({} nodes)",
+                        ch.target.node.value(),
+                        root.nodes.len()
+                    ),
+                ));
+            }
+            if !matches!(ch.target.path, Checked::Valid(_)) {
+                return Err(CvpError::format(
+                    shown,
+                    item(),
+                    "path is not translation, rotation, scale or weights",
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
 fn read_uri(shown: &str, item: &str, base: &Path, uri: &str) -> Result<Vec<u8>> {
     if let Some(rest) = uri.strip_prefix("data:") {
         let (_, payload) = rest
@@ -791,7 +866,12 @@ pub fn load_rig(path: &Path) -> Result<Rig> {
         };
         if mesh.primitives().len() == 0 {
             return Err(file.err(
-                format!("node {} '{}' mesh {}", node.index(), file.node_name(node.index()), mesh.index()),
+                format!(
+                    "node {} '{}' mesh {}",
+                    node.index(),
+                    file.node_name(node.index()),
+                    mesh.index()
+                ),
                 "has no primitives (an empty mesh)",
             ));
         }

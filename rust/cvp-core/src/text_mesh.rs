@@ -23,18 +23,36 @@ fn read_text(path: &Path) -> Result<(String, String)> {
         path: shown.clone(),
         message: e.to_string(),
     })?;
-    let text = String::from_utf8(bytes)
-        .map_err(|e| CvpError::format(&shown, "file", format!("not a text file (invalid UTF-8 at byte {})", e.utf8_error().valid_up_to())))?;
+    let text = String::from_utf8(bytes).map_err(|e| {
+        CvpError::format(
+            &shown,
+            "file",
+            format!(
+                "not a text file (invalid UTF-8 at byte {})",
+                e.utf8_error().valid_up_to()
+            ),
+        )
+    })?;
     Ok((shown, text))
 }
 
 fn parse_f64(shown: &str, line: usize, tok: Option<&str>, what: &str) -> Result<f64> {
-    let tok = tok.ok_or_else(|| CvpError::format(shown, format!("line {line}"), format!("missing {what}")))?;
-    let v: f64 = tok
-        .parse()
-        .map_err(|_| CvpError::format(shown, format!("line {line}"), format!("{what} '{tok}' is not a number")))?;
+    let tok = tok.ok_or_else(|| {
+        CvpError::format(shown, format!("line {line}"), format!("missing {what}"))
+    })?;
+    let v: f64 = tok.parse().map_err(|_| {
+        CvpError::format(
+            shown,
+            format!("line {line}"),
+            format!("{what} '{tok}' is not a number"),
+        )
+    })?;
     if !v.is_finite() {
-        return Err(CvpError::format(shown, format!("line {line}"), format!("{what} '{tok}' is not finite")));
+        return Err(CvpError::format(
+            shown,
+            format!("line {line}"),
+            format!("{what} '{tok}' is not finite"),
+        ));
     }
     Ok(v)
 }
@@ -61,7 +79,11 @@ pub fn load_obj(path: &Path) -> Result<TextMesh> {
                 for tok in toks {
                     let first = tok.split('/').next().unwrap_or("");
                     let idx: i64 = first.parse().map_err(|_| {
-                        CvpError::format(&shown, format!("line {line}"), format!("face corner '{tok}' is not a vertex index"))
+                        CvpError::format(
+                            &shown,
+                            format!("line {line}"),
+                            format!("face corner '{tok}' is not a vertex index"),
+                        )
                     })?;
                     let n = positions.len() as i64;
                     let resolved = if idx > 0 { idx - 1 } else { n + idx };
@@ -69,7 +91,9 @@ pub fn load_obj(path: &Path) -> Result<TextMesh> {
                         return Err(CvpError::format(
                             &shown,
                             format!("line {line}"),
-                            format!("face index {idx} is out of range ({n} vertices defined so far)"),
+                            format!(
+                                "face index {idx} is out of range ({n} vertices defined so far)"
+                            ),
                         ));
                     }
                     corners.push(resolved as u32);
@@ -105,7 +129,11 @@ pub fn load_off(path: &Path) -> Result<TextMesh> {
     let mut head_toks: Vec<&str> = header.split_whitespace().collect();
     let keyword = head_toks.remove(0);
     if !keyword.ends_with("OFF") {
-        return Err(CvpError::format(&shown, format!("line {hl}"), format!("expected an OFF header, found '{keyword}'")));
+        return Err(CvpError::format(
+            &shown,
+            format!("line {hl}"),
+            format!("expected an OFF header, found '{keyword}'"),
+        ));
     }
     let counts_toks: Vec<String> = if head_toks.is_empty() {
         let (_, l) = lines
@@ -119,17 +147,27 @@ pub fn load_off(path: &Path) -> Result<TextMesh> {
         counts_toks
             .get(k)
             .and_then(|t| t.parse().ok())
-            .ok_or_else(|| CvpError::format(&shown, "header", format!("missing or bad {what} count")))
+            .ok_or_else(|| {
+                CvpError::format(&shown, "header", format!("missing or bad {what} count"))
+            })
     };
     let (nv, nf) = (count(0, "vertex")?, count(1, "face")?);
     if nv > 1 << 28 || nf > 1 << 28 {
-        return Err(CvpError::format(&shown, "header", "implausibly large counts"));
+        return Err(CvpError::format(
+            &shown,
+            "header",
+            "implausibly large counts",
+        ));
     }
     let mut positions = Vec::with_capacity(nv);
     for k in 0..nv {
-        let (line, l) = lines
-            .next()
-            .ok_or_else(|| CvpError::format(&shown, format!("vertex {k}"), format!("file ends after {k} of {nv} vertices")))?;
+        let (line, l) = lines.next().ok_or_else(|| {
+            CvpError::format(
+                &shown,
+                format!("vertex {k}"),
+                format!("file ends after {k} of {nv} vertices"),
+            )
+        })?;
         let mut t = l.split_whitespace();
         let x = parse_f64(&shown, line, t.next(), "x")?;
         let y = parse_f64(&shown, line, t.next(), "y")?;
@@ -138,9 +176,13 @@ pub fn load_off(path: &Path) -> Result<TextMesh> {
     }
     let mut faces = Vec::with_capacity(nf);
     for k in 0..nf {
-        let (line, l) = lines
-            .next()
-            .ok_or_else(|| CvpError::format(&shown, format!("face {k}"), format!("file ends after {k} of {nf} faces")))?;
+        let (line, l) = lines.next().ok_or_else(|| {
+            CvpError::format(
+                &shown,
+                format!("face {k}"),
+                format!("file ends after {k} of {nf} faces"),
+            )
+        })?;
         let toks: Vec<&str> = l.split_whitespace().collect();
         let bad = || CvpError::format(&shown, format!("line {line}"), "malformed face record");
         let n: usize = toks.first().and_then(|t| t.parse().ok()).ok_or_else(bad)?;
@@ -199,7 +241,10 @@ mod tests {
 
     #[test]
     fn off_reads_polygons() {
-        let p = write("d.off", "OFF\n# comment\n4 1 0\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n4 0 1 2 3\n");
+        let p = write(
+            "d.off",
+            "OFF\n# comment\n4 1 0\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n4 0 1 2 3\n",
+        );
         let m = load_off(&p).unwrap();
         assert_eq!(m.faces, vec![[0, 1, 2], [0, 2, 3]]);
         let p = write("e.off", "OFF\n4 1 0\n0 0 0\n");

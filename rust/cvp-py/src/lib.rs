@@ -228,8 +228,18 @@ fn load_text_mesh(py: Python<'_>, path: PathBuf, kind: &str) -> PyResult<Py<PyDi
         }
     })?;
     let d = PyDict::new(py);
-    d.set_item("positions", arr2(py, m.positions.iter().flat_map(|p| p.to_array()).collect(), 3)?)?;
-    d.set_item("faces", arr2(py, m.faces.iter().flatten().map(|&v| v as i64).collect(), 3)?)?;
+    d.set_item(
+        "positions",
+        arr2(
+            py,
+            m.positions.iter().flat_map(|p| p.to_array()).collect(),
+            3,
+        )?,
+    )?;
+    d.set_item(
+        "faces",
+        arr2(py, m.faces.iter().flatten().map(|&v| v as i64).collect(), 3)?,
+    )?;
     Ok(d.unbind())
 }
 
