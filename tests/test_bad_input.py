@@ -9,11 +9,10 @@ import struct
 import subprocess
 import sys
 
-import pytest
-from conftest import DATA, SOURCES
-from gltf_edit import accessor_offset, join_glb, split_glb
-
 import cvp_rs
+import pytest
+from gltf_edit import accessor_offset, join_glb, split_glb
+from shared_data import DATA, SOURCES
 
 FOX = (SOURCES / "Fox.glb").read_bytes()
 
@@ -86,7 +85,9 @@ def _bad_index(doc, blob):
     blob += struct.pack("<3I", 0, 1, n + 5)
     doc["buffers"][0]["byteLength"] = len(blob)
     doc["bufferViews"].append({"buffer": 0, "byteOffset": len(blob) - 12, "byteLength": 12})
-    doc["accessors"].append({"bufferView": len(doc["bufferViews"]) - 1, "componentType": 5125, "count": 3, "type": "SCALAR"})
+    doc["accessors"].append(
+        {"bufferView": len(doc["bufferViews"]) - 1, "componentType": 5125, "count": 3, "type": "SCALAR"}
+    )
     prim["indices"] = len(doc["accessors"]) - 1
 
 
@@ -198,7 +199,11 @@ def test_cli_exit_code_2_and_one_line(tmp_path):
     assert r.returncode == 2
     assert r.stderr.startswith("cvp-rs: error:") and "broken.glb" in r.stderr
     assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1
-    r = subprocess.run([sys.executable, "-m", "cvp_rs", "info", str(tmp_path / "missing.obj")], capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "cvp_rs", "info", str(tmp_path / "missing.obj")],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 2 and "missing.obj: cannot read" in r.stderr
     r = subprocess.run([sys.executable, "-m", "cvp_rs", "frobnicate"], capture_output=True, text=True)
     assert r.returncode == 2

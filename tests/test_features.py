@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import json
 
+import cvp_rs
 import numpy as np
 import pytest
-from conftest import PAIRS, SOURCES, TARGETS, pair_files
-
-import cvp_rs
+from shared_data import PAIRS, SOURCES, TARGETS, pair_files
 
 
 @pytest.mark.parametrize("name", PAIRS)
@@ -76,12 +75,27 @@ BAD = {
         lambda d: d["pairs"][1].update(source=d["pairs"][0]["source"]),
         r"pairs '.+' and '.+' use the same source vertex",
     ),
-    "index_out_of_range": (lambda d: d["pairs"][2].update(target=10**6), r"target: vertex index 1000000 is out of range"),
+    "index_out_of_range": (
+        lambda d: d["pairs"][2].update(target=10**6),
+        r"target: vertex index 1000000 is out of range",
+    ),
     "negative_index": (lambda d: d["pairs"][2].update(source=-1), r"source: vertex index -1 is out of range"),
-    "far_point": (lambda d: d["pairs"][0].update(target=[1e3, 0, 0]), r"target: position .* from the nearest vertex"),
-    "bad_endpoint": (lambda d: d["pairs"][0].update(source="nose"), r"expected a vertex index or \[x, y, z\]"),
-    "short_endpoint": (lambda d: d["pairs"][0].update(source=[1, 2]), r"expected a vertex index or \[x, y, z\]"),
-    "missing_target": (lambda d: d["pairs"][0].pop("target"), r"pair 0: expected an object with 'source' and 'target'"),
+    "far_point": (
+        lambda d: d["pairs"][0].update(target=[1e3, 0, 0]),
+        r"target: position .* from the nearest vertex",
+    ),
+    "bad_endpoint": (
+        lambda d: d["pairs"][0].update(source="nose"),
+        r"expected a vertex index or \[x, y, z\]",
+    ),
+    "short_endpoint": (
+        lambda d: d["pairs"][0].update(source=[1, 2]),
+        r"expected a vertex index or \[x, y, z\]",
+    ),
+    "missing_target": (
+        lambda d: d["pairs"][0].pop("target"),
+        r"pair 0: expected an object with 'source' and 'target'",
+    ),
     "duplicate_name": (lambda d: d["pairs"][1].update(name=d["pairs"][0]["name"]), r"is used twice"),
     "pairs_not_list": (lambda d: d.update(pairs={}), r"'pairs' must be a list"),
 }
@@ -114,5 +128,7 @@ def test_feature_off_the_main_surface(tmp_path):
     pairs = [{"name": f"p{i}", "source": int(on_main[i * 7]), "target": i * 11} for i in range(5)]
     pairs[3]["source"] = off_main
     path = _write(tmp_path, {"format": "cvp-features/1", "pairs": pairs})
-    with pytest.raises(cvp_rs.FeatureError, match=rf"pair 'p3' source: vertex {off_main} is not on the main surface"):
+    with pytest.raises(
+        cvp_rs.FeatureError, match=rf"pair 'p3' source: vertex {off_main} is not on the main surface"
+    ):
         cvp_rs.load_features(path, rig, tgt)

@@ -6,14 +6,13 @@ import base64
 import json
 import shutil
 
+import cvp_rs
 import numpy as np
 import pygltflib
 import pytest
 import trimesh
-from conftest import SOURCES, TARGETS
 from gltf_edit import split_glb
-
-import cvp_rs
+from shared_data import SOURCES, TARGETS
 
 
 @pytest.fixture(scope="module")

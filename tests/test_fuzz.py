@@ -10,12 +10,11 @@ import copy
 import os
 import random
 
+import cvp_rs
 import numpy as np
 import pytest
-from conftest import SOURCES
 from gltf_edit import join_glb, split_glb
-
-import cvp_rs
+from shared_data import SOURCES
 
 BASE = (SOURCES / "Fox.glb").read_bytes()
 BASE_DOC, BASE_BIN = split_glb(BASE)
@@ -41,7 +40,22 @@ def _weird_value(rng: random.Random, old):
     if isinstance(old, bool) or not isinstance(old, (int, float)):
         return rng.choice([None, "x", [], {}, 0, -1, 1.5, [0, 0, 0]])
     return rng.choice(
-        [0, -1, 1, old + 1, old - 1, old * 2, 2**31, 2**32 + 1, 2**53, -(2**31), 3.5, float(old) + 0.25, "7", None]
+        [
+            0,
+            -1,
+            1,
+            old + 1,
+            old - 1,
+            old * 2,
+            2**31,
+            2**32 + 1,
+            2**53,
+            -(2**31),
+            3.5,
+            float(old) + 0.25,
+            "7",
+            None,
+        ]
     )
 
 

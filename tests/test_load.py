@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
+import cvp_rs
 import numpy as np
 import pygltflib
 import pytest
 import trimesh
-from conftest import SOURCE_TABLE, SOURCES, TARGET_TABLE, TARGETS
-
-import cvp_rs
 from cvp_rs.geometry import forward_kinematics, trs_to_matrix
+from shared_data import SOURCE_TABLE, SOURCES, TARGET_TABLE, TARGETS
 
 
 @pytest.mark.parametrize("name", sorted(SOURCE_TABLE))
@@ -33,7 +32,7 @@ def test_source_counts_match_the_data_readme(rigs, name):
 
 
 def test_robot_default_pose_counts():
-    """Our weld and components on the default-pose scene geometry (read by trimesh) give the README's numbers."""
+    """Our weld and components on the default-pose scene (read by trimesh) give the README's numbers."""
     scene = trimesh.load(SOURCES / "RobotExpressive.glb", process=False)
     geoms = scene.dump()
     pos = np.vstack([g.vertices for g in geoms])
@@ -98,7 +97,9 @@ def _accessor(gl: pygltflib.GLTF2, blob: bytes, index: int) -> np.ndarray:
     return np.array(rows)
 
 
-@pytest.mark.parametrize("name", ["CesiumMan.glb", "Fox.glb", "Quaternius_KnightCharacter.glb", "Quaternius_Husky.glb"])
+@pytest.mark.parametrize(
+    "name", ["CesiumMan.glb", "Fox.glb", "Quaternius_KnightCharacter.glb", "Quaternius_Husky.glb"]
+)
 def test_agrees_with_pygltflib(rigs, name):
     rig = rigs[name]
     gl = pygltflib.GLTF2().load(str(SOURCES / name))
@@ -124,7 +125,9 @@ def test_agrees_with_pygltflib(rigs, name):
             idx = np.arange(part.vertex_count).reshape(-1, 3)
         else:
             idx = _accessor(gl, blob, prim.indices).reshape(-1, 3)
-        np.testing.assert_array_equal(rig.faces[part.face_start : part.face_start + part.face_count], idx + part.vertex_start)
+        np.testing.assert_array_equal(
+            rig.faces[part.face_start : part.face_start + part.face_count], idx + part.vertex_start
+        )
     for clip, anim in zip(rig.clips, gl.animations):
         assert len(clip.channels) == len(anim.channels)
         for ch, ach in zip(clip.channels, anim.channels):

@@ -13,7 +13,7 @@ Volume Parameterization*, with a Rust core. Loading and surface preparation::
 from ._core import __version__
 from .errors import ArgumentError, CvpError, FeatureError, FileFormatError, InternalError, MeshError
 from .features import FeaturePairs, load_features, parse_features
-from .rig import Clip, Channel, Mesh, Part, Rig, load_mesh, load_rig
+from .rig import Channel, Clip, Mesh, Part, Rig, load_mesh, load_rig
 from .surface import DEFAULT_WELD_TOLERANCE, Component, Surface
 
 __all__ = [

@@ -42,7 +42,10 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     pairs = load_features(feats, load_rig(src), load_mesh(tgt))
     print()
     print(f"{feats.name}: {len(pairs)} feature pairs snapped onto both main surfaces")
-    print(f"  max snap distance: source {pairs.source_snap_distance.max():.3g}, target {pairs.target_snap_distance.max():.3g}")
+    print(
+        f"  max snap distance: source {pairs.source_snap_distance.max():.3g}, "
+        f"target {pairs.target_snap_distance.max():.3g}"
+    )
     print("Attribution of the bundled models: see", example_path("attribution"))
     return 0
 

@@ -57,7 +57,9 @@ def _resolve(
             raise FeatureError(f"{where}: expected a vertex index or [x, y, z], got {e!r}")
         if isinstance(e, int):
             if not 0 <= e < n_raw:
-                raise FeatureError(f"{where}: vertex index {e} is out of range ({mesh_name} has {n_raw} vertices)")
+                raise FeatureError(
+                    f"{where}: vertex index {e} is out of range ({mesh_name} has {n_raw} vertices)"
+                )
             m = int(main_of_raw[e])
             if m < 0:
                 raise FeatureError(f"{where}: vertex {e} is not on the main surface of {mesh_name}")
@@ -80,7 +82,8 @@ def _resolve(
         if dist > tol:
             raise FeatureError(
                 f"{where}: position {e} is {dist:.4g} from the nearest vertex of {mesh_name}'s main surface "
-                f"(more than {SNAP_TOLERANCE:.0%} of its bbox diagonal, {tol:.4g}); wrong mesh or coordinates?"
+                f"(more than {SNAP_TOLERANCE:.0%} of its bbox diagonal, {tol:.4g}); "
+                "wrong mesh or coordinates?"
             )
         raw_out.append(int(surf.raw_of_main_vertex[m]))
         main_out.append(m)

@@ -51,7 +51,10 @@ def format_info(d: dict) -> str:
         lines.append(f"  {k:<16} {v}")
 
     if d["kind"] == "rig":
-        row("primitives", f"{d['parts']} ({d['parts_skinned']} skinned, {d['parts_rigid']} rigid below joints)")
+        row(
+            "primitives",
+            f"{d['parts']} ({d['parts_skinned']} skinned, {d['parts_rigid']} rigid below joints)",
+        )
     else:
         row("primitives", d["parts"])
     row("vertices", f"{d['vertices_raw']} raw / {d['vertices_welded']} welded")
@@ -64,7 +67,11 @@ def format_info(d: dict) -> str:
         f"{d['misoriented_edges']} misoriented edges",
     )
     genus = "unknown (not an orientable manifold)" if d["main_genus"] is None else d["main_genus"]
-    closed = "closed" if d["main_closed"] else f"open ({d['main_boundary_loops']} holes, filled for the volume map)"
+    closed = (
+        "closed"
+        if d["main_closed"]
+        else f"open ({d['main_boundary_loops']} holes, filled for the volume map)"
+    )
     row(
         "main surface",
         f"component {d['main_component']}: {d['main_vertices']} vertices, {d['main_faces']} faces, "

@@ -58,7 +58,9 @@ class _HasSurface:
     positions: np.ndarray
     faces: np.ndarray
 
-    def surface(self, weld_tolerance: float = DEFAULT_WELD_TOLERANCE, main_component: int | None = None) -> Surface:
+    def surface(
+        self, weld_tolerance: float = DEFAULT_WELD_TOLERANCE, main_component: int | None = None
+    ) -> Surface:
         """The welded, analysed main surface (computed once per arguments, then cached)."""
         cache = self.__dict__.setdefault("_surfaces", {})  # frozen dataclass: no setattr
         key = (float(weld_tolerance), main_component)
@@ -161,7 +163,9 @@ class Mesh(_HasSurface):
 def _check_path(path: str | os.PathLike) -> Path:
     p = Path(path)
     if not p.is_file():
-        raise FileFormatError(f"{p}: cannot read: no such file" if not p.exists() else f"{p}: cannot read: not a file")
+        raise FileFormatError(
+            f"{p}: cannot read: no such file" if not p.exists() else f"{p}: cannot read: not a file"
+        )
     return p
 
 

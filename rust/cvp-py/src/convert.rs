@@ -15,7 +15,7 @@ pub fn arr2<T: numpy::Element>(
     v: Vec<T>,
     cols: usize,
 ) -> PyResult<Bound<'_, PyAny>> {
-    let rows = if cols == 0 { 0 } else { v.len() / cols };
+    let rows = v.len().checked_div(cols).unwrap_or(0);
     Ok(v.into_pyarray(py).reshape([rows, cols])?.into_any())
 }
 
