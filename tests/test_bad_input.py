@@ -91,7 +91,12 @@ def _bad_index(doc, blob):
     prim["indices"] = len(doc["accessors"]) - 1
 
 
+def _skin_without_joints(doc, blob):
+    doc["skins"][0]["joints"] = []
+
+
 GLB_CASES = {
+    "skin_without_joints": (lambda: fox_edit(_skin_without_joints), "skin 0: has no joints"),
     "empty": (lambda: b"", "not a valid glTF"),
     "garbage": (lambda: bytes(range(256)) * 4, "not a valid glTF"),
     "truncated": (lambda: FOX[: len(FOX) // 2], "glTF"),

@@ -748,6 +748,9 @@ pub fn load_rig(path: &Path) -> Result<Rig> {
     for skin in &skins {
         let item = format!("skin {} inverseBindMatrices", skin.index());
         let nj = skin.joints().count();
+        if nj == 0 {
+            return Err(file.err(format!("skin {}", skin.index()), "has no joints"));
+        }
         let ibm = match skin.inverse_bind_matrices() {
             Some(acc) => {
                 let m: Vec<[f64; 16]> = file.read_vec::<16>(&acc, &item)?;
@@ -811,7 +814,12 @@ pub fn load_rig(path: &Path) -> Result<Rig> {
     let root = skeleton
         .iter()
         .position(|j| j.parent.is_none())
-        .expect("a forest has a root");
+        .ok_or_else(|| {
+            file.err(
+                "skins",
+                "the joints have no root (every joint has a joint ancestor)",
+            )
+        })?;
     let skin_to_world = file.parent[skeleton[root].node].map_or(DMat4::IDENTITY, |p| file.world[p]);
 
     let mut rig = Rig {
