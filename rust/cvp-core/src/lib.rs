@@ -3,14 +3,23 @@
 //! Pipeline stages, one module each: [`mesh`] (indexed triangle meshes), [`weld`] and
 //! [`topology`] (render vertices → one surface, its components, boundaries and genus),
 //! [`surface`] (the main surface prepared for the maps), [`gltf_rig`] (a rigged glTF: skinned
-//! meshes, skeleton, bind pose, clips). Errors are one enum, [`error::CvpError`].
+//! meshes, skeleton, bind pose, clips), then the consistent surface parameterization:
+//! [`working_mesh`] (refinable copies that remember their origin), [`path_network`] (matching
+//! networks of paths between features), [`patch_map`] (mean value maps of the patches onto base
+//! triangles), [`surface_map`] (point location and composition) and [`cross_param`] (the whole
+//! stage). Errors are one enum, [`error::CvpError`].
 
+pub mod cross_param;
 pub mod error;
 pub mod gltf_rig;
 pub mod mesh;
+pub mod patch_map;
+pub mod path_network;
 pub mod surface;
+pub mod surface_map;
 pub mod text_mesh;
 pub mod topology;
 pub mod weld;
+pub mod working_mesh;
 
 pub use error::{CvpError, Result};

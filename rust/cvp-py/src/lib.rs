@@ -4,6 +4,7 @@
 //! façade (`python/cvp_rs`) wraps the dicts in typed classes.
 
 mod convert;
+mod cross;
 mod errors;
 
 use std::path::PathBuf;
@@ -431,6 +432,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(load_text_mesh, m)?)?;
     m.add_function(wrap_pyfunction!(prepare_surface, m)?)?;
     m.add_function(wrap_pyfunction!(require_manifold, m)?)?;
+    m.add_function(wrap_pyfunction!(cross::cross_parameterize, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -1,0 +1,360 @@
+//! Cross-parameterization of two genus-0 surfaces through matching path networks.
+//!
+//! Pipeline: prepared main surfaces (holes capped) → working copies refined until there is room
+//! for the paths → [`crate::path_network`] → [`crate::patch_map`] on both → point location
+//! ([`crate::surface_map`]) composed both ways. Results are reported on the files' own vertices
+//! and faces.
+
+use std::time::Instant;
+
+use glam::DVec3;
+
+use crate::error::{CvpError, Result};
+use crate::patch_map::{parameterize, PatchLayout};
+use crate::path_network::{build_networks, NetworkMesh, NetworkStats};
+use crate::surface::PreparedSurface;
+use crate::surface_map::{map_vertices, vertex_parameters, Locator, WorkingPoint};
+use crate::working_mesh::{WorkingMesh, CAP_FACE};
+
+/// Tunables of the construction.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CrossParamOptions {
+    /// Working copies are midpoint-subdivided until they have at least this many vertices...
+    pub min_working_vertices: usize,
+    /// ...but at most this many times.
+    pub max_subdivisions: usize,
+}
+
+impl Default for CrossParamOptions {
+    fn default() -> Self {
+        CrossParamOptions {
+            min_working_vertices: 3000,
+            max_subdivisions: 3,
+        }
+    }
+}
+
+/// Points on a mesh's original faces: `face[i] < 0` when the point has no image (its vertex is
+/// not on the main surface).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct SurfacePoints {
+    pub face: Vec<i64>,
+    pub bary: Vec<[f64; 3]>,
+}
+
+/// Per-mesh summary of parameter distortion: |log2| of each triangle's area ratio
+/// (parameter share of its patch / surface share of its patch).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Distortion {
+    pub area_log2_median: f64,
+    pub area_log2_p95: f64,
+    pub area_log2_max: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct CrossStats {
+    pub network: NetworkStats,
+    pub subdivisions: [usize; 2],
+    pub working_vertices: [usize; 2],
+    pub steiner_vertices: [usize; 2],
+    pub flipped_triangles: [usize; 2],
+    pub degenerate_triangles: [usize; 2],
+    /// Vertices whose image landed in a capped hole and was moved to the hole's rim.
+    pub images_in_filled_holes: [usize; 2],
+    /// Smoothing with vertex migration (Kraevoy–Sheffer) is not implemented yet: always 0.
+    pub smoothing_iterations: usize,
+    pub distortion: [Distortion; 2],
+    /// (stage, seconds) in pipeline order.
+    pub times: Vec<(String, f64)>,
+}
+
+/// The consistent surface parameterization of a source and a target.
+#[derive(Debug, Clone)]
+pub struct CrossMap {
+    /// Base triangles as feature indices, counter-clockwise seen from outside; identical on both.
+    pub base_triangles: Vec<[u32; 3]>,
+    /// Features joined by each base edge (path).
+    pub path_ends: Vec<[u32; 2]>,
+    /// Per base edge, the traced polyline on the source (index 0) and the target (index 1).
+    pub paths: [Vec<Vec<DVec3>>; 2],
+    /// Patch of every original face of the source / target (−1 outside the main surface); a face
+    /// cut by a path takes the patch holding most of its area.
+    pub face_patch: [Vec<i32>; 2],
+    /// Image of every original target vertex on the source's original faces.
+    pub target_to_source: SurfacePoints,
+    /// Image of every original source vertex on the target's original faces.
+    pub source_to_target: SurfacePoints,
+    pub stats: CrossStats,
+}
+
+struct Side<'a> {
+    surf: &'a PreparedSurface,
+    features: &'a [u32],
+    label: &'static str,
+}
+
+fn check_inputs(s: &Side<'_>, names: &[String]) -> Result<()> {
+    let n = s.surf.main_positions.len();
+    if s.features.len() != names.len() {
+        return Err(CvpError::argument("features", "one name per feature pair is required"));
+    }
+    for (i, &f) in s.features.iter().enumerate() {
+        if f as usize >= n {
+            return Err(CvpError::argument(
+                format!("feature '{}' ({})", names[i], s.label),
+                format!("main-surface vertex {f} is out of range ({n} vertices)"),
+            ));
+        }
+    }
+    for i in 0..s.features.len() {
+        for j in 0..i {
+            if s.features[i] == s.features[j] {
+                return Err(CvpError::argument(
+                    format!("features '{}' and '{}' ({})", names[j], names[i], s.label),
+                    format!("coincide on {} (the same surface vertex)", s.surf.name),
+                ));
+            }
+        }
+    }
+    s.surf.require_manifold(true)
+}
+
+fn working_copy(surf: &PreparedSurface, opts: &CrossParamOptions) -> Result<(WorkingMesh, usize)> {
+    let (p, f) = surf.closed_main()?;
+    let n_main = surf.main_faces.len();
+    let origin = (0..f.len()).map(|i| if i < n_main { i as u32 } else { CAP_FACE }).collect();
+    let mut mesh = WorkingMesh::new(p, f, origin);
+    let mut levels = 0;
+    while mesh.vertex_count() < opts.min_working_vertices && levels < opts.max_subdivisions {
+        mesh.subdivide();
+        levels += 1;
+    }
+    mesh.check_invariants()
+        .map_err(|e| CvpError::mesh(&surf.name, "closed main surface", format!("not a closed 2-manifold after repair: {e}")))?;
+    Ok((mesh, levels))
+}
+
+fn distortion(mesh: &WorkingMesh, layout: &PatchLayout) -> Distortion {
+    let mut logs = Vec::with_capacity(mesh.faces.len());
+    for p in &layout.patches {
+        let areas: Vec<(f64, f64)> = p
+            .faces
+            .iter()
+            .map(|&f| {
+                let t = mesh.faces[f as usize];
+                let [a, b, c] = t.map(|v| mesh.positions[v as usize]);
+                let [ua, ub, uc] = t.map(|v| p.uv_of(v).expect("vertex in patch"));
+                (0.5 * (b - a).cross(c - a).length(), 0.5 * (ub - ua).perp_dot(uc - ua))
+            })
+            .collect();
+        let (s3, s2) = areas.iter().fold((0.0, 0.0), |acc, x| (acc.0 + x.0, acc.1 + x.1));
+        for (a3, a2) in areas {
+            if a3 > 0.0 && a2 > 0.0 {
+                logs.push(((a2 / s2) / (a3 / s3)).log2().abs());
+            }
+        }
+    }
+    logs.sort_by(f64::total_cmp);
+    let q = |t: f64| logs.get(((logs.len() as f64 - 1.0) * t).round() as usize).copied().unwrap_or(0.0);
+    Distortion {
+        area_log2_median: q(0.5),
+        area_log2_p95: q(0.95),
+        area_log2_max: q(1.0),
+    }
+}
+
+/// Converts working points of `into` to points on its original (file) faces.
+fn to_original(into: &PreparedSurface, mesh: &WorkingMesh, pts: &[WorkingPoint], caps: &mut usize) -> Vec<(i64, [f64; 3])> {
+    let n_main = into.main_positions.len() as u32;
+    // A main face (and corner) for each main vertex, for images that land on a cap.
+    let mut vertex_face = vec![(u32::MAX, 0usize); into.main_positions.len()];
+    for (f, t) in into.main_faces.iter().enumerate() {
+        for (k, &v) in t.iter().enumerate() {
+            if vertex_face[v as usize].0 == u32::MAX {
+                vertex_face[v as usize] = (f as u32, k);
+            }
+        }
+    }
+    pts.iter()
+        .map(|wp| {
+            let (mut face, mut bary) = mesh.original_location(wp.face, wp.bary);
+            if face == CAP_FACE {
+                *caps += 1;
+                let t = mesh.faces[wp.face as usize];
+                let k = (0..3)
+                    .filter(|&k| t[k] < n_main)
+                    .max_by(|&a, &b| wp.bary[a].total_cmp(&wp.bary[b]).then(b.cmp(&a)))
+                    .expect("a cap triangle touches its hole's rim");
+                let (f, corner) = vertex_face[t[k] as usize];
+                face = f;
+                bary = DVec3::ZERO;
+                bary[corner] = 1.0;
+            }
+            (into.raw_face_of_main_face[face as usize] as i64, bary.to_array())
+        })
+        .collect()
+}
+
+fn on_raw_vertices(from: &PreparedSurface, mapped: &[(i64, [f64; 3])]) -> SurfacePoints {
+    let mut out = SurfacePoints::default();
+    for m in from.main_vertex_of_raw() {
+        if m < 0 {
+            out.face.push(-1);
+            out.bary.push([0.0; 3]);
+        } else {
+            let (f, b) = mapped[m as usize];
+            out.face.push(f);
+            out.bary.push(b);
+        }
+    }
+    out
+}
+
+fn raw_face_patch(surf: &PreparedSurface, mesh: &WorkingMesh, layout: &PatchLayout) -> Vec<i32> {
+    let mut shares: Vec<Vec<(u32, f64)>> = vec![Vec::new(); surf.main_faces.len()];
+    for (f, t) in mesh.faces.iter().enumerate() {
+        let o = mesh.face_origin[f];
+        if o == CAP_FACE {
+            continue;
+        }
+        let [a, b, c] = t.map(|v| mesh.positions[v as usize]);
+        let area = 0.5 * (b - a).cross(c - a).length();
+        let p = layout.face_patch[f];
+        let s = &mut shares[o as usize];
+        match s.iter_mut().find(|x| x.0 == p) {
+            Some(x) => x.1 += area,
+            None => s.push((p, area)),
+        }
+    }
+    let mut out = vec![-1i32; surf.raw_face_count];
+    for (mf, s) in shares.iter().enumerate() {
+        let best = s.iter().max_by(|x, y| x.1.total_cmp(&y.1).then(y.0.cmp(&x.0))).map_or(-1, |x| x.0 as i32);
+        out[surf.raw_face_of_main_face[mf] as usize] = best;
+    }
+    out
+}
+
+/// Builds the consistent surface parameterization of `source` and `target`.
+///
+/// `source_features[i]` and `target_features[i]` are main-surface vertex indices of pair `i`,
+/// named `names[i]`. Errors: fewer than 4 pairs, features that coincide, a main surface that is
+/// not a 2-manifold, different genera or a genus other than 0, and a configuration for which no
+/// consistent network is found within the refinement budget.
+pub fn cross_parameterize(
+    source: &PreparedSurface,
+    target: &PreparedSurface,
+    source_features: &[u32],
+    target_features: &[u32],
+    names: &[String],
+    opts: &CrossParamOptions,
+) -> Result<CrossMap> {
+    let mut times = Vec::new();
+    let t0 = Instant::now();
+    let u = source_features.len();
+    if u < 4 || target_features.len() != u {
+        return Err(CvpError::argument(
+            "features",
+            format!("{u} source / {} target features; at least 4 matching pairs are needed", target_features.len()),
+        ));
+    }
+    let sides = [
+        Side {
+            surf: source,
+            features: source_features,
+            label: "source",
+        },
+        Side {
+            surf: target,
+            features: target_features,
+            label: "target",
+        },
+    ];
+    for s in &sides {
+        check_inputs(s, names)?;
+    }
+    let (gs, gt) = (source.main_info().genus, target.main_info().genus);
+    if gs != gt {
+        return Err(CvpError::mesh(
+            format!("{} / {}", source.name, target.name),
+            "genus",
+            format!("the main surfaces differ in genus (source {gs:?}, target {gt:?}); they cannot be mapped onto each other"),
+        ));
+    }
+    if gs != Some(0) {
+        return Err(CvpError::mesh(
+            &source.name,
+            "genus",
+            format!("genus {gs:?} is not supported: the path network needs genus-0 (sphere-like) surfaces"),
+        ));
+    }
+    let (wm0, l0) = working_copy(source, opts)?;
+    let (wm1, l1) = working_copy(target, opts)?;
+    let mut nets = [
+        NetworkMesh::new(format!("{} (source)", source.name), wm0, source_features.to_vec()),
+        NetworkMesh::new(format!("{} (target)", target.name), wm1, target_features.to_vec()),
+    ];
+    times.push(("prepare".to_string(), t0.elapsed().as_secs_f64()));
+
+    let t = Instant::now();
+    let (comb, net_stats) = build_networks(&mut nets, names)?;
+    let regions = comb.regions();
+    if regions.len() != 2 * u - 4 || regions.iter().any(|r| r.corners.len() != 3) || comb.ends.len() != 3 * u - 6 {
+        return Err(CvpError::mesh(
+            &source.name,
+            "path network",
+            format!(
+                "internal check failed: {} paths and {} regions are not a triangulation of {u} features",
+                comb.ends.len(),
+                regions.len()
+            ),
+        ));
+    }
+    times.push(("path network".to_string(), t.elapsed().as_secs_f64()));
+
+    let t = Instant::now();
+    let mut layouts = Vec::with_capacity(2);
+    for n in nets.iter_mut() {
+        layouts.push(parameterize(n, &comb, &regions)?);
+    }
+    times.push(("patch maps".to_string(), t.elapsed().as_secs_f64()));
+
+    let t = Instant::now();
+    let params = [vertex_parameters(&nets[0].mesh, &layouts[0]), vertex_parameters(&nets[1].mesh, &layouts[1])];
+    let locators = [Locator::new(&nets[0].mesh, &layouts[0]), Locator::new(&nets[1].mesh, &layouts[1])];
+    let pairs: Vec<(u32, u32)> = source_features.iter().copied().zip(target_features.iter().copied()).collect();
+    let swapped: Vec<(u32, u32)> = pairs.iter().map(|&(a, b)| (b, a)).collect();
+    let s2t = map_vertices(&params[0], source.main_positions.len(), &locators[1], &pairs);
+    let t2s = map_vertices(&params[1], target.main_positions.len(), &locators[0], &swapped);
+    let mut caps = [0usize; 2];
+    let s2t_orig = to_original(target, &nets[1].mesh, &s2t, &mut caps[1]);
+    let t2s_orig = to_original(source, &nets[0].mesh, &t2s, &mut caps[0]);
+    times.push(("surface map".to_string(), t.elapsed().as_secs_f64()));
+
+    let stats = CrossStats {
+        network: net_stats,
+        subdivisions: [l0, l1],
+        working_vertices: [nets[0].mesh.vertex_count(), nets[1].mesh.vertex_count()],
+        steiner_vertices: [nets[0].mesh.steiner_vertices, nets[1].mesh.steiner_vertices],
+        flipped_triangles: [layouts[0].flipped, layouts[1].flipped],
+        degenerate_triangles: [layouts[0].degenerate, layouts[1].degenerate],
+        images_in_filled_holes: caps,
+        smoothing_iterations: 0,
+        distortion: [distortion(&nets[0].mesh, &layouts[0]), distortion(&nets[1].mesh, &layouts[1])],
+        times,
+    };
+    Ok(CrossMap {
+        base_triangles: regions.iter().map(|r| [0, 1, 2].map(|k| r.corners[k].feature)).collect(),
+        path_ends: comb.ends.clone(),
+        paths: [
+            (0..comb.ends.len() as u32).map(|p| crate::path_network::path_polyline(&nets[0], p)).collect(),
+            (0..comb.ends.len() as u32).map(|p| crate::path_network::path_polyline(&nets[1], p)).collect(),
+        ],
+        face_patch: [
+            raw_face_patch(source, &nets[0].mesh, &layouts[0]),
+            raw_face_patch(target, &nets[1].mesh, &layouts[1]),
+        ],
+        target_to_source: on_raw_vertices(target, &t2s_orig),
+        source_to_target: on_raw_vertices(source, &s2t_orig),
+        stats,
+    })
+}

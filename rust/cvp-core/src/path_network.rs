@@ -1,0 +1,715 @@
+//! Matching path networks: consistent base domains on two surfaces.
+//!
+//! Both surfaces get the same network of paths between corresponding features, with the same
+//! cyclic order of paths around every feature, so that the two networks cut the surfaces into the
+//! same triangles (patches). The construction follows `shared/docs/METHOD.md` §2 and satisfies
+//! the Kraevoy–Sheffer rules by design:
+//!
+//! 1. **Tree phase.** A spanning tree of the features, grown by shortest combined length. Each new
+//!    path joins a feature outside the tree to one inside; it enters the tree feature in the same
+//!    *sector* (between the same two tree paths) on both meshes. The complement of a tree on a
+//!    sphere is one disk, so nothing else can go wrong yet.
+//! 2. **Split phase.** Regions with more than three corners are split by diagonals between two
+//!    corner occurrences, traced strictly inside the corresponding region on each mesh and entering
+//!    each endpoint in the corresponding sector, until every region is a triangle.
+//!
+//! Paths run along mesh edges; they own their interior vertices, so two paths never cross or
+//! touch, and no path passes through a feature. When a trace finds no way through, the mesh is
+//! refined locally (a face split where a feature's sector has no edge, spoke splits where the
+//! sector's neighbours are taken, and splits of every *chord*: a non-path edge between two taken
+//! vertices). After one such round every region's free vertices are connected (a chord-free disk
+//! triangulation has a connected free subgraph), so the refinement budget is a guard, not a hope.
+//!
+//! The combinatorial structure ([`Combinatorics`]) is shared; each mesh has its own
+//! [`NetworkMesh`] with the geometric realisation.
+
+use std::cmp::Ordering;
+use std::collections::{BinaryHeap, HashMap, HashSet};
+
+use glam::DVec3;
+
+use crate::error::{CvpError, Result};
+use crate::working_mesh::{edge_key, WorkingMesh};
+
+const FREE: u32 = u32::MAX;
+const FEATURE: u32 = 1 << 31;
+/// Refinement rounds allowed for one path on one mesh before giving up.
+pub const REFINEMENT_ROUNDS: usize = 4;
+
+/// Shared combinatorics of the two networks.
+#[derive(Debug, Clone, Default)]
+pub struct Combinatorics {
+    /// Features joined by each path, in the path's own direction.
+    pub ends: Vec<[u32; 2]>,
+    /// Incident paths of every feature in counter-clockwise order (seen from outside).
+    pub rot: Vec<Vec<u32>>,
+}
+
+/// A corner of a region: a feature and the sector after path `after` (CCW); `None` when the
+/// feature has no path yet.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Corner {
+    pub feature: u32,
+    pub after: Option<u32>,
+}
+
+/// A face of the combinatorial map: its corners and the directed paths between them
+/// (`sides[k]` runs from `corners[k]` to `corners[k + 1]`; `true` = along the path's direction).
+#[derive(Debug, Clone)]
+pub struct Region {
+    pub corners: Vec<Corner>,
+    pub sides: Vec<(u32, bool)>,
+}
+
+impl Combinatorics {
+    pub fn new(features: usize) -> Self {
+        Combinatorics {
+            ends: Vec::new(),
+            rot: vec![Vec::new(); features],
+        }
+    }
+
+    /// The path before `p` in the CCW order around feature `v`.
+    fn pred(&self, v: u32, p: u32) -> u32 {
+        let r = &self.rot[v as usize];
+        let i = r.iter().position(|&x| x == p).expect("path incident to feature");
+        r[(i + r.len() - 1) % r.len()]
+    }
+
+    /// The path after `p` in the CCW order around feature `v`.
+    pub fn succ(&self, v: u32, p: u32) -> u32 {
+        let r = &self.rot[v as usize];
+        let i = r.iter().position(|&x| x == p).expect("path incident to feature");
+        r[(i + 1) % r.len()]
+    }
+
+    pub fn connected(&self, a: u32, b: u32) -> bool {
+        self.ends.iter().any(|e| (e[0] == a && e[1] == b) || (e[0] == b && e[1] == a))
+    }
+
+    /// Adds path `a → b`, entering `a` in sector `after_a` and `b` in sector `after_b`.
+    pub fn add_path(&mut self, a: u32, after_a: Option<u32>, b: u32, after_b: Option<u32>) -> u32 {
+        let p = self.ends.len() as u32;
+        self.ends.push([a, b]);
+        for (v, after) in [(a, after_a), (b, after_b)] {
+            let r = &mut self.rot[v as usize];
+            match after {
+                Some(q) => {
+                    let i = r.iter().position(|&x| x == q).expect("sector path at feature");
+                    r.insert(i + 1, p);
+                }
+                None => {
+                    assert!(r.is_empty(), "a sector must be named once a feature has paths");
+                    r.push(p);
+                }
+            }
+        }
+        p
+    }
+
+    /// Faces of the map (needs a connected network with at least one path). Faces lie on the left
+    /// of their sides, so corners come in counter-clockwise order (seen from outside).
+    pub fn regions(&self) -> Vec<Region> {
+        let n = self.ends.len();
+        let mut seen = vec![false; 2 * n];
+        let mut out = Vec::new();
+        for start in 0..2 * n {
+            if seen[start] {
+                continue;
+            }
+            let (mut p, mut fwd) = ((start / 2) as u32, start % 2 == 0);
+            let mut sides = Vec::new();
+            let mut heads = Vec::new();
+            loop {
+                seen[2 * p as usize + usize::from(!fwd)] = true;
+                let [a, b] = self.ends[p as usize];
+                let head = if fwd { b } else { a };
+                // Face on the left: the next side leaves `head` along the path just before `p`
+                // in CCW order; the corner between them is the sector after that path.
+                let q = self.pred(head, p);
+                sides.push((p, fwd));
+                heads.push(Corner {
+                    feature: head,
+                    after: Some(q),
+                });
+                p = q;
+                fwd = self.ends[q as usize][0] == head;
+                if 2 * p as usize + usize::from(!fwd) == start {
+                    break;
+                }
+            }
+            // sides[k] runs from heads[k - 1] to heads[k].
+            let mut corners = Vec::with_capacity(heads.len());
+            corners.push(*heads.last().expect("non-empty"));
+            corners.extend_from_slice(&heads[..heads.len() - 1]);
+            out.push(Region { corners, sides });
+        }
+        out
+    }
+}
+
+/// One surface's realisation of the network.
+#[derive(Debug, Clone)]
+pub struct NetworkMesh {
+    pub name: String,
+    pub mesh: WorkingMesh,
+    pub feature_vertex: Vec<u32>,
+    owner: Vec<u32>,
+    /// Vertex sequence of every path, in its direction.
+    pub paths: Vec<Vec<u32>>,
+    path_edges: HashMap<u64, u32>,
+    pub refinement_rounds: usize,
+}
+
+#[derive(Clone, Copy, PartialEq)]
+struct HeapItem(f64, u32);
+impl Eq for HeapItem {}
+impl PartialOrd for HeapItem {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+impl Ord for HeapItem {
+    fn cmp(&self, other: &Self) -> Ordering {
+        // Min-heap on distance; ties by vertex index for determinism.
+        other.0.total_cmp(&self.0).then_with(|| other.1.cmp(&self.1))
+    }
+}
+
+/// Result of a constrained search: for every candidate end slot, the total length (∞ when
+/// unreachable), and the predecessor tree to rebuild the path.
+struct Search {
+    end_slots: Vec<u32>,
+    total: Vec<f64>,
+    pred: HashMap<u32, u32>,
+    direct: Option<f64>,
+}
+
+impl NetworkMesh {
+    pub fn new(name: String, mesh: WorkingMesh, feature_vertex: Vec<u32>) -> NetworkMesh {
+        let mut owner = vec![FREE; mesh.vertex_count()];
+        for (i, &v) in feature_vertex.iter().enumerate() {
+            owner[v as usize] = FEATURE | i as u32;
+        }
+        NetworkMesh {
+            name,
+            mesh,
+            feature_vertex,
+            owner,
+            paths: Vec::new(),
+            path_edges: HashMap::new(),
+            refinement_rounds: 0,
+        }
+    }
+
+    fn owner(&self, v: u32) -> u32 {
+        self.owner.get(v as usize).copied().unwrap_or(FREE)
+    }
+
+    fn is_free(&self, v: u32) -> bool {
+        self.owner(v) == FREE
+    }
+
+    pub fn is_path_edge(&self, a: u32, b: u32) -> bool {
+        self.path_edges.contains_key(&edge_key(a, b))
+    }
+
+    /// The path owning vertex `v` (interior vertices only).
+    pub fn path_of_vertex(&self, v: u32) -> Option<u32> {
+        let o = self.owner(v);
+        (o != FREE && o & FEATURE == 0).then_some(o)
+    }
+
+    /// The neighbour of feature `f`'s vertex along path `p`.
+    pub(crate) fn slot_vertex(&self, comb: &Combinatorics, p: u32, f: u32) -> u32 {
+        let path = &self.paths[p as usize];
+        if comb.ends[p as usize][0] == f {
+            path[1]
+        } else {
+            path[path.len() - 2]
+        }
+    }
+
+    /// Ring neighbours of feature `f` inside the sector after path `after` (CCW order).
+    pub fn sector_slots(&mut self, comb: &Combinatorics, f: u32, after: Option<u32>) -> Vec<u32> {
+        let v = self.feature_vertex[f as usize];
+        let ring = self.mesh.ring(v).to_vec();
+        let Some(q) = after else { return ring };
+        let d = ring.len();
+        let pos = |x: u32| ring.iter().position(|&r| r == x).expect("path slot in ring");
+        let iq = pos(self.slot_vertex(comb, q, f));
+        let next = comb.succ(f, q);
+        let inext = pos(self.slot_vertex(comb, next, f));
+        let mut out = Vec::new();
+        let mut i = (iq + 1) % d;
+        while i != inext && i != iq {
+            out.push(ring[i]);
+            i = (i + 1) % d;
+        }
+        out
+    }
+
+    /// Which sector of feature `f` contains ring neighbour `slot` (`None` if `f` has no path).
+    fn sector_of_slot(&mut self, comb: &Combinatorics, f: u32, slot: u32) -> Option<u32> {
+        let rot = comb.rot[f as usize].clone();
+        rot.into_iter().find(|&q| self.sector_slots(comb, f, Some(q)).contains(&slot))
+    }
+
+    /// Shortest edge path from feature `a` (leaving into `start`) to feature `b`, through free
+    /// vertices only, ending at any free ring neighbour of `b` (reported per end slot).
+    fn search(&mut self, comb: &Combinatorics, a: u32, start: Option<u32>, b: u32) -> Search {
+        let va = self.feature_vertex[a as usize];
+        let vb = self.feature_vertex[b as usize];
+        let start_slots = self.sector_slots(comb, a, start);
+        let end_slots = self.mesh.ring(vb).to_vec();
+        let pos = |m: &WorkingMesh, v: u32| m.positions[v as usize];
+        let direct = (start_slots.contains(&vb) && !self.is_path_edge(va, vb))
+            .then(|| pos(&self.mesh, va).distance(pos(&self.mesh, vb)));
+        let end_set: HashSet<u32> = end_slots.iter().copied().filter(|&v| self.is_free(v)).collect();
+        let mut dist: HashMap<u32, f64> = HashMap::new();
+        let mut pred: HashMap<u32, u32> = HashMap::new();
+        let mut heap = BinaryHeap::new();
+        for &s in &start_slots {
+            if self.is_free(s) {
+                let d = pos(&self.mesh, va).distance(pos(&self.mesh, s));
+                if dist.get(&s).is_none_or(|&old| d < old) {
+                    dist.insert(s, d);
+                    pred.insert(s, va);
+                    heap.push(HeapItem(d, s));
+                }
+            }
+        }
+        let mut settled: HashSet<u32> = HashSet::new();
+        let mut remaining = end_set.len();
+        while let Some(HeapItem(d, u)) = heap.pop() {
+            if !settled.insert(u) {
+                continue;
+            }
+            if end_set.contains(&u) {
+                remaining -= 1;
+                if remaining == 0 {
+                    break;
+                }
+            }
+            let pu = pos(&self.mesh, u);
+            let nbrs = self.mesh.ring(u).to_vec();
+            for w in nbrs {
+                if !self.is_free(w) || settled.contains(&w) {
+                    continue;
+                }
+                let nd = d + pu.distance(pos(&self.mesh, w));
+                if dist.get(&w).is_none_or(|&old| nd < old) {
+                    dist.insert(w, nd);
+                    pred.insert(w, u);
+                    heap.push(HeapItem(nd, w));
+                }
+            }
+        }
+        let pb = pos(&self.mesh, vb);
+        let total = end_slots
+            .iter()
+            .map(|&m| match (settled.contains(&m) && end_set.contains(&m), dist.get(&m)) {
+                (true, Some(&d)) => d + pos(&self.mesh, m).distance(pb),
+                _ => f64::INFINITY,
+            })
+            .collect();
+        Search {
+            end_slots,
+            total,
+            pred,
+            direct,
+        }
+    }
+
+    fn rebuild(&self, s: &Search, a: u32, b: u32, end: Option<u32>) -> Vec<u32> {
+        let (va, vb) = (self.feature_vertex[a as usize], self.feature_vertex[b as usize]);
+        let Some(m) = end else { return vec![va, vb] };
+        let mut rev = vec![vb, m];
+        let mut cur = m;
+        while let Some(&p) = s.pred.get(&cur) {
+            rev.push(p);
+            if p == va {
+                break;
+            }
+            cur = p;
+        }
+        rev.reverse();
+        rev
+    }
+
+    /// Best path into sector `target` of `b` (any sector when `None` and `b` has no path).
+    /// Returns (length, vertex sequence).
+    fn best_into(&mut self, comb: &Combinatorics, s: &Search, a: u32, b: u32, target: Option<u32>) -> Option<(f64, Vec<u32>)> {
+        let allowed: Vec<u32> = match target {
+            None => s.end_slots.clone(),
+            Some(q) => self.sector_slots(comb, b, Some(q)),
+        };
+        let va = self.feature_vertex[a as usize];
+        let mut best: Option<(f64, Option<u32>)> = None;
+        if let Some(d) = s.direct {
+            if allowed.contains(&va) {
+                best = Some((d, None));
+            }
+        }
+        for (k, &m) in s.end_slots.iter().enumerate() {
+            let t = s.total[k];
+            if t.is_finite() && allowed.contains(&m) && best.is_none_or(|(bt, _)| t < bt) {
+                best = Some((t, Some(m)));
+            }
+        }
+        best.map(|(t, end)| (t, self.rebuild(s, a, b, end)))
+    }
+
+    fn commit(&mut self, p: u32, verts: Vec<u32>) {
+        debug_assert_eq!(self.paths.len(), p as usize);
+        for w in verts.windows(2) {
+            self.path_edges.insert(edge_key(w[0], w[1]), p);
+        }
+        for &v in &verts[1..verts.len() - 1] {
+            if self.owner.len() <= v as usize {
+                self.owner.resize(self.mesh.vertex_count(), FREE);
+            }
+            self.owner[v as usize] = p;
+        }
+        self.paths.push(verts);
+    }
+
+    fn grow_owner(&mut self) {
+        self.owner.resize(self.mesh.vertex_count(), FREE);
+    }
+
+    /// Makes room at feature `f` in sector `after`: a free neighbour in that sector.
+    fn make_room(&mut self, comb: &Combinatorics, f: u32, after: Option<u32>) {
+        let v = self.feature_vertex[f as usize];
+        let slots = self.sector_slots(comb, f, after);
+        if slots.is_empty() {
+            let q = after.expect("a feature without paths has a non-empty ring");
+            let face = self
+                .mesh
+                .face_with_directed_edge(v, self.slot_vertex(comb, q, f))
+                .expect("wedge face after a path");
+            self.mesh.split_face(face);
+        } else if slots.iter().all(|&s| !self.is_free(s)) {
+            for s in slots {
+                if !self.is_path_edge(v, s) && self.mesh.is_edge(v, s) {
+                    self.mesh.split_edge(v, s);
+                }
+            }
+        }
+        self.grow_owner();
+    }
+
+    /// Splits every chord: a non-path edge whose two ends are both taken (features or path
+    /// vertices). Returns how many were split.
+    pub fn split_chords(&mut self) -> usize {
+        let mut chords: Vec<(u32, u32)> = Vec::new();
+        for t in &self.mesh.faces {
+            for k in 0..3 {
+                let (a, b) = (t[k].min(t[(k + 1) % 3]), t[k].max(t[(k + 1) % 3]));
+                if !self.is_free(a) && !self.is_free(b) && !self.is_path_edge(a, b) {
+                    chords.push((a, b));
+                }
+            }
+        }
+        chords.sort_unstable();
+        chords.dedup();
+        for &(a, b) in &chords {
+            self.mesh.split_edge(a, b);
+        }
+        self.grow_owner();
+        chords.len()
+    }
+
+    fn refine_for(&mut self, comb: &Combinatorics, a: u32, start: Option<u32>, b: u32, end: Option<u32>) {
+        self.refinement_rounds += 1;
+        self.make_room(comb, a, start);
+        match end {
+            Some(q) => self.make_room(comb, b, Some(q)),
+            None if comb.rot[b as usize].is_empty() => self.make_room(comb, b, None),
+            None => {
+                for q in comb.rot[b as usize].clone() {
+                    self.make_room(comb, b, Some(q));
+                }
+            }
+        }
+        self.split_chords();
+    }
+}
+
+/// Statistics of the construction.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct NetworkStats {
+    pub paths_traced: usize,
+    pub tree_paths: usize,
+    pub split_paths: usize,
+    /// Diagonal candidates skipped because their features were already joined.
+    pub rejected_already_joined: usize,
+    /// Diagonal candidates skipped because both corners are the same feature.
+    pub rejected_same_feature: usize,
+    /// Traces that found no way through and triggered refinement, per mesh.
+    pub refinements: [usize; 2],
+    /// Chords split after the network was complete (so every patch triangle has a free vertex).
+    pub final_chords_split: [usize; 2],
+}
+
+/// Geodesic (edge-graph) distances between all features on one mesh.
+fn feature_distances(mesh: &mut WorkingMesh, features: &[u32]) -> Vec<Vec<f64>> {
+    let n = mesh.vertex_count();
+    let mut out = Vec::with_capacity(features.len());
+    let index: HashMap<u32, usize> = features.iter().enumerate().map(|(i, &v)| (v, i)).collect();
+    for &src in features {
+        let mut dist = vec![f64::INFINITY; n];
+        let mut row = vec![f64::INFINITY; features.len()];
+        let mut heap = BinaryHeap::new();
+        dist[src as usize] = 0.0;
+        heap.push(HeapItem(0.0, src));
+        let mut found = 0;
+        while let Some(HeapItem(d, u)) = heap.pop() {
+            if d > dist[u as usize] {
+                continue;
+            }
+            if let Some(&i) = index.get(&u) {
+                row[i] = d;
+                found += 1;
+                if found == features.len() {
+                    break;
+                }
+            }
+            let pu = mesh.positions[u as usize];
+            let nbrs = mesh.ring(u).to_vec();
+            for w in nbrs {
+                let nd = d + pu.distance(mesh.positions[w as usize]);
+                if nd < dist[w as usize] {
+                    dist[w as usize] = nd;
+                    heap.push(HeapItem(nd, w));
+                }
+            }
+        }
+        out.push(row);
+    }
+    out
+}
+
+fn diag(mesh: &WorkingMesh) -> f64 {
+    let (lo, hi) = crate::mesh::bounding_box(&mesh.positions);
+    (hi - lo).length().max(f64::MIN_POSITIVE)
+}
+
+/// Builds matching networks on `meshes[0]` (source) and `meshes[1]` (target).
+///
+/// `names` label features in error messages. Errors: a feature pair that cannot be joined within
+/// the refinement budget ([`REFINEMENT_ROUNDS`] rounds per path and mesh).
+pub fn build_networks(meshes: &mut [NetworkMesh; 2], names: &[String]) -> Result<(Combinatorics, NetworkStats)> {
+    let u = meshes[0].feature_vertex.len();
+    let mut comb = Combinatorics::new(u);
+    let mut stats = NetworkStats::default();
+    // Combined, scale-free geodesic distances order the candidates.
+    let d0 = feature_distances(&mut meshes[0].mesh, &meshes[0].feature_vertex.clone());
+    let d1 = feature_distances(&mut meshes[1].mesh, &meshes[1].feature_vertex.clone());
+    let (s0, s1) = (diag(&meshes[0].mesh), diag(&meshes[1].mesh));
+    let dist: Vec<Vec<f64>> = (0..u).map(|i| (0..u).map(|j| d0[i][j] / s0 + d1[i][j] / s1).collect()).collect();
+    if let Some((i, j)) = (0..u).flat_map(|i| (0..u).map(move |j| (i, j))).find(|&(i, j)| !dist[i][j].is_finite()) {
+        return Err(CvpError::argument(
+            "features",
+            format!("'{}' and '{}' are not connected on the surface", names[i], names[j]),
+        ));
+    }
+
+    // Tree phase (Prim on the combined distances).
+    let mut in_tree = vec![false; u];
+    let root = (0..u)
+        .min_by(|&a, &b| {
+            let sa: f64 = dist[a].iter().sum();
+            let sb: f64 = dist[b].iter().sum();
+            sa.total_cmp(&sb).then(a.cmp(&b))
+        })
+        .expect("at least one feature");
+    in_tree[root] = true;
+    for _ in 1..u {
+        let (leaf, anchor) = (0..u)
+            .filter(|&x| !in_tree[x])
+            .flat_map(|x| (0..u).filter(|&w| in_tree[w]).map(move |w| (x, w)))
+            .min_by(|&(a, b), &(c, d)| dist[a][b].total_cmp(&dist[c][d]).then((a, b).cmp(&(c, d))))
+            .expect("a feature outside the tree");
+        let (leaf, anchor) = (leaf as u32, anchor as u32);
+        let (sector, paths) = trace_tree_path(meshes, &comb, leaf, anchor, names, &mut stats)?;
+        let p = comb.add_path(leaf, None, anchor, sector);
+        for (m, path) in meshes.iter_mut().zip(paths) {
+            m.commit(p, path);
+        }
+        in_tree[leaf as usize] = true;
+        stats.tree_paths += 1;
+    }
+
+    // Split phase.
+    let max_paths = 3 * u - 6;
+    while comb.ends.len() < max_paths {
+        let regions = comb.regions();
+        let mut best: Option<(f64, bool, usize, usize, usize)> = None; // (score, joined, region, i, j)
+        for (r, reg) in regions.iter().enumerate() {
+            let k = reg.corners.len();
+            if k <= 3 {
+                continue;
+            }
+            for i in 0..k {
+                for j in i + 2..k {
+                    if i == 0 && j == k - 1 {
+                        continue; // adjacent around the cycle
+                    }
+                    let (fa, fb) = (reg.corners[i].feature, reg.corners[j].feature);
+                    if fa == fb {
+                        stats.rejected_same_feature += 1;
+                        continue;
+                    }
+                    let joined = comb.connected(fa, fb);
+                    if joined {
+                        stats.rejected_already_joined += 1;
+                    }
+                    let score = dist[fa as usize][fb as usize];
+                    let key = (joined, score);
+                    if best.is_none_or(|(bs, bj, ..)| key.0 < bj || (key.0 == bj && score < bs)) {
+                        best = Some((score, joined, r, i, j));
+                    }
+                }
+            }
+        }
+        let Some((_, _, r, i, j)) = best else {
+            return Err(CvpError::argument(
+                "features",
+                "no valid diagonal: the feature configuration cannot be triangulated consistently",
+            ));
+        };
+        let (ca, cb) = (regions[r].corners[i], regions[r].corners[j]);
+        let mut paths = Vec::with_capacity(2);
+        for (idx, m) in meshes.iter_mut().enumerate() {
+            paths.push(trace_fixed(m, idx, &comb, ca, cb, names, &mut stats)?);
+        }
+        let p = comb.add_path(ca.feature, ca.after, cb.feature, cb.after);
+        for (m, path) in meshes.iter_mut().zip(paths) {
+            m.commit(p, path);
+        }
+        stats.split_paths += 1;
+    }
+    stats.paths_traced = comb.ends.len();
+    for (k, m) in meshes.iter_mut().enumerate() {
+        stats.final_chords_split[k] = m.split_chords();
+    }
+    check_rotations(meshes, &comb)?;
+    Ok((comb, stats))
+}
+
+fn trace_tree_path(
+    meshes: &mut [NetworkMesh; 2],
+    comb: &Combinatorics,
+    leaf: u32,
+    anchor: u32,
+    names: &[String],
+    stats: &mut NetworkStats,
+) -> Result<(Option<u32>, [Vec<u32>; 2])> {
+    let sectors: Vec<Option<u32>> = if comb.rot[anchor as usize].is_empty() {
+        vec![None]
+    } else {
+        comb.rot[anchor as usize].iter().map(|&q| Some(q)).collect()
+    };
+    for _round in 0..=REFINEMENT_ROUNDS {
+        let mut options: Vec<Vec<Option<(f64, Vec<u32>)>>> = Vec::new();
+        for m in meshes.iter_mut() {
+            let s = m.search(comb, leaf, None, anchor);
+            options.push(sectors.iter().map(|&q| m.best_into(comb, &s, leaf, anchor, q)).collect());
+        }
+        let mut best: Option<(f64, usize)> = None;
+        for (k, _) in sectors.iter().enumerate() {
+            if let (Some((l0, _)), Some((l1, _))) = (&options[0][k], &options[1][k]) {
+                let score = l0 / diag(&meshes[0].mesh) + l1 / diag(&meshes[1].mesh);
+                if best.is_none_or(|(b, _)| score < b) {
+                    best = Some((score, k));
+                }
+            }
+        }
+        if let Some((_, k)) = best {
+            let p0 = options[0][k].take().expect("checked").1;
+            let p1 = options[1][k].take().expect("checked").1;
+            return Ok((sectors[k], [p0, p1]));
+        }
+        // Refine every mesh on which no sector was reachable (or both when each reaches
+        // different sectors).
+        let any = |m: usize| options[m].iter().any(Option::is_some);
+        for (idx, m) in meshes.iter_mut().enumerate() {
+            if !any(idx) || (any(0) && any(1)) {
+                m.refine_for(comb, leaf, None, anchor, None);
+                stats.refinements[idx] += 1;
+            }
+        }
+    }
+    Err(no_path_error(meshes, leaf, anchor, names))
+}
+
+fn trace_fixed(
+    m: &mut NetworkMesh,
+    idx: usize,
+    comb: &Combinatorics,
+    ca: Corner,
+    cb: Corner,
+    names: &[String],
+    stats: &mut NetworkStats,
+) -> Result<Vec<u32>> {
+    for _round in 0..=REFINEMENT_ROUNDS {
+        let s = m.search(comb, ca.feature, ca.after, cb.feature);
+        if let Some((_, path)) = m.best_into(comb, &s, ca.feature, cb.feature, cb.after) {
+            return Ok(path);
+        }
+        m.refine_for(comb, ca.feature, ca.after, cb.feature, cb.after);
+        stats.refinements[idx] += 1;
+    }
+    Err(CvpError::mesh(
+        &m.name,
+        format!("features '{}' and '{}'", names[ca.feature as usize], names[cb.feature as usize]),
+        format!("no consistent path found within the refinement budget ({REFINEMENT_ROUNDS} rounds)"),
+    ))
+}
+
+fn no_path_error(meshes: &[NetworkMesh; 2], a: u32, b: u32, names: &[String]) -> CvpError {
+    CvpError::mesh(
+        format!("{} / {}", meshes[0].name, meshes[1].name),
+        format!("features '{}' and '{}'", names[a as usize], names[b as usize]),
+        format!("no consistent path found within the refinement budget ({REFINEMENT_ROUNDS} rounds)"),
+    )
+}
+
+/// Loud check: on both meshes, the geometric CCW order of paths around every feature equals the
+/// shared rotation system.
+fn check_rotations(meshes: &mut [NetworkMesh; 2], comb: &Combinatorics) -> Result<()> {
+    for m in meshes.iter_mut() {
+        for f in 0..comb.rot.len() as u32 {
+            let rot = &comb.rot[f as usize];
+            let v = m.feature_vertex[f as usize];
+            let ring = m.mesh.ring(v).to_vec();
+            let mut order: Vec<(usize, u32)> = rot
+                .iter()
+                .map(|&p| (ring.iter().position(|&r| r == m.slot_vertex(comb, p, f)).unwrap_or(usize::MAX), p))
+                .collect();
+            order.sort_unstable();
+            let geo: Vec<u32> = order.iter().map(|x| x.1).collect();
+            let start = geo.iter().position(|&p| Some(&p) == rot.first()).unwrap_or(0);
+            let rotated: Vec<u32> = geo[start..].iter().chain(&geo[..start]).copied().collect();
+            if &rotated != rot || order.iter().any(|x| x.0 == usize::MAX) {
+                return Err(CvpError::mesh(
+                    &m.name,
+                    format!("feature {f}"),
+                    "internal check failed: path order around the feature differs from the shared network",
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The sector of `f` containing ring neighbour `slot` — exposed for tests.
+pub fn sector_containing(m: &mut NetworkMesh, comb: &Combinatorics, f: u32, slot: u32) -> Option<u32> {
+    m.sector_of_slot(comb, f, slot)
+}
+
+/// Positions of a path's vertices.
+pub fn path_polyline(m: &NetworkMesh, p: u32) -> Vec<DVec3> {
+    m.paths[p as usize].iter().map(|&v| m.mesh.positions[v as usize]).collect()
+}

@@ -1,0 +1,112 @@
+//! Binding of the consistent surface parameterization (`cvp_core::cross_param`).
+
+use cvp_core::cross_param::{cross_parameterize as core_cross, CrossParamOptions, SurfacePoints};
+use cvp_core::mesh::TriMesh;
+use cvp_core::surface::{MainComponent, PreparedSurface};
+use numpy::{PyReadonlyArray1, PyReadonlyArray2};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+
+use crate::convert::{arr1, arr2, faces_from_numpy, points_from_numpy};
+use crate::errors::{run, ArgumentError};
+
+fn indices(name: &str, a: &PyReadonlyArray1<'_, i64>) -> PyResult<Vec<u32>> {
+    a.as_array()
+        .iter()
+        .map(|&v| {
+            u32::try_from(v).map_err(|_| ArgumentError::new_err(format!("{name}: index {v} is out of range")))
+        })
+        .collect()
+}
+
+fn points_dict<'py>(py: Python<'py>, p: &SurfacePoints) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("face", arr1(py, p.face.clone()))?;
+    d.set_item("bary", arr2(py, p.bary.iter().flatten().copied().collect(), 3)?)?;
+    Ok(d)
+}
+
+/// Cross-parameterizes two meshes given matching main-surface feature vertices.
+#[pyfunction]
+#[pyo3(signature = (source_name, source_positions, source_faces, target_name, target_positions, target_faces,
+    source_features, target_features, names, weld_tolerance=cvp_core::surface::DEFAULT_WELD_TOLERANCE,
+    min_working_vertices=3000, max_subdivisions=3))]
+#[allow(clippy::too_many_arguments)]
+pub fn cross_parameterize<'py>(
+    py: Python<'py>,
+    source_name: String,
+    source_positions: PyReadonlyArray2<'py, f64>,
+    source_faces: PyReadonlyArray2<'py, i64>,
+    target_name: String,
+    target_positions: PyReadonlyArray2<'py, f64>,
+    target_faces: PyReadonlyArray2<'py, i64>,
+    source_features: PyReadonlyArray1<'py, i64>,
+    target_features: PyReadonlyArray1<'py, i64>,
+    names: Vec<String>,
+    weld_tolerance: f64,
+    min_working_vertices: usize,
+    max_subdivisions: usize,
+) -> PyResult<Py<PyDict>> {
+    let sp = points_from_numpy(&source_name, "positions", &source_positions)?;
+    let sf = faces_from_numpy(&source_name, &source_faces, sp.len())?;
+    let tp = points_from_numpy(&target_name, "positions", &target_positions)?;
+    let tf = faces_from_numpy(&target_name, &target_faces, tp.len())?;
+    let sfeat = indices("source_features", &source_features)?;
+    let tfeat = indices("target_features", &target_features)?;
+    let opts = CrossParamOptions {
+        min_working_vertices,
+        max_subdivisions,
+    };
+    let cm = run(py, "cross_parameterize", || {
+        let s = PreparedSurface::new(&TriMesh::new(source_name.clone(), sp, sf)?, weld_tolerance, MainComponent::LargestArea)?;
+        let t = PreparedSurface::new(&TriMesh::new(target_name.clone(), tp, tf)?, weld_tolerance, MainComponent::LargestArea)?;
+        core_cross(&s, &t, &sfeat, &tfeat, &names, &opts)
+    })?;
+    let d = PyDict::new(py);
+    d.set_item("base_triangles", arr2(py, cm.base_triangles.iter().flatten().map(|&v| v as i64).collect(), 3)?)?;
+    d.set_item("path_ends", arr2(py, cm.path_ends.iter().flatten().map(|&v| v as i64).collect(), 2)?)?;
+    for (k, key) in ["source_paths", "target_paths"].iter().enumerate() {
+        let l = PyList::empty(py);
+        for path in &cm.paths[k] {
+            l.append(arr2(py, path.iter().flat_map(|p| p.to_array()).collect(), 3)?)?;
+        }
+        d.set_item(*key, l)?;
+    }
+    d.set_item("source_patch", arr1(py, cm.face_patch[0].iter().map(|&p| p as i64).collect()))?;
+    d.set_item("target_patch", arr1(py, cm.face_patch[1].iter().map(|&p| p as i64).collect()))?;
+    d.set_item("target_to_source", points_dict(py, &cm.target_to_source)?)?;
+    d.set_item("source_to_target", points_dict(py, &cm.source_to_target)?)?;
+    let st = &cm.stats;
+    let s = PyDict::new(py);
+    let n = &st.network;
+    s.set_item("paths_traced", n.paths_traced)?;
+    s.set_item("tree_paths", n.tree_paths)?;
+    s.set_item("split_paths", n.split_paths)?;
+    s.set_item("rejected_already_joined", n.rejected_already_joined)?;
+    s.set_item("rejected_same_feature", n.rejected_same_feature)?;
+    s.set_item("refinements", n.refinements.to_vec())?;
+    s.set_item("final_chords_split", n.final_chords_split.to_vec())?;
+    s.set_item("subdivisions", st.subdivisions.to_vec())?;
+    s.set_item("working_vertices", st.working_vertices.to_vec())?;
+    s.set_item("steiner_vertices", st.steiner_vertices.to_vec())?;
+    s.set_item("flipped_triangles", st.flipped_triangles.to_vec())?;
+    s.set_item("degenerate_triangles", st.degenerate_triangles.to_vec())?;
+    s.set_item("images_in_filled_holes", st.images_in_filled_holes.to_vec())?;
+    s.set_item("smoothing_iterations", st.smoothing_iterations)?;
+    let dist = PyList::empty(py);
+    for x in &st.distortion {
+        let dd = PyDict::new(py);
+        dd.set_item("area_log2_median", x.area_log2_median)?;
+        dd.set_item("area_log2_p95", x.area_log2_p95)?;
+        dd.set_item("area_log2_max", x.area_log2_max)?;
+        dist.append(dd)?;
+    }
+    s.set_item("distortion", dist)?;
+    let times = PyDict::new(py);
+    for (k, v) in &st.times {
+        times.set_item(k, v)?;
+    }
+    s.set_item("times", times)?;
+    d.set_item("stats", s)?;
+    Ok(d.unbind())
+}
