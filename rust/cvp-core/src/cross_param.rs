@@ -96,7 +96,10 @@ struct Side<'a> {
 fn check_inputs(s: &Side<'_>, names: &[String]) -> Result<()> {
     let n = s.surf.main_positions.len();
     if s.features.len() != names.len() {
-        return Err(CvpError::argument("features", "one name per feature pair is required"));
+        return Err(CvpError::argument(
+            "features",
+            "one name per feature pair is required",
+        ));
     }
     for (i, &f) in s.features.iter().enumerate() {
         if f as usize >= n {
@@ -122,15 +125,22 @@ fn check_inputs(s: &Side<'_>, names: &[String]) -> Result<()> {
 fn working_copy(surf: &PreparedSurface, opts: &CrossParamOptions) -> Result<(WorkingMesh, usize)> {
     let (p, f) = surf.closed_main()?;
     let n_main = surf.main_faces.len();
-    let origin = (0..f.len()).map(|i| if i < n_main { i as u32 } else { CAP_FACE }).collect();
+    let origin = (0..f.len())
+        .map(|i| if i < n_main { i as u32 } else { CAP_FACE })
+        .collect();
     let mut mesh = WorkingMesh::new(p, f, origin);
     let mut levels = 0;
     while mesh.vertex_count() < opts.min_working_vertices && levels < opts.max_subdivisions {
         mesh.subdivide();
         levels += 1;
     }
-    mesh.check_invariants()
-        .map_err(|e| CvpError::mesh(&surf.name, "closed main surface", format!("not a closed 2-manifold after repair: {e}")))?;
+    mesh.check_invariants().map_err(|e| {
+        CvpError::mesh(
+            &surf.name,
+            "closed main surface",
+            format!("not a closed 2-manifold after repair: {e}"),
+        )
+    })?;
     Ok((mesh, levels))
 }
 
@@ -144,10 +154,15 @@ fn distortion(mesh: &WorkingMesh, layout: &PatchLayout) -> Distortion {
                 let t = mesh.faces[f as usize];
                 let [a, b, c] = t.map(|v| mesh.positions[v as usize]);
                 let [ua, ub, uc] = t.map(|v| p.uv_of(v).expect("vertex in patch"));
-                (0.5 * (b - a).cross(c - a).length(), 0.5 * (ub - ua).perp_dot(uc - ua))
+                (
+                    0.5 * (b - a).cross(c - a).length(),
+                    0.5 * (ub - ua).perp_dot(uc - ua),
+                )
             })
             .collect();
-        let (s3, s2) = areas.iter().fold((0.0, 0.0), |acc, x| (acc.0 + x.0, acc.1 + x.1));
+        let (s3, s2) = areas
+            .iter()
+            .fold((0.0, 0.0), |acc, x| (acc.0 + x.0, acc.1 + x.1));
         for (a3, a2) in areas {
             if a3 > 0.0 && a2 > 0.0 {
                 logs.push(((a2 / s2) / (a3 / s3)).log2().abs());
@@ -155,7 +170,11 @@ fn distortion(mesh: &WorkingMesh, layout: &PatchLayout) -> Distortion {
         }
     }
     logs.sort_by(f64::total_cmp);
-    let q = |t: f64| logs.get(((logs.len() as f64 - 1.0) * t).round() as usize).copied().unwrap_or(0.0);
+    let q = |t: f64| {
+        logs.get(((logs.len() as f64 - 1.0) * t).round() as usize)
+            .copied()
+            .unwrap_or(0.0)
+    };
     Distortion {
         area_log2_median: q(0.5),
         area_log2_p95: q(0.95),
@@ -164,7 +183,12 @@ fn distortion(mesh: &WorkingMesh, layout: &PatchLayout) -> Distortion {
 }
 
 /// Converts working points of `into` to points on its original (file) faces.
-fn to_original(into: &PreparedSurface, mesh: &WorkingMesh, pts: &[WorkingPoint], caps: &mut usize) -> Vec<(i64, [f64; 3])> {
+fn to_original(
+    into: &PreparedSurface,
+    mesh: &WorkingMesh,
+    pts: &[WorkingPoint],
+    caps: &mut usize,
+) -> Vec<(i64, [f64; 3])> {
     let n_main = into.main_positions.len() as u32;
     // A main face (and corner) for each main vertex, for images that land on a cap.
     let mut vertex_face = vec![(u32::MAX, 0usize); into.main_positions.len()];
@@ -190,7 +214,10 @@ fn to_original(into: &PreparedSurface, mesh: &WorkingMesh, pts: &[WorkingPoint],
                 bary = DVec3::ZERO;
                 bary[corner] = 1.0;
             }
-            (into.raw_face_of_main_face[face as usize] as i64, bary.to_array())
+            (
+                into.raw_face_of_main_face[face as usize] as i64,
+                bary.to_array(),
+            )
         })
         .collect()
 }
@@ -228,7 +255,10 @@ fn raw_face_patch(surf: &PreparedSurface, mesh: &WorkingMesh, layout: &PatchLayo
     }
     let mut out = vec![-1i32; surf.raw_face_count];
     for (mf, s) in shares.iter().enumerate() {
-        let best = s.iter().max_by(|x, y| x.1.total_cmp(&y.1).then(y.0.cmp(&x.0))).map_or(-1, |x| x.0 as i32);
+        let best = s
+            .iter()
+            .max_by(|x, y| x.1.total_cmp(&y.1).then(y.0.cmp(&x.0)))
+            .map_or(-1, |x| x.0 as i32);
         out[surf.raw_face_of_main_face[mf] as usize] = best;
     }
     out
@@ -254,7 +284,10 @@ pub fn cross_parameterize(
     if u < 4 || target_features.len() != u {
         return Err(CvpError::argument(
             "features",
-            format!("{u} source / {} target features; at least 4 matching pairs are needed", target_features.len()),
+            format!(
+                "{u} source / {} target features; at least 4 matching pairs are needed",
+                target_features.len()
+            ),
         ));
     }
     let sides = [
@@ -290,15 +323,26 @@ pub fn cross_parameterize(
     let (wm0, l0) = working_copy(source, opts)?;
     let (wm1, l1) = working_copy(target, opts)?;
     let mut nets = [
-        NetworkMesh::new(format!("{} (source)", source.name), wm0, source_features.to_vec()),
-        NetworkMesh::new(format!("{} (target)", target.name), wm1, target_features.to_vec()),
+        NetworkMesh::new(
+            format!("{} (source)", source.name),
+            wm0,
+            source_features.to_vec(),
+        ),
+        NetworkMesh::new(
+            format!("{} (target)", target.name),
+            wm1,
+            target_features.to_vec(),
+        ),
     ];
     times.push(("prepare".to_string(), t0.elapsed().as_secs_f64()));
 
     let t = Instant::now();
     let (comb, net_stats) = build_networks(&mut nets, names)?;
     let regions = comb.regions();
-    if regions.len() != 2 * u - 4 || regions.iter().any(|r| r.corners.len() != 3) || comb.ends.len() != 3 * u - 6 {
+    if regions.len() != 2 * u - 4
+        || regions.iter().any(|r| r.corners.len() != 3)
+        || comb.ends.len() != 3 * u - 6
+    {
         return Err(CvpError::mesh(
             &source.name,
             "path network",
@@ -319,12 +363,32 @@ pub fn cross_parameterize(
     times.push(("patch maps".to_string(), t.elapsed().as_secs_f64()));
 
     let t = Instant::now();
-    let params = [vertex_parameters(&nets[0].mesh, &layouts[0]), vertex_parameters(&nets[1].mesh, &layouts[1])];
-    let locators = [Locator::new(&nets[0].mesh, &layouts[0]), Locator::new(&nets[1].mesh, &layouts[1])];
-    let pairs: Vec<(u32, u32)> = source_features.iter().copied().zip(target_features.iter().copied()).collect();
+    let params = [
+        vertex_parameters(&nets[0].mesh, &layouts[0]),
+        vertex_parameters(&nets[1].mesh, &layouts[1]),
+    ];
+    let locators = [
+        Locator::new(&nets[0].mesh, &layouts[0]),
+        Locator::new(&nets[1].mesh, &layouts[1]),
+    ];
+    let pairs: Vec<(u32, u32)> = source_features
+        .iter()
+        .copied()
+        .zip(target_features.iter().copied())
+        .collect();
     let swapped: Vec<(u32, u32)> = pairs.iter().map(|&(a, b)| (b, a)).collect();
-    let s2t = map_vertices(&params[0], source.main_positions.len(), &locators[1], &pairs);
-    let t2s = map_vertices(&params[1], target.main_positions.len(), &locators[0], &swapped);
+    let s2t = map_vertices(
+        &params[0],
+        source.main_positions.len(),
+        &locators[1],
+        &pairs,
+    );
+    let t2s = map_vertices(
+        &params[1],
+        target.main_positions.len(),
+        &locators[0],
+        &swapped,
+    );
     let mut caps = [0usize; 2];
     let s2t_orig = to_original(target, &nets[1].mesh, &s2t, &mut caps[1]);
     let t2s_orig = to_original(source, &nets[0].mesh, &t2s, &mut caps[0]);
@@ -339,15 +403,25 @@ pub fn cross_parameterize(
         degenerate_triangles: [layouts[0].degenerate, layouts[1].degenerate],
         images_in_filled_holes: caps,
         smoothing_iterations: 0,
-        distortion: [distortion(&nets[0].mesh, &layouts[0]), distortion(&nets[1].mesh, &layouts[1])],
+        distortion: [
+            distortion(&nets[0].mesh, &layouts[0]),
+            distortion(&nets[1].mesh, &layouts[1]),
+        ],
         times,
     };
     Ok(CrossMap {
-        base_triangles: regions.iter().map(|r| [0, 1, 2].map(|k| r.corners[k].feature)).collect(),
+        base_triangles: regions
+            .iter()
+            .map(|r| [0, 1, 2].map(|k| r.corners[k].feature))
+            .collect(),
         path_ends: comb.ends.clone(),
         paths: [
-            (0..comb.ends.len() as u32).map(|p| crate::path_network::path_polyline(&nets[0], p)).collect(),
-            (0..comb.ends.len() as u32).map(|p| crate::path_network::path_polyline(&nets[1], p)).collect(),
+            (0..comb.ends.len() as u32)
+                .map(|p| crate::path_network::path_polyline(&nets[0], p))
+                .collect(),
+            (0..comb.ends.len() as u32)
+                .map(|p| crate::path_network::path_polyline(&nets[1], p))
+                .collect(),
         ],
         face_patch: [
             raw_face_patch(source, &nets[0].mesh, &layouts[0]),

@@ -14,7 +14,11 @@ use crate::error::{CvpError, Result};
 use crate::path_network::{Combinatorics, NetworkMesh, Region};
 
 /// Corners of the base triangle shape, counter-clockwise.
-pub const BASE_CORNERS: [DVec2; 3] = [DVec2::new(0.0, 0.0), DVec2::new(1.0, 0.0), DVec2::new(0.5, 0.866_025_403_784_438_6)];
+pub const BASE_CORNERS: [DVec2; 3] = [
+    DVec2::new(0.0, 0.0),
+    DVec2::new(1.0, 0.0),
+    DVec2::new(0.5, 0.866_025_403_784_438_6),
+];
 
 /// One patch on one mesh.
 #[derive(Debug, Clone)]
@@ -61,11 +65,21 @@ fn tan_half(a: DVec3, b: DVec3) -> f64 {
 
 /// Labels every working face with its region by flood fill across non-path edges, and checks
 /// that each region is one connected set of faces reached from each of its corners.
-pub fn label_faces(m: &mut NetworkMesh, comb: &Combinatorics, regions: &[Region]) -> Result<Vec<u32>> {
+pub fn label_faces(
+    m: &mut NetworkMesh,
+    comb: &Combinatorics,
+    regions: &[Region],
+) -> Result<Vec<u32>> {
     const UNSET: u32 = u32::MAX;
     let nf = m.mesh.faces.len();
     let mut label = vec![UNSET; nf];
-    let fail = |what: String| CvpError::mesh(&m.name, "path network", format!("internal check failed: {what}"));
+    let fail = |what: String| {
+        CvpError::mesh(
+            &m.name,
+            "path network",
+            format!("internal check failed: {what}"),
+        )
+    };
     let mut seeds: Vec<Vec<u32>> = Vec::with_capacity(regions.len());
     for reg in regions {
         let mut s = Vec::new();
@@ -73,14 +87,21 @@ pub fn label_faces(m: &mut NetworkMesh, comb: &Combinatorics, regions: &[Region]
             let q = c.after.expect("finished networks name every sector");
             let v = m.feature_vertex[c.feature as usize];
             let slot = m.slot_vertex(comb, q, c.feature);
-            s.push(m.mesh.face_with_directed_edge(v, slot).ok_or_else(|| fail("corner wedge missing".into()))?);
+            s.push(
+                m.mesh
+                    .face_with_directed_edge(v, slot)
+                    .ok_or_else(|| fail("corner wedge missing".into()))?,
+            );
         }
         seeds.push(s);
     }
     for (r, s) in seeds.iter().enumerate() {
         let mut stack = vec![s[0]];
         if label[s[0] as usize] != UNSET {
-            return Err(fail(format!("region {r} starts inside region {}", label[s[0] as usize])));
+            return Err(fail(format!(
+                "region {r} starts inside region {}",
+                label[s[0] as usize]
+            )));
         }
         label[s[0] as usize] = r as u32;
         while let Some(f) = stack.pop() {
@@ -98,7 +119,11 @@ pub fn label_faces(m: &mut NetworkMesh, comb: &Combinatorics, regions: &[Region]
                         stack.push(g);
                     }
                     x if x == r as u32 => {}
-                    x => return Err(fail(format!("regions {r} and {x} touch across a non-path edge"))),
+                    x => {
+                        return Err(fail(format!(
+                            "regions {r} and {x} touch across a non-path edge"
+                        )))
+                    }
                 }
             }
         }
@@ -108,21 +133,29 @@ pub fn label_faces(m: &mut NetworkMesh, comb: &Combinatorics, regions: &[Region]
     }
     for (r, s) in seeds.iter().enumerate() {
         if s.iter().any(|&f| label[f as usize] != r as u32) {
-            return Err(fail(format!("the corners of region {r} lie in different patches")));
+            return Err(fail(format!(
+                "the corners of region {r} lie in different patches"
+            )));
         }
     }
     Ok(label)
 }
 
 /// Parameterizes every patch (see the module docs). `regions` must all be triangles.
-pub fn parameterize(m: &mut NetworkMesh, comb: &Combinatorics, regions: &[Region]) -> Result<PatchLayout> {
+pub fn parameterize(
+    m: &mut NetworkMesh,
+    comb: &Combinatorics,
+    regions: &[Region],
+) -> Result<PatchLayout> {
     let face_patch = label_faces(m, comb, regions)?;
     let mut faces_of: Vec<Vec<u32>> = vec![Vec::new(); regions.len()];
     for (f, &r) in face_patch.iter().enumerate() {
         faces_of[r as usize].push(f as u32);
     }
     // Rings are cached on the mesh; fill the cache first so that the parallel part only reads.
-    let rings: Vec<Vec<u32>> = (0..m.mesh.vertex_count() as u32).map(|v| m.mesh.ring(v).to_vec()).collect();
+    let rings: Vec<Vec<u32>> = (0..m.mesh.vertex_count() as u32)
+        .map(|v| m.mesh.ring(v).to_vec())
+        .collect();
     let mesh = &m.mesh;
     let name = m.name.clone();
     let boundaries: Vec<Vec<(u32, DVec2)>> = regions
@@ -142,7 +175,11 @@ pub fn parameterize(m: &mut NetworkMesh, comb: &Combinatorics, regions: &[Region
                     if i > 0 {
                         acc += pts[i - 1].distance(pts[i]);
                     }
-                    let t = if total > 0.0 { acc / total } else { i as f64 / (verts.len() - 1) as f64 };
+                    let t = if total > 0.0 {
+                        acc / total
+                    } else {
+                        i as f64 / (verts.len() - 1) as f64
+                    };
                     out.push((verts[i], c0.lerp(c1, t)));
                 }
             }
@@ -189,7 +226,13 @@ fn solve_patch(
     let mut vertices: Vec<u32> = faces.iter().flat_map(|&f| mesh.faces[f as usize]).collect();
     vertices.sort_unstable();
     vertices.dedup();
-    let fail = |what: String| CvpError::mesh(name, format!("patch {r}"), format!("internal check failed: {what}"));
+    let fail = |what: String| {
+        CvpError::mesh(
+            name,
+            format!("patch {r}"),
+            format!("internal check failed: {what}"),
+        )
+    };
     // A disk: V − E + F = 1, and its boundary is exactly the three paths.
     let mut edges: Vec<u64> = faces
         .iter()
@@ -199,7 +242,10 @@ fn solve_patch(
         })
         .collect();
     edges.sort_unstable();
-    let boundary_edges = edges.chunk_by(|a, b| a == b).filter(|c| c.len() == 1).count();
+    let boundary_edges = edges
+        .chunk_by(|a, b| a == b)
+        .filter(|c| c.len() == 1)
+        .count();
     edges.dedup();
     let euler = vertices.len() as i64 - edges.len() as i64 + faces.len() as i64;
     if euler != 1 || boundary_edges != boundary.len() {
@@ -234,10 +280,13 @@ fn solve_patch(
             for j in 0..d {
                 let (prev, cur, next) = (ring[(j + d - 1) % d], ring[j], ring[(j + 1) % d]);
                 let e = mesh.positions[cur as usize] - pv;
-                let w = (tan_half(mesh.positions[prev as usize] - pv, e) + tan_half(e, mesh.positions[next as usize] - pv))
+                let w = (tan_half(mesh.positions[prev as usize] - pv, e)
+                    + tan_half(e, mesh.positions[next as usize] - pv))
                     / e.length().max(1e-300);
                 diag += w;
-                let ci = idx(cur).ok_or_else(|| fail(format!("vertex {v}'s neighbour {cur} is outside the patch")))?;
+                let ci = idx(cur).ok_or_else(|| {
+                    fail(format!("vertex {v}'s neighbour {cur} is outside the patch"))
+                })?;
                 if is_boundary[ci] {
                     rhs[(k, 0)] += w * uv[ci].x;
                     rhs[(k, 1)] += w * uv[ci].y;
@@ -249,7 +298,9 @@ fn solve_patch(
         }
         let a = faer::sparse::SparseColMat::<usize, f64>::try_new_from_triplets(n, n, &trips)
             .map_err(|e| fail(format!("sparse matrix: {e:?}")))?;
-        let lu = a.sp_lu().map_err(|e| fail(format!("LU factorization: {e:?}")))?;
+        let lu = a
+            .sp_lu()
+            .map_err(|e| fail(format!("LU factorization: {e:?}")))?;
         use faer::linalg::solvers::Solve;
         lu.solve_in_place(rhs.as_mut());
         for (k, &i) in interior.iter().enumerate() {

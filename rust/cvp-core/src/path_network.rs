@@ -72,19 +72,27 @@ impl Combinatorics {
     /// The path before `p` in the CCW order around feature `v`.
     fn pred(&self, v: u32, p: u32) -> u32 {
         let r = &self.rot[v as usize];
-        let i = r.iter().position(|&x| x == p).expect("path incident to feature");
+        let i = r
+            .iter()
+            .position(|&x| x == p)
+            .expect("path incident to feature");
         r[(i + r.len() - 1) % r.len()]
     }
 
     /// The path after `p` in the CCW order around feature `v`.
     pub fn succ(&self, v: u32, p: u32) -> u32 {
         let r = &self.rot[v as usize];
-        let i = r.iter().position(|&x| x == p).expect("path incident to feature");
+        let i = r
+            .iter()
+            .position(|&x| x == p)
+            .expect("path incident to feature");
         r[(i + 1) % r.len()]
     }
 
     pub fn connected(&self, a: u32, b: u32) -> bool {
-        self.ends.iter().any(|e| (e[0] == a && e[1] == b) || (e[0] == b && e[1] == a))
+        self.ends
+            .iter()
+            .any(|e| (e[0] == a && e[1] == b) || (e[0] == b && e[1] == a))
     }
 
     /// Adds path `a → b`, entering `a` in sector `after_a` and `b` in sector `after_b`.
@@ -95,11 +103,17 @@ impl Combinatorics {
             let r = &mut self.rot[v as usize];
             match after {
                 Some(q) => {
-                    let i = r.iter().position(|&x| x == q).expect("sector path at feature");
+                    let i = r
+                        .iter()
+                        .position(|&x| x == q)
+                        .expect("sector path at feature");
                     r.insert(i + 1, p);
                 }
                 None => {
-                    assert!(r.is_empty(), "a sector must be named once a feature has paths");
+                    assert!(
+                        r.is_empty(),
+                        "a sector must be named once a feature has paths"
+                    );
                     r.push(p);
                 }
             }
@@ -172,7 +186,10 @@ impl PartialOrd for HeapItem {
 impl Ord for HeapItem {
     fn cmp(&self, other: &Self) -> Ordering {
         // Min-heap on distance; ties by vertex index for determinism.
-        other.0.total_cmp(&self.0).then_with(|| other.1.cmp(&self.1))
+        other
+            .0
+            .total_cmp(&self.0)
+            .then_with(|| other.1.cmp(&self.1))
     }
 }
 
@@ -236,7 +253,11 @@ impl NetworkMesh {
         let ring = self.mesh.ring(v).to_vec();
         let Some(q) = after else { return ring };
         let d = ring.len();
-        let pos = |x: u32| ring.iter().position(|&r| r == x).expect("path slot in ring");
+        let pos = |x: u32| {
+            ring.iter()
+                .position(|&r| r == x)
+                .expect("path slot in ring")
+        };
         let iq = pos(self.slot_vertex(comb, q, f));
         let next = comb.succ(f, q);
         let inext = pos(self.slot_vertex(comb, next, f));
@@ -252,7 +273,8 @@ impl NetworkMesh {
     /// Which sector of feature `f` contains ring neighbour `slot` (`None` if `f` has no path).
     fn sector_of_slot(&mut self, comb: &Combinatorics, f: u32, slot: u32) -> Option<u32> {
         let rot = comb.rot[f as usize].clone();
-        rot.into_iter().find(|&q| self.sector_slots(comb, f, Some(q)).contains(&slot))
+        rot.into_iter()
+            .find(|&q| self.sector_slots(comb, f, Some(q)).contains(&slot))
     }
 
     /// Shortest edge path from feature `a` (leaving into `start`) to feature `b`, through free
@@ -265,7 +287,11 @@ impl NetworkMesh {
         let pos = |m: &WorkingMesh, v: u32| m.positions[v as usize];
         let direct = (start_slots.contains(&vb) && !self.is_path_edge(va, vb))
             .then(|| pos(&self.mesh, va).distance(pos(&self.mesh, vb)));
-        let end_set: HashSet<u32> = end_slots.iter().copied().filter(|&v| self.is_free(v)).collect();
+        let end_set: HashSet<u32> = end_slots
+            .iter()
+            .copied()
+            .filter(|&v| self.is_free(v))
+            .collect();
         let mut dist: HashMap<u32, f64> = HashMap::new();
         let mut pred: HashMap<u32, u32> = HashMap::new();
         let mut heap = BinaryHeap::new();
@@ -308,10 +334,12 @@ impl NetworkMesh {
         let pb = pos(&self.mesh, vb);
         let total = end_slots
             .iter()
-            .map(|&m| match (settled.contains(&m) && end_set.contains(&m), dist.get(&m)) {
-                (true, Some(&d)) => d + pos(&self.mesh, m).distance(pb),
-                _ => f64::INFINITY,
-            })
+            .map(
+                |&m| match (settled.contains(&m) && end_set.contains(&m), dist.get(&m)) {
+                    (true, Some(&d)) => d + pos(&self.mesh, m).distance(pb),
+                    _ => f64::INFINITY,
+                },
+            )
             .collect();
         Search {
             end_slots,
@@ -322,7 +350,10 @@ impl NetworkMesh {
     }
 
     fn rebuild(&self, s: &Search, a: u32, b: u32, end: Option<u32>) -> Vec<u32> {
-        let (va, vb) = (self.feature_vertex[a as usize], self.feature_vertex[b as usize]);
+        let (va, vb) = (
+            self.feature_vertex[a as usize],
+            self.feature_vertex[b as usize],
+        );
         let Some(m) = end else { return vec![va, vb] };
         let mut rev = vec![vb, m];
         let mut cur = m;
@@ -339,7 +370,14 @@ impl NetworkMesh {
 
     /// Best path into sector `target` of `b` (any sector when `None` and `b` has no path).
     /// Returns (length, vertex sequence).
-    fn best_into(&mut self, comb: &Combinatorics, s: &Search, a: u32, b: u32, target: Option<u32>) -> Option<(f64, Vec<u32>)> {
+    fn best_into(
+        &mut self,
+        comb: &Combinatorics,
+        s: &Search,
+        a: u32,
+        b: u32,
+        target: Option<u32>,
+    ) -> Option<(f64, Vec<u32>)> {
         let allowed: Vec<u32> = match target {
             None => s.end_slots.clone(),
             Some(q) => self.sector_slots(comb, b, Some(q)),
@@ -420,7 +458,14 @@ impl NetworkMesh {
         chords.len()
     }
 
-    fn refine_for(&mut self, comb: &Combinatorics, a: u32, start: Option<u32>, b: u32, end: Option<u32>) {
+    fn refine_for(
+        &mut self,
+        comb: &Combinatorics,
+        a: u32,
+        start: Option<u32>,
+        b: u32,
+        end: Option<u32>,
+    ) {
         self.refinement_rounds += 1;
         self.make_room(comb, a, start);
         match end {
@@ -499,7 +544,10 @@ fn diag(mesh: &WorkingMesh) -> f64 {
 ///
 /// `names` label features in error messages. Errors: a feature pair that cannot be joined within
 /// the refinement budget ([`REFINEMENT_ROUNDS`] rounds per path and mesh).
-pub fn build_networks(meshes: &mut [NetworkMesh; 2], names: &[String]) -> Result<(Combinatorics, NetworkStats)> {
+pub fn build_networks(
+    meshes: &mut [NetworkMesh; 2],
+    names: &[String],
+) -> Result<(Combinatorics, NetworkStats)> {
     let u = meshes[0].feature_vertex.len();
     let mut comb = Combinatorics::new(u);
     let mut stats = NetworkStats::default();
@@ -507,11 +555,19 @@ pub fn build_networks(meshes: &mut [NetworkMesh; 2], names: &[String]) -> Result
     let d0 = feature_distances(&mut meshes[0].mesh, &meshes[0].feature_vertex.clone());
     let d1 = feature_distances(&mut meshes[1].mesh, &meshes[1].feature_vertex.clone());
     let (s0, s1) = (diag(&meshes[0].mesh), diag(&meshes[1].mesh));
-    let dist: Vec<Vec<f64>> = (0..u).map(|i| (0..u).map(|j| d0[i][j] / s0 + d1[i][j] / s1).collect()).collect();
-    if let Some((i, j)) = (0..u).flat_map(|i| (0..u).map(move |j| (i, j))).find(|&(i, j)| !dist[i][j].is_finite()) {
+    let dist: Vec<Vec<f64>> = (0..u)
+        .map(|i| (0..u).map(|j| d0[i][j] / s0 + d1[i][j] / s1).collect())
+        .collect();
+    if let Some((i, j)) = (0..u)
+        .flat_map(|i| (0..u).map(move |j| (i, j)))
+        .find(|&(i, j)| !dist[i][j].is_finite())
+    {
         return Err(CvpError::argument(
             "features",
-            format!("'{}' and '{}' are not connected on the surface", names[i], names[j]),
+            format!(
+                "'{}' and '{}' are not connected on the surface",
+                names[i], names[j]
+            ),
         ));
     }
 
@@ -615,7 +671,12 @@ fn trace_tree_path(
         let mut options: Vec<Vec<Option<(f64, Vec<u32>)>>> = Vec::new();
         for m in meshes.iter_mut() {
             let s = m.search(comb, leaf, None, anchor);
-            options.push(sectors.iter().map(|&q| m.best_into(comb, &s, leaf, anchor, q)).collect());
+            options.push(
+                sectors
+                    .iter()
+                    .map(|&q| m.best_into(comb, &s, leaf, anchor, q))
+                    .collect(),
+            );
         }
         let mut best: Option<(f64, usize)> = None;
         for (k, _) in sectors.iter().enumerate() {
@@ -663,16 +724,26 @@ fn trace_fixed(
     }
     Err(CvpError::mesh(
         &m.name,
-        format!("features '{}' and '{}'", names[ca.feature as usize], names[cb.feature as usize]),
-        format!("no consistent path found within the refinement budget ({REFINEMENT_ROUNDS} rounds)"),
+        format!(
+            "features '{}' and '{}'",
+            names[ca.feature as usize], names[cb.feature as usize]
+        ),
+        format!(
+            "no consistent path found within the refinement budget ({REFINEMENT_ROUNDS} rounds)"
+        ),
     ))
 }
 
 fn no_path_error(meshes: &[NetworkMesh; 2], a: u32, b: u32, names: &[String]) -> CvpError {
     CvpError::mesh(
         format!("{} / {}", meshes[0].name, meshes[1].name),
-        format!("features '{}' and '{}'", names[a as usize], names[b as usize]),
-        format!("no consistent path found within the refinement budget ({REFINEMENT_ROUNDS} rounds)"),
+        format!(
+            "features '{}' and '{}'",
+            names[a as usize], names[b as usize]
+        ),
+        format!(
+            "no consistent path found within the refinement budget ({REFINEMENT_ROUNDS} rounds)"
+        ),
     )
 }
 
@@ -686,11 +757,21 @@ fn check_rotations(meshes: &mut [NetworkMesh; 2], comb: &Combinatorics) -> Resul
             let ring = m.mesh.ring(v).to_vec();
             let mut order: Vec<(usize, u32)> = rot
                 .iter()
-                .map(|&p| (ring.iter().position(|&r| r == m.slot_vertex(comb, p, f)).unwrap_or(usize::MAX), p))
+                .map(|&p| {
+                    (
+                        ring.iter()
+                            .position(|&r| r == m.slot_vertex(comb, p, f))
+                            .unwrap_or(usize::MAX),
+                        p,
+                    )
+                })
                 .collect();
             order.sort_unstable();
             let geo: Vec<u32> = order.iter().map(|x| x.1).collect();
-            let start = geo.iter().position(|&p| Some(&p) == rot.first()).unwrap_or(0);
+            let start = geo
+                .iter()
+                .position(|&p| Some(&p) == rot.first())
+                .unwrap_or(0);
             let rotated: Vec<u32> = geo[start..].iter().chain(&geo[..start]).copied().collect();
             if &rotated != rot || order.iter().any(|x| x.0 == usize::MAX) {
                 return Err(CvpError::mesh(
@@ -705,11 +786,19 @@ fn check_rotations(meshes: &mut [NetworkMesh; 2], comb: &Combinatorics) -> Resul
 }
 
 /// The sector of `f` containing ring neighbour `slot` — exposed for tests.
-pub fn sector_containing(m: &mut NetworkMesh, comb: &Combinatorics, f: u32, slot: u32) -> Option<u32> {
+pub fn sector_containing(
+    m: &mut NetworkMesh,
+    comb: &Combinatorics,
+    f: u32,
+    slot: u32,
+) -> Option<u32> {
     m.sector_of_slot(comb, f, slot)
 }
 
 /// Positions of a path's vertices.
 pub fn path_polyline(m: &NetworkMesh, p: u32) -> Vec<DVec3> {
-    m.paths[p as usize].iter().map(|&v| m.mesh.positions[v as usize]).collect()
+    m.paths[p as usize]
+        .iter()
+        .map(|&v| m.mesh.positions[v as usize])
+        .collect()
 }

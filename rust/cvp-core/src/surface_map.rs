@@ -34,7 +34,8 @@ impl PatchGrid {
         let res = ((patch.faces.len() as f64).sqrt().ceil() as usize).clamp(1, 512);
         let mut cells = vec![Vec::new(); res * res];
         for (k, &f) in patch.faces.iter().enumerate() {
-            let [a, b, c] = mesh.faces[f as usize].map(|v| patch.uv_of(v).expect("vertex in patch"));
+            let [a, b, c] =
+                mesh.faces[f as usize].map(|v| patch.uv_of(v).expect("vertex in patch"));
             let lo = a.min(b).min(c);
             let hi = a.max(b).max(c);
             let (x0, x1) = cell_range(res, lo.x, hi.x, 1.0);
@@ -68,15 +69,29 @@ pub struct Locator<'a> {
 
 impl<'a> Locator<'a> {
     pub fn new(mesh: &'a WorkingMesh, layout: &'a PatchLayout) -> Locator<'a> {
-        let grids = layout.patches.par_iter().map(|p| PatchGrid::new(p, mesh)).collect();
-        Locator { mesh, layout, grids }
+        let grids = layout
+            .patches
+            .par_iter()
+            .map(|p| PatchGrid::new(p, mesh))
+            .collect();
+        Locator {
+            mesh,
+            layout,
+            grids,
+        }
     }
 
-    fn best_in(&self, patch: &Patch, candidates: impl Iterator<Item = u32>, uv: DVec2) -> Option<(f64, u32, DVec3)> {
+    fn best_in(
+        &self,
+        patch: &Patch,
+        candidates: impl Iterator<Item = u32>,
+        uv: DVec2,
+    ) -> Option<(f64, u32, DVec3)> {
         let mut best: Option<(f64, u32, DVec3)> = None;
         for k in candidates {
             let f = patch.faces[k as usize];
-            let [a, b, c] = self.mesh.faces[f as usize].map(|v| patch.uv_of(v).expect("vertex in patch"));
+            let [a, b, c] =
+                self.mesh.faces[f as usize].map(|v| patch.uv_of(v).expect("vertex in patch"));
             let w = barycentric(uv, a, b, c);
             let score = w.min_element();
             if best.is_none_or(|(s, bf, _)| score > s || (score == s && f < bf)) {

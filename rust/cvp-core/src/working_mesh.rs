@@ -67,7 +67,10 @@ impl WorkingMesh {
         for (f, face) in self.faces.iter().enumerate() {
             for k in 0..3 {
                 self.vertex_faces[face[k] as usize].push(f as u32);
-                let e = self.edge_faces.entry(edge_key(face[k], face[(k + 1) % 3])).or_insert([NO_FACE; 2]);
+                let e = self
+                    .edge_faces
+                    .entry(edge_key(face[k], face[(k + 1) % 3]))
+                    .or_insert([NO_FACE; 2]);
                 if e[0] == NO_FACE {
                     e[0] = f as u32;
                 } else {
@@ -114,7 +117,10 @@ impl WorkingMesh {
             .iter()
             .map(|&f| {
                 let t = self.faces[f as usize];
-                let k = t.iter().position(|&x| x == v).expect("vertex_faces is exact");
+                let k = t
+                    .iter()
+                    .position(|&x| x == v)
+                    .expect("vertex_faces is exact");
                 (t[(k + 1) % 3], t[(k + 2) % 3])
             })
             .collect();
@@ -154,7 +160,10 @@ impl WorkingMesh {
     }
 
     fn replace_edge_face(&mut self, a: u32, b: u32, old: u32, new: u32) {
-        let e = self.edge_faces.get_mut(&edge_key(a, b)).expect("edge exists");
+        let e = self
+            .edge_faces
+            .get_mut(&edge_key(a, b))
+            .expect("edge exists");
         for s in e.iter_mut() {
             if *s == old {
                 *s = new;
@@ -175,10 +184,21 @@ impl WorkingMesh {
         let f1 = self.face_with_directed_edge(a, b).expect("a→b is an edge");
         let f2 = self.face_with_directed_edge(b, a).expect("b→a is an edge");
         let third = |t: [u32; 3]| t.into_iter().find(|&x| x != a && x != b).expect("triangle");
-        let (c, d) = (third(self.faces[f1 as usize]), third(self.faces[f2 as usize]));
+        let (c, d) = (
+            third(self.faces[f1 as usize]),
+            third(self.faces[f2 as usize]),
+        );
         let m = self.add_vertex(0.5 * (self.positions[a as usize] + self.positions[b as usize]));
-        let (ba1, bb1, bc1) = (self.bary_of(f1, a), self.bary_of(f1, b), self.bary_of(f1, c));
-        let (ba2, bb2, bd2) = (self.bary_of(f2, a), self.bary_of(f2, b), self.bary_of(f2, d));
+        let (ba1, bb1, bc1) = (
+            self.bary_of(f1, a),
+            self.bary_of(f1, b),
+            self.bary_of(f1, c),
+        );
+        let (ba2, bb2, bd2) = (
+            self.bary_of(f2, a),
+            self.bary_of(f2, b),
+            self.bary_of(f2, d),
+        );
         let (o1, o2) = (self.face_origin[f1 as usize], self.face_origin[f2 as usize]);
         let f3 = self.faces.len() as u32;
         let f4 = f3 + 1;
@@ -217,7 +237,9 @@ impl WorkingMesh {
         let [a, b, c] = self.faces[f as usize];
         let [ba, bb, bc] = self.corner_bary[f as usize];
         let o = self.face_origin[f as usize];
-        let p = (self.positions[a as usize] + self.positions[b as usize] + self.positions[c as usize]) / 3.0;
+        let p =
+            (self.positions[a as usize] + self.positions[b as usize] + self.positions[c as usize])
+                / 3.0;
         let x = self.add_vertex(p);
         let bx = (ba + bb + bc) / 3.0;
         let f5 = self.faces.len() as u32;
@@ -259,7 +281,8 @@ impl WorkingMesh {
             for k in 0..3 {
                 let (a, b) = (t[k], t[(k + 1) % 3]);
                 mid.entry(edge_key(a, b)).or_insert_with(|| {
-                    self.positions.push(0.5 * (self.positions[a as usize] + self.positions[b as usize]));
+                    self.positions
+                        .push(0.5 * (self.positions[a as usize] + self.positions[b as usize]));
                     self.steiner_vertices += 1;
                     (self.positions.len() - 1) as u32
                 });
@@ -268,10 +291,19 @@ impl WorkingMesh {
         for (f, t) in old_faces.iter().enumerate() {
             let [a, b, c] = *t;
             let [ba, bb, bc] = old_bary[f];
-            let (ab, bc_, ca) = (mid[&edge_key(a, b)], mid[&edge_key(b, c)], mid[&edge_key(c, a)]);
+            let (ab, bc_, ca) = (
+                mid[&edge_key(a, b)],
+                mid[&edge_key(b, c)],
+                mid[&edge_key(c, a)],
+            );
             let (mab, mbc, mca) = (0.5 * (ba + bb), 0.5 * (bb + bc), 0.5 * (bc + ba));
             faces.extend([[a, ab, ca], [ab, b, bc_], [ca, bc_, c], [ab, bc_, ca]]);
-            bary.extend([[ba, mab, mca], [mab, bb, mbc], [mca, mbc, bc], [mab, mbc, mca]]);
+            bary.extend([
+                [ba, mab, mca],
+                [mab, bb, mbc],
+                [mca, mbc, bc],
+                [mab, mbc, mca],
+            ]);
             origin.extend([old_origin[f]; 4]);
         }
         self.faces = faces;
@@ -295,8 +327,14 @@ impl WorkingMesh {
 
     /// A working face containing vertex `v`, and `v`'s barycentric position in it.
     pub fn vertex_location(&self, v: u32) -> (u32, DVec3) {
-        let f = *self.vertex_faces[v as usize].iter().min().expect("vertex has faces");
-        let k = self.faces[f as usize].iter().position(|&x| x == v).expect("corner");
+        let f = *self.vertex_faces[v as usize]
+            .iter()
+            .min()
+            .expect("vertex has faces");
+        let k = self.faces[f as usize]
+            .iter()
+            .position(|&x| x == v)
+            .expect("corner");
         let mut w = DVec3::ZERO;
         w[k] = 1.0;
         (f, w)
@@ -327,8 +365,24 @@ mod tests {
     use super::*;
 
     fn octahedron() -> WorkingMesh {
-        let p = vec![DVec3::X, -DVec3::X, DVec3::Y, -DVec3::Y, DVec3::Z, -DVec3::Z];
-        let f = vec![[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]];
+        let p = vec![
+            DVec3::X,
+            -DVec3::X,
+            DVec3::Y,
+            -DVec3::Y,
+            DVec3::Z,
+            -DVec3::Z,
+        ];
+        let f = vec![
+            [0, 2, 4],
+            [2, 1, 4],
+            [1, 3, 4],
+            [3, 0, 4],
+            [2, 0, 5],
+            [1, 2, 5],
+            [3, 1, 5],
+            [0, 3, 5],
+        ];
         let o = (0..8).collect();
         WorkingMesh::new(p, f, o)
     }

@@ -14,7 +14,8 @@ fn indices(name: &str, a: &PyReadonlyArray1<'_, i64>) -> PyResult<Vec<u32>> {
     a.as_array()
         .iter()
         .map(|&v| {
-            u32::try_from(v).map_err(|_| ArgumentError::new_err(format!("{name}: index {v} is out of range")))
+            u32::try_from(v)
+                .map_err(|_| ArgumentError::new_err(format!("{name}: index {v} is out of range")))
         })
         .collect()
 }
@@ -22,7 +23,10 @@ fn indices(name: &str, a: &PyReadonlyArray1<'_, i64>) -> PyResult<Vec<u32>> {
 fn points_dict<'py>(py: Python<'py>, p: &SurfacePoints) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("face", arr1(py, p.face.clone()))?;
-    d.set_item("bary", arr2(py, p.bary.iter().flatten().copied().collect(), 3)?)?;
+    d.set_item(
+        "bary",
+        arr2(py, p.bary.iter().flatten().copied().collect(), 3)?,
+    )?;
     Ok(d)
 }
 
@@ -58,22 +62,58 @@ pub fn cross_parameterize<'py>(
         max_subdivisions,
     };
     let cm = run(py, "cross_parameterize", || {
-        let s = PreparedSurface::new(&TriMesh::new(source_name.clone(), sp, sf)?, weld_tolerance, MainComponent::LargestArea)?;
-        let t = PreparedSurface::new(&TriMesh::new(target_name.clone(), tp, tf)?, weld_tolerance, MainComponent::LargestArea)?;
+        let s = PreparedSurface::new(
+            &TriMesh::new(source_name.clone(), sp, sf)?,
+            weld_tolerance,
+            MainComponent::LargestArea,
+        )?;
+        let t = PreparedSurface::new(
+            &TriMesh::new(target_name.clone(), tp, tf)?,
+            weld_tolerance,
+            MainComponent::LargestArea,
+        )?;
         core_cross(&s, &t, &sfeat, &tfeat, &names, &opts)
     })?;
     let d = PyDict::new(py);
-    d.set_item("base_triangles", arr2(py, cm.base_triangles.iter().flatten().map(|&v| v as i64).collect(), 3)?)?;
-    d.set_item("path_ends", arr2(py, cm.path_ends.iter().flatten().map(|&v| v as i64).collect(), 2)?)?;
+    d.set_item(
+        "base_triangles",
+        arr2(
+            py,
+            cm.base_triangles
+                .iter()
+                .flatten()
+                .map(|&v| v as i64)
+                .collect(),
+            3,
+        )?,
+    )?;
+    d.set_item(
+        "path_ends",
+        arr2(
+            py,
+            cm.path_ends.iter().flatten().map(|&v| v as i64).collect(),
+            2,
+        )?,
+    )?;
     for (k, key) in ["source_paths", "target_paths"].iter().enumerate() {
         let l = PyList::empty(py);
         for path in &cm.paths[k] {
-            l.append(arr2(py, path.iter().flat_map(|p| p.to_array()).collect(), 3)?)?;
+            l.append(arr2(
+                py,
+                path.iter().flat_map(|p| p.to_array()).collect(),
+                3,
+            )?)?;
         }
         d.set_item(*key, l)?;
     }
-    d.set_item("source_patch", arr1(py, cm.face_patch[0].iter().map(|&p| p as i64).collect()))?;
-    d.set_item("target_patch", arr1(py, cm.face_patch[1].iter().map(|&p| p as i64).collect()))?;
+    d.set_item(
+        "source_patch",
+        arr1(py, cm.face_patch[0].iter().map(|&p| p as i64).collect()),
+    )?;
+    d.set_item(
+        "target_patch",
+        arr1(py, cm.face_patch[1].iter().map(|&p| p as i64).collect()),
+    )?;
     d.set_item("target_to_source", points_dict(py, &cm.target_to_source)?)?;
     d.set_item("source_to_target", points_dict(py, &cm.source_to_target)?)?;
     let st = &cm.stats;
