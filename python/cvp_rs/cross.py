@@ -66,6 +66,7 @@ def cross_parameterize(
     *,
     min_working_vertices: int = 3000,
     max_subdivisions: int = 3,
+    smoothing_iterations: int = 0,
 ) -> CrossMap:
     """Maps two genus-0 characters onto each other through their feature points.
 
@@ -89,6 +90,7 @@ def cross_parameterize(
         DEFAULT_WELD_TOLERANCE,
         min_working_vertices,
         max_subdivisions,
+        smoothing_iterations,
     )
     t2s = d["target_to_source"]
     s2t = d["source_to_target"]

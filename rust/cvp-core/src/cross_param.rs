@@ -13,7 +13,9 @@ use crate::error::{CvpError, Result};
 use crate::patch_map::{parameterize, PatchLayout};
 use crate::path_network::{build_networks, NetworkMesh, NetworkStats};
 use crate::surface::PreparedSurface;
-use crate::surface_map::{map_vertices, vertex_parameters, Locator, WorkingPoint};
+use crate::base_domain::BaseDomain;
+use crate::smoothing::{initial_points, smooth, SmoothingStats};
+use crate::surface_map::{map_vertices, Locator, WorkingPoint};
 use crate::working_mesh::{WorkingMesh, CAP_FACE};
 
 /// Tunables of the construction.
@@ -23,6 +25,9 @@ pub struct CrossParamOptions {
     pub min_working_vertices: usize,
     /// ...but at most this many times.
     pub max_subdivisions: usize,
+    /// Gauss–Seidel sweeps of smoothing with vertex migration (0, the default, disables it: on
+    /// the shared remeshing test it does not yet lower the map error; see `smoothing`).
+    pub smoothing_iterations: usize,
 }
 
 impl Default for CrossParamOptions {
@@ -30,6 +35,7 @@ impl Default for CrossParamOptions {
         CrossParamOptions {
             min_working_vertices: 3000,
             max_subdivisions: 3,
+            smoothing_iterations: 0,
         }
     }
 }
@@ -61,8 +67,10 @@ pub struct CrossStats {
     pub degenerate_triangles: [usize; 2],
     /// Vertices whose image landed in a capped hole and was moved to the hole's rim.
     pub images_in_filled_holes: [usize; 2],
-    /// Smoothing with vertex migration (Kraevoy–Sheffer) is not implemented yet: always 0.
-    pub smoothing_iterations: usize,
+    /// Smoothing with vertex migration, per mesh.
+    pub smoothing: [SmoothingStats; 2],
+    /// Per mesh: smoothing was undone because it left flipped triangles (the patch maps are used).
+    pub smoothing_reverted: [bool; 2],
     pub distortion: [Distortion; 2],
     /// (stage, seconds) in pipeline order.
     pub times: Vec<(String, f64)>,
@@ -363,32 +371,39 @@ pub fn cross_parameterize(
     times.push(("patch maps".to_string(), t.elapsed().as_secs_f64()));
 
     let t = Instant::now();
-    let params = [
-        vertex_parameters(&nets[0].mesh, &layouts[0]),
-        vertex_parameters(&nets[1].mesh, &layouts[1]),
-    ];
+    let base = BaseDomain::new(&regions);
+    let mut points = Vec::with_capacity(2);
+    let mut feature_of = Vec::with_capacity(2);
+    let mut smoothing = [SmoothingStats::default(); 2];
+    let mut reverted = [false; 2];
+    for (k, n) in nets.iter_mut().enumerate() {
+        let mut fo = vec![u32::MAX; n.mesh.vertex_count()];
+        for (i, &v) in n.feature_vertex.iter().enumerate() {
+            fo[v as usize] = i as u32;
+        }
+        let initial = initial_points(&n.mesh, &layouts[k]);
+        let mut pts = initial.clone();
+        if opts.smoothing_iterations > 0 {
+            smoothing[k] = smooth(&mut n.mesh, &base, &mut pts, &fo, opts.smoothing_iterations, 1e-6);
+            if smoothing[k].flipped > 0 {
+                pts = initial;
+                reverted[k] = true;
+            }
+        }
+        points.push(pts);
+        feature_of.push(fo);
+    }
+    times.push(("smoothing".to_string(), t.elapsed().as_secs_f64()));
+
+    let t = Instant::now();
     let locators = [
-        Locator::new(&nets[0].mesh, &layouts[0]),
-        Locator::new(&nets[1].mesh, &layouts[1]),
+        Locator::new(&nets[0].mesh, &base, &points[0], &feature_of[0]),
+        Locator::new(&nets[1].mesh, &base, &points[1], &feature_of[1]),
     ];
-    let pairs: Vec<(u32, u32)> = source_features
-        .iter()
-        .copied()
-        .zip(target_features.iter().copied())
-        .collect();
+    let pairs: Vec<(u32, u32)> = source_features.iter().copied().zip(target_features.iter().copied()).collect();
     let swapped: Vec<(u32, u32)> = pairs.iter().map(|&(a, b)| (b, a)).collect();
-    let s2t = map_vertices(
-        &params[0],
-        source.main_positions.len(),
-        &locators[1],
-        &pairs,
-    );
-    let t2s = map_vertices(
-        &params[1],
-        target.main_positions.len(),
-        &locators[0],
-        &swapped,
-    );
+    let s2t = map_vertices(&points[0], source.main_positions.len(), &locators[1], &nets[1].mesh, &pairs);
+    let t2s = map_vertices(&points[1], target.main_positions.len(), &locators[0], &nets[0].mesh, &swapped);
     let mut caps = [0usize; 2];
     let s2t_orig = to_original(target, &nets[1].mesh, &s2t, &mut caps[1]);
     let t2s_orig = to_original(source, &nets[0].mesh, &t2s, &mut caps[0]);
@@ -402,7 +417,8 @@ pub fn cross_parameterize(
         flipped_triangles: [layouts[0].flipped, layouts[1].flipped],
         degenerate_triangles: [layouts[0].degenerate, layouts[1].degenerate],
         images_in_filled_holes: caps,
-        smoothing_iterations: 0,
+        smoothing,
+        smoothing_reverted: reverted,
         distortion: [
             distortion(&nets[0].mesh, &layouts[0]),
             distortion(&nets[1].mesh, &layouts[1]),

@@ -9,12 +9,14 @@
 //! triangles), [`surface_map`] (point location and composition) and [`cross_param`] (the whole
 //! stage). Errors are one enum, [`error::CvpError`].
 
+pub mod base_domain;
 pub mod cross_param;
 pub mod error;
 pub mod gltf_rig;
 pub mod mesh;
 pub mod patch_map;
 pub mod path_network;
+pub mod smoothing;
 pub mod surface;
 pub mod surface_map;
 pub mod text_mesh;

@@ -52,6 +52,20 @@ pub struct PatchLayout {
     pub degenerate: usize,
 }
 
+/// Floater's mean value weights of vertex `v` towards its CCW one-ring `ring`:
+/// `(tan(δ₋/2) + tan(δ₊/2)) / |p_j − p_v|`, all positive.
+pub fn mean_value_weights(positions: &[DVec3], v: u32, ring: &[u32]) -> Vec<f64> {
+    let pv = positions[v as usize];
+    let d = ring.len();
+    (0..d)
+        .map(|j| {
+            let (prev, cur, next) = (ring[(j + d - 1) % d], ring[j], ring[(j + 1) % d]);
+            let e = positions[cur as usize] - pv;
+            (tan_half(positions[prev as usize] - pv, e) + tan_half(e, positions[next as usize] - pv)) / e.length().max(1e-300)
+        })
+        .collect()
+}
+
 fn tan_half(a: DVec3, b: DVec3) -> f64 {
     // tan(θ/2) = |a × b| / (|a||b| + a·b): stable for small and large angles.
     let cross = a.cross(b).length();
@@ -274,19 +288,10 @@ fn solve_patch(
         for (k, &i) in interior.iter().enumerate() {
             let v = vertices[i];
             let ring = &rings[v as usize];
-            let pv = mesh.positions[v as usize];
-            let d = ring.len();
-            let mut diag = 0.0;
-            for j in 0..d {
-                let (prev, cur, next) = (ring[(j + d - 1) % d], ring[j], ring[(j + 1) % d]);
-                let e = mesh.positions[cur as usize] - pv;
-                let w = (tan_half(mesh.positions[prev as usize] - pv, e)
-                    + tan_half(e, mesh.positions[next as usize] - pv))
-                    / e.length().max(1e-300);
-                diag += w;
-                let ci = idx(cur).ok_or_else(|| {
-                    fail(format!("vertex {v}'s neighbour {cur} is outside the patch"))
-                })?;
+            let weights = mean_value_weights(&mesh.positions, v, ring);
+            let diag: f64 = weights.iter().sum();
+            for (&cur, &w) in ring.iter().zip(&weights) {
+                let ci = idx(cur).ok_or_else(|| fail(format!("vertex {v}'s neighbour {cur} is outside the patch")))?;
                 if is_boundary[ci] {
                     rhs[(k, 0)] += w * uv[ci].x;
                     rhs[(k, 1)] += w * uv[ci].y;

@@ -1,12 +1,16 @@
 //! Composing the two parameterizations into surface maps.
 //!
-//! A vertex of one mesh has a base-domain location (patch, parameter); the triangle of the other
-//! mesh's parameterization of the same patch that contains that parameter gives the image point.
+//! A vertex of one mesh has a base-domain location ([`DomainPoint`]); the triangle of the other
+//! mesh whose parameter triangle contains that location gives the image point. Parameter
+//! triangles may straddle base-triangle borders (after smoothing), so each base triangle indexes
+//! every mesh triangle with a corner in it, unfolded into its plane.
 
 use glam::{DVec2, DVec3};
 use rayon::prelude::*;
 
-use crate::patch_map::{Patch, PatchLayout, BASE_CORNERS};
+use crate::base_domain::{barycentric, BaseDomain, DomainPoint};
+use crate::patch_map::BASE_CORNERS;
+use crate::smoothing::vertex_position;
 use crate::working_mesh::WorkingMesh;
 
 /// A point on a working mesh: face and barycentric coordinates.
@@ -16,83 +20,115 @@ pub struct WorkingPoint {
     pub bary: DVec3,
 }
 
-/// Uniform grid over the base triangle of one patch, bucketing its parameter triangles.
-struct PatchGrid {
+/// Grid over one base triangle (with a margin) of the mesh triangles touching it.
+struct TriangleGrid {
     res: usize,
+    lo: DVec2,
+    size: DVec2,
     cells: Vec<Vec<u32>>,
+    /// (working face, unfolded corner positions)
+    faces: Vec<(u32, [DVec2; 3])>,
 }
 
-const MAX_Y: f64 = 0.866_025_403_784_438_6;
+const MARGIN: f64 = 0.25;
 
-fn cell_range(res: usize, lo: f64, hi: f64, max: f64) -> (usize, usize) {
-    let f = |x: f64| ((x / max * res as f64).floor().max(0.0) as usize).min(res - 1);
-    (f(lo), f(hi))
+impl TriangleGrid {
+    fn cell(&self, x: DVec2) -> (usize, usize) {
+        let r = self.res as f64;
+        let c = ((x - self.lo) / self.size * r).floor();
+        (c.x.clamp(0.0, r - 1.0) as usize, c.y.clamp(0.0, r - 1.0) as usize)
+    }
 }
 
-impl PatchGrid {
-    fn new(patch: &Patch, mesh: &WorkingMesh) -> PatchGrid {
-        let res = ((patch.faces.len() as f64).sqrt().ceil() as usize).clamp(1, 512);
-        let mut cells = vec![Vec::new(); res * res];
-        for (k, &f) in patch.faces.iter().enumerate() {
-            let [a, b, c] =
-                mesh.faces[f as usize].map(|v| patch.uv_of(v).expect("vertex in patch"));
-            let lo = a.min(b).min(c);
-            let hi = a.max(b).max(c);
-            let (x0, x1) = cell_range(res, lo.x, hi.x, 1.0);
-            let (y0, y1) = cell_range(res, lo.y, hi.y, MAX_Y);
-            for y in y0..=y1 {
-                for x in x0..=x1 {
-                    cells[y * res + x].push(k as u32);
+/// Point location in one mesh's parameterization over the base domain.
+pub struct Locator {
+    grids: Vec<TriangleGrid>,
+}
+
+impl Locator {
+    /// Indexes the faces of `mesh` whose corners have base-domain locations `points`.
+    pub fn new(mesh: &WorkingMesh, base: &BaseDomain, points: &[DomainPoint], feature_of: &[u32]) -> Locator {
+        // Which base triangles each face touches: those of its non-feature corners, both sides
+        // for a corner on a base edge; a face of three features is its own base triangle.
+        let mut touching: Vec<Vec<u32>> = vec![Vec::new(); base.len()];
+        for (f, t) in mesh.faces.iter().enumerate() {
+            let mut tris: Vec<u32> = Vec::with_capacity(6);
+            for &v in t {
+                if feature_of[v as usize] != u32::MAX {
+                    continue;
+                }
+                let p = points[v as usize];
+                tris.push(p.tri);
+                for k in 0..3 {
+                    if p.bary[k] <= 1e-12 {
+                        let (nt, _) = base.neighbor[p.tri as usize][(k + 1) % 3];
+                        if nt != u32::MAX {
+                            tris.push(nt);
+                        }
+                    }
                 }
             }
+            if tris.is_empty() {
+                let fs = t.map(|v| feature_of[v as usize]);
+                tris.extend(
+                    base.corners
+                        .iter()
+                        .enumerate()
+                        .filter(|(_, c)| fs.iter().all(|x| c.contains(x)))
+                        .map(|(bt, _)| bt as u32),
+                );
+            }
+            tris.sort_unstable();
+            tris.dedup();
+            for bt in tris {
+                touching[bt as usize].push(f as u32);
+            }
         }
-        PatchGrid { res, cells }
-    }
-}
-
-fn barycentric(p: DVec2, a: DVec2, b: DVec2, c: DVec2) -> DVec3 {
-    let area = (b - a).perp_dot(c - a);
-    if area.abs() < 1e-300 {
-        return DVec3::splat(f64::NEG_INFINITY);
-    }
-    let l1 = (c - b).perp_dot(p - b) / area;
-    let l2 = (a - c).perp_dot(p - c) / area;
-    DVec3::new(l1, l2, 1.0 - l1 - l2)
-}
-
-/// Point location in the parameterizations of one mesh.
-pub struct Locator<'a> {
-    mesh: &'a WorkingMesh,
-    layout: &'a PatchLayout,
-    grids: Vec<PatchGrid>,
-}
-
-impl<'a> Locator<'a> {
-    pub fn new(mesh: &'a WorkingMesh, layout: &'a PatchLayout) -> Locator<'a> {
-        let grids = layout
-            .patches
-            .par_iter()
-            .map(|p| PatchGrid::new(p, mesh))
+        let grids = touching
+            .into_par_iter()
+            .enumerate()
+            .map(|(bt, faces)| {
+                let bt = bt as u32;
+                let faces: Vec<(u32, [DVec2; 3])> = faces
+                    .into_iter()
+                    .filter_map(|f| {
+                        let t = mesh.faces[f as usize];
+                        let p0 = vertex_position(base, bt, points, feature_of, t[0])?;
+                        let p1 = vertex_position(base, bt, points, feature_of, t[1])?;
+                        let p2 = vertex_position(base, bt, points, feature_of, t[2])?;
+                        Some((f, [p0, p1, p2]))
+                    })
+                    .collect();
+                let lo = DVec2::new(-MARGIN, -MARGIN);
+                let size = DVec2::new(1.0 + 2.0 * MARGIN, BASE_CORNERS[2].y + 2.0 * MARGIN);
+                let res = ((faces.len() as f64).sqrt().ceil() as usize).clamp(1, 512);
+                let mut grid = TriangleGrid {
+                    res,
+                    lo,
+                    size,
+                    cells: vec![Vec::new(); res * res],
+                    faces,
+                };
+                for (k, (_, c)) in grid.faces.iter().enumerate() {
+                    let (x0, y0) = grid.cell(c[0].min(c[1]).min(c[2]));
+                    let (x1, y1) = grid.cell(c[0].max(c[1]).max(c[2]));
+                    for y in y0..=y1 {
+                        for x in x0..=x1 {
+                            grid.cells[y * res + x].push(k as u32);
+                        }
+                    }
+                }
+                grid
+            })
             .collect();
-        Locator {
-            mesh,
-            layout,
-            grids,
-        }
+        Locator { grids }
     }
 
-    fn best_in(
-        &self,
-        patch: &Patch,
-        candidates: impl Iterator<Item = u32>,
-        uv: DVec2,
-    ) -> Option<(f64, u32, DVec3)> {
+    fn best(grid: &TriangleGrid, candidates: impl Iterator<Item = u32>, x: DVec2) -> Option<(f64, u32, DVec3)> {
         let mut best: Option<(f64, u32, DVec3)> = None;
         for k in candidates {
-            let f = patch.faces[k as usize];
-            let [a, b, c] =
-                self.mesh.faces[f as usize].map(|v| patch.uv_of(v).expect("vertex in patch"));
-            let w = barycentric(uv, a, b, c);
+            let (f, c) = grid.faces[k as usize];
+            let w = barycentric(x, c[0], c[1], c[2]);
             let score = w.min_element();
             if best.is_none_or(|(s, bf, _)| score > s || (score == s && f < bf)) {
                 best = Some((score, f, w));
@@ -101,63 +137,40 @@ impl<'a> Locator<'a> {
         best
     }
 
-    /// The working face of `patch` whose parameter triangle contains `uv`, with barycentrics.
-    /// Points a rounding error outside every triangle snap to the closest one.
-    pub fn locate(&self, patch: u32, uv: DVec2) -> WorkingPoint {
-        let p = &self.layout.patches[patch as usize];
-        let g = &self.grids[patch as usize];
-        let (x, _) = cell_range(g.res, uv.x, uv.x, 1.0);
-        let (y, _) = cell_range(g.res, uv.y, uv.y, MAX_Y);
-        let mut best = self.best_in(p, g.cells[y * g.res + x].iter().copied(), uv);
+    /// The working face whose parameter triangle contains `p`, with barycentrics. Points a
+    /// rounding error outside every triangle snap to the closest one.
+    pub fn locate(&self, p: DomainPoint) -> WorkingPoint {
+        let g = &self.grids[p.tri as usize];
+        let x = BASE_CORNERS[0] * p.bary.x + BASE_CORNERS[1] * p.bary.y + BASE_CORNERS[2] * p.bary.z;
+        let (cx, cy) = g.cell(x);
+        let mut best = Self::best(g, g.cells[cy * g.res + cx].iter().copied(), x);
         if best.is_none_or(|(s, ..)| s < -1e-9) {
-            best = self.best_in(p, 0..p.faces.len() as u32, uv);
+            best = Self::best(g, 0..g.faces.len() as u32, x);
         }
-        let (_, face, w) = best.expect("a patch has faces");
+        let (_, face, w) = best.expect("every base triangle is touched by some face");
         let w = w.max(DVec3::ZERO);
-        let w = w / w.element_sum();
-        WorkingPoint { face, bary: w }
-    }
-}
-
-/// For every working vertex, one (patch, parameter) location: the lowest-numbered patch that
-/// contains it (vertices on paths belong to two or more patches).
-pub fn vertex_parameters(mesh: &WorkingMesh, layout: &PatchLayout) -> Vec<(u32, DVec2)> {
-    let mut out = vec![(u32::MAX, DVec2::NAN); mesh.vertex_count()];
-    for (r, p) in layout.patches.iter().enumerate() {
-        for (k, &v) in p.vertices.iter().enumerate() {
-            if out[v as usize].0 == u32::MAX {
-                out[v as usize] = (r as u32, p.uv[k]);
-            }
+        WorkingPoint {
+            face,
+            bary: w / w.element_sum(),
         }
     }
-    out
 }
 
-/// Maps working vertices `0..count` of the `from` mesh into the `into` mesh. `feature_pairs`
-/// (from vertex, into vertex) map exactly onto each other.
+/// Maps working vertices `0..count` of the `from` mesh (domain points `from_points`) into the
+/// `into` mesh. `feature_pairs` (from vertex, into vertex) map exactly onto each other.
 pub fn map_vertices(
-    from_params: &[(u32, DVec2)],
+    from_points: &[DomainPoint],
     count: usize,
-    into: &Locator<'_>,
+    into: &Locator,
+    into_mesh: &WorkingMesh,
     feature_pairs: &[(u32, u32)],
 ) -> Vec<WorkingPoint> {
-    let mut out: Vec<WorkingPoint> = (0..count)
-        .into_par_iter()
-        .map(|v| {
-            let (patch, uv) = from_params[v];
-            into.locate(patch, uv)
-        })
-        .collect();
+    let mut out: Vec<WorkingPoint> = (0..count).into_par_iter().map(|v| into.locate(from_points[v])).collect();
     for &(fv, iv) in feature_pairs {
         if (fv as usize) < count {
-            let (face, bary) = into.mesh.vertex_location(iv);
+            let (face, bary) = into_mesh.vertex_location(iv);
             out[fv as usize] = WorkingPoint { face, bary };
         }
     }
     out
-}
-
-/// Corner parameters of the base triangle, for tests.
-pub fn base_corners() -> [DVec2; 3] {
-    BASE_CORNERS
 }

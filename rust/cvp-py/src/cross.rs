@@ -34,7 +34,7 @@ fn points_dict<'py>(py: Python<'py>, p: &SurfacePoints) -> PyResult<Bound<'py, P
 #[pyfunction]
 #[pyo3(signature = (source_name, source_positions, source_faces, target_name, target_positions, target_faces,
     source_features, target_features, names, weld_tolerance=cvp_core::surface::DEFAULT_WELD_TOLERANCE,
-    min_working_vertices=3000, max_subdivisions=3))]
+    min_working_vertices=3000, max_subdivisions=3, smoothing_iterations=0))]
 #[allow(clippy::too_many_arguments)]
 pub fn cross_parameterize<'py>(
     py: Python<'py>,
@@ -50,6 +50,7 @@ pub fn cross_parameterize<'py>(
     weld_tolerance: f64,
     min_working_vertices: usize,
     max_subdivisions: usize,
+    smoothing_iterations: usize,
 ) -> PyResult<Py<PyDict>> {
     let sp = points_from_numpy(&source_name, "positions", &source_positions)?;
     let sf = faces_from_numpy(&source_name, &source_faces, sp.len())?;
@@ -60,6 +61,7 @@ pub fn cross_parameterize<'py>(
     let opts = CrossParamOptions {
         min_working_vertices,
         max_subdivisions,
+        smoothing_iterations,
     };
     let cm = run(py, "cross_parameterize", || {
         let s = PreparedSurface::new(
@@ -132,7 +134,18 @@ pub fn cross_parameterize<'py>(
     s.set_item("flipped_triangles", st.flipped_triangles.to_vec())?;
     s.set_item("degenerate_triangles", st.degenerate_triangles.to_vec())?;
     s.set_item("images_in_filled_holes", st.images_in_filled_holes.to_vec())?;
-    s.set_item("smoothing_iterations", st.smoothing_iterations)?;
+    let sm = PyList::empty(py);
+    for (x, &rev) in st.smoothing.iter().zip(&st.smoothing_reverted) {
+        let dd = PyDict::new(py);
+        dd.set_item("iterations", x.iterations)?;
+        dd.set_item("migrated", x.migrated)?;
+        dd.set_item("last_max_move", x.last_max_move)?;
+        dd.set_item("flipped_before", x.flipped_before)?;
+        dd.set_item("flipped_after", x.flipped)?;
+        dd.set_item("reverted", rev)?;
+        sm.append(dd)?;
+    }
+    s.set_item("smoothing", sm)?;
     let dist = PyList::empty(py);
     for x in &st.distortion {
         let dd = PyDict::new(py);

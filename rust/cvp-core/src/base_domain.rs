@@ -1,0 +1,143 @@
+//! The common base domain: 2U−4 equilateral triangles glued along the network's paths.
+//!
+//! A point of the domain is a [`DomainPoint`] (base triangle, barycentrics). Neighbouring
+//! triangles are laid out in one plane by *unfolding* across shared edges, so that points near a
+//! border can be averaged and moved across it (vertex migration during smoothing, point location
+//! near patch borders). Around a feature whose valence is not 6 the domain is a cone and
+//! unfolding depends on the way around; charts take the shortest chain of triangles.
+
+use std::collections::HashMap;
+
+use glam::{DVec2, DVec3};
+
+use crate::patch_map::BASE_CORNERS;
+use crate::path_network::Region;
+
+/// A point of the base domain.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DomainPoint {
+    pub tri: u32,
+    pub bary: DVec3,
+}
+
+/// How far (in triangles) charts reach around each base triangle.
+const CHART_DEPTH: usize = 4;
+
+/// Base triangles, their adjacency through paths, and planar charts around every triangle.
+#[derive(Debug, Clone)]
+pub struct BaseDomain {
+    /// Corner features of each triangle, counter-clockwise.
+    pub corners: Vec<[u32; 3]>,
+    /// `neighbor[t][k]` = (triangle across side k, that triangle's side index).
+    pub neighbor: Vec<[(u32, u8); 3]>,
+    /// For every triangle t, the corner positions of nearby triangles in t's plane, in BFS order.
+    charts: Vec<Vec<(u32, [DVec2; 3])>>,
+    chart_index: Vec<HashMap<u32, usize>>,
+}
+
+impl BaseDomain {
+    /// Builds the domain from the network's (triangular) regions; side `k` of region `r` runs from
+    /// corner `k` to corner `k + 1` along a path shared with exactly one other region.
+    pub fn new(regions: &[Region]) -> BaseDomain {
+        let corners: Vec<[u32; 3]> = regions.iter().map(|r| [0, 1, 2].map(|k| r.corners[k].feature)).collect();
+        let mut by_path: HashMap<u32, Vec<(u32, u8)>> = HashMap::new();
+        for (t, r) in regions.iter().enumerate() {
+            for (k, &(p, _)) in r.sides.iter().enumerate() {
+                by_path.entry(p).or_default().push((t as u32, k as u8));
+            }
+        }
+        let mut neighbor = vec![[(u32::MAX, 0u8); 3]; regions.len()];
+        for sides in by_path.values() {
+            if let [(t0, k0), (t1, k1)] = sides[..] {
+                neighbor[t0 as usize][k0 as usize] = (t1, k1);
+                neighbor[t1 as usize][k1 as usize] = (t0, k0);
+            }
+        }
+        let mut domain = BaseDomain {
+            corners,
+            neighbor,
+            charts: Vec::new(),
+            chart_index: Vec::new(),
+        };
+        for t in 0..regions.len() as u32 {
+            let chart = domain.build_chart(t);
+            domain.chart_index.push(chart.iter().enumerate().map(|(i, c)| (c.0, i)).collect());
+            domain.charts.push(chart);
+        }
+        domain
+    }
+
+    pub fn len(&self) -> usize {
+        self.corners.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.corners.is_empty()
+    }
+
+    fn build_chart(&self, t: u32) -> Vec<(u32, [DVec2; 3])> {
+        let mut out = vec![(t, BASE_CORNERS)];
+        let mut frontier = vec![0usize];
+        for _ in 0..CHART_DEPTH {
+            let mut next = Vec::new();
+            for &i in &frontier {
+                let (cur, q) = out[i];
+                for k in 0..3 {
+                    let (nt, nk) = self.neighbor[cur as usize][k];
+                    if nt == u32::MAX || out.iter().any(|c| c.0 == nt) {
+                        continue;
+                    }
+                    // Side k of `cur` runs q[k] → q[k+1]; the neighbour traverses it backwards as
+                    // its side nk: its corner nk sits at q[k+1], corner nk+1 at q[k].
+                    let mut pos = [DVec2::ZERO; 3];
+                    let nk = nk as usize;
+                    pos[nk] = q[(k + 1) % 3];
+                    pos[(nk + 1) % 3] = q[k];
+                    pos[(nk + 2) % 3] = q[k] + q[(k + 1) % 3] - q[(k + 2) % 3];
+                    out.push((nt, pos));
+                    next.push(out.len() - 1);
+                }
+            }
+            frontier = next;
+        }
+        out
+    }
+
+    /// Corner positions of triangle `other` in the plane of triangle `frame`, when in reach.
+    pub fn chart(&self, frame: u32, other: u32) -> Option<&[DVec2; 3]> {
+        self.chart_index[frame as usize].get(&other).map(|&i| &self.charts[frame as usize][i].1)
+    }
+
+    /// Position of `p` in the plane of triangle `frame`.
+    pub fn position_in(&self, frame: u32, p: DomainPoint) -> Option<DVec2> {
+        let c = self.chart(frame, p.tri)?;
+        Some(c[0] * p.bary.x + c[1] * p.bary.y + c[2] * p.bary.z)
+    }
+
+    /// The triangle (searched in chart order around `frame`) containing planar point `x` of
+    /// `frame`'s plane, with barycentrics; `None` when `x` is outside every charted triangle.
+    pub fn locate_from(&self, frame: u32, x: DVec2, eps: f64) -> Option<DomainPoint> {
+        for &(t, c) in &self.charts[frame as usize] {
+            let w = barycentric(x, c[0], c[1], c[2]);
+            if w.min_element() >= -eps {
+                let w = w.max(DVec3::ZERO);
+                return Some(DomainPoint {
+                    tri: t,
+                    bary: w / w.element_sum(),
+                });
+            }
+        }
+        None
+    }
+}
+
+/// Barycentric coordinates of `p` in triangle (a, b, c); −∞ for a degenerate triangle.
+pub fn barycentric(p: DVec2, a: DVec2, b: DVec2, c: DVec2) -> DVec3 {
+    let area = (b - a).perp_dot(c - a);
+    if area.abs() < 1e-300 {
+        return DVec3::splat(f64::NEG_INFINITY);
+    }
+    let l0 = (b - p).perp_dot(c - p) / area;
+    let l1 = (c - p).perp_dot(a - p) / area;
+    DVec3::new(l0, l1, 1.0 - l0 - l1)
+}
