@@ -13,6 +13,7 @@ Volume Parameterization*, with a Rust core. Loading and surface preparation::
 from ._core import __version__
 from .errors import ArgumentError, CvpError, FeatureError, FileFormatError, InternalError, MeshError
 from .features import FeaturePairs, load_features, parse_features
+from .mvc import VolumeMapResult, mvc_interpolate, mvc_weights, volume_map
 from .rig import Channel, Clip, Mesh, Part, Rig, load_mesh, load_rig
 from .surface import DEFAULT_WELD_TOLERANCE, Component, Surface
 
@@ -32,9 +33,13 @@ __all__ = [
     "Part",
     "Rig",
     "Surface",
+    "VolumeMapResult",
     "__version__",
     "load_features",
     "load_mesh",
     "load_rig",
+    "mvc_interpolate",
+    "mvc_weights",
     "parse_features",
+    "volume_map",
 ]

@@ -44,3 +44,28 @@ def require_manifold(
     main_component: int | None = None,
 ) -> None:
     """Raises MeshError unless the main surface is an oriented 2-manifold (closed unless allow_holes)."""
+
+def mvc_weights(
+    vertices: npt.NDArray[np.float64],
+    faces: npt.NDArray[np.int64],
+    points: npt.NDArray[np.float64],
+) -> npt.NDArray[np.float64]:
+    """(P, V) mean value coordinates of points (P,3) w.r.t. the closed cage (V,3)/(F,3)."""
+
+def mvc_interpolate(
+    vertices: npt.NDArray[np.float64],
+    faces: npt.NDArray[np.int64],
+    points: npt.NDArray[np.float64],
+    values: npt.NDArray[np.float64],
+) -> npt.NDArray[np.float64]:
+    """(P, D) Σ λ_i(x) values_i for values (V, D), without forming the weight matrix."""
+
+def volume_map(
+    cage_vertices: npt.NDArray[np.float64],
+    cage_faces: npt.NDArray[np.int64],
+    cage_images: npt.NDArray[np.float64],
+    points: npt.NDArray[np.float64],
+    target_vertices: npt.NDArray[np.float64],
+    target_faces: npt.NDArray[np.int64],
+) -> dict[str, Any]:
+    """positions (P,3) f64 mapped through the cage, inside (P,) bool, distance (P,) f64 to the target."""

@@ -78,3 +78,18 @@ pub fn faces_from_numpy(
     }
     Ok(out)
 }
+
+/// An (N, D) float64 array as row-major values and D; the error names `name` and `what`.
+pub fn matrix_from_numpy(
+    name: &str,
+    what: &str,
+    a: &PyReadonlyArray2<'_, f64>,
+) -> PyResult<(Vec<f64>, usize)> {
+    let shape = a.shape();
+    if shape[1] == 0 {
+        return Err(ArgumentError::new_err(format!(
+            "{name}: {what}: expected shape (N, D) with D >= 1, got {shape:?}"
+        )));
+    }
+    Ok((a.as_array().iter().copied().collect(), shape[1]))
+}

@@ -5,6 +5,7 @@
 
 mod convert;
 mod errors;
+mod mvc;
 
 use std::path::PathBuf;
 
@@ -431,6 +432,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(load_text_mesh, m)?)?;
     m.add_function(wrap_pyfunction!(prepare_surface, m)?)?;
     m.add_function(wrap_pyfunction!(require_manifold, m)?)?;
+    mvc::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

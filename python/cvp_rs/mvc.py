@@ -1,0 +1,96 @@
+"""3D mean value coordinates of a closed cage and the volume map (Ju, Schaefer & Warren 2005).
+
+The work happens in Rust (``cvp_core::mvc``), in parallel with the GIL released; these functions
+only coerce arguments and shape the results::
+
+    w = cvp_rs.mvc_weights(cage_positions, cage_faces, points)          # (P, V), rows sum to 1
+    f = cvp_rs.mvc_interpolate(cage_positions, cage_faces, points, uv)  # (P, D) or (P,)
+    m = cvp_rs.volume_map(src_pos, src_faces, src_images, joints, tgt_pos, tgt_faces)
+    m.positions, m.inside, m.distance
+
+The cage must be one closed, consistently oriented 2-manifold (e.g. ``Surface.main_positions``
+/ ``main_faces`` of a closed character, or ``closed_positions`` / ``closed_faces``); points on the
+surface get the linear interpolation of the surface there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import _core
+from .errors import ArgumentError
+
+
+def _matrix(name: str, a, dtype, cols: int | None = 3) -> np.ndarray:
+    """A C-contiguous 2-D array of `dtype`; ArgumentError naming `name` for any other shape."""
+    try:
+        m = np.ascontiguousarray(a, dtype=dtype)
+    except (TypeError, ValueError) as e:
+        raise ArgumentError(f"{name}: cannot convert to a {np.dtype(dtype).name} array: {e}") from None
+    if m.ndim != 2 or (cols is not None and m.shape[1] != cols):
+        want = f"(N, {cols})" if cols is not None else "(N, D)"
+        raise ArgumentError(f"{name}: expected shape {want}, got {m.shape}")
+    return m
+
+
+def mvc_weights(vertices, faces, points) -> np.ndarray:
+    """(P, V) mean value coordinates λ_i(x) of each point with respect to the closed cage.
+
+    Rows sum to 1 and reproduce the points: ``w @ vertices == points`` (to rounding). A point on the
+    surface gets its barycentric coordinates on the triangle it lies on (1 on a vertex).
+    """
+    return _core.mvc_weights(
+        _matrix("vertices", vertices, np.float64),
+        _matrix("faces", faces, np.int64),
+        _matrix("points", points, np.float64),
+    )
+
+
+def mvc_interpolate(vertices, faces, points, values) -> np.ndarray:
+    """Σ_i λ_i(x) values_i at every point, without forming the (P, V) weight matrix.
+
+    ``values`` is (V,) or (V, D); the result is (P,) or (P, D) accordingly.
+    """
+    vals = np.asarray(values)
+    flat = vals.ndim == 1
+    out = _core.mvc_interpolate(
+        _matrix("vertices", vertices, np.float64),
+        _matrix("faces", faces, np.int64),
+        _matrix("points", points, np.float64),
+        _matrix("values", vals[:, None] if flat else vals, np.float64, cols=None),
+    )
+    return out[:, 0] if flat else out
+
+
+@dataclass(frozen=True, eq=False)
+class VolumeMapResult:
+    """Points mapped through a cage, and where they land relative to the target surface."""
+
+    #: (P, 3) Σ_i λ_i(x; cage) · image_i.
+    positions: np.ndarray
+    #: (P,) bool: the mapped point is inside the closed target (generalized winding number > 1/2).
+    inside: np.ndarray
+    #: (P,) unsigned distance from the mapped point to the target's triangles.
+    distance: np.ndarray
+
+
+def volume_map(
+    cage_vertices, cage_faces, cage_images, points, target_vertices, target_faces
+) -> VolumeMapResult:
+    """Maps ``points`` from cage space to target space: x ↦ Σ_i λ_i(x; cage) · cage_images[i].
+
+    ``cage_images[i]`` is the image of cage vertex i on the target (source vertex i's
+    correspondence). ``inside``/``distance`` report how each image sits relative to the target
+    mesh, e.g. joints landing just outside a thin limb.
+    """
+    d = _core.volume_map(
+        _matrix("cage_vertices", cage_vertices, np.float64),
+        _matrix("cage_faces", cage_faces, np.int64),
+        _matrix("cage_images", cage_images, np.float64),
+        _matrix("points", points, np.float64),
+        _matrix("target_vertices", target_vertices, np.float64),
+        _matrix("target_faces", target_faces, np.int64),
+    )
+    return VolumeMapResult(**d)
