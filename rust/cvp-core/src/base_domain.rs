@@ -39,7 +39,10 @@ impl BaseDomain {
     /// Builds the domain from the network's (triangular) regions; side `k` of region `r` runs from
     /// corner `k` to corner `k + 1` along a path shared with exactly one other region.
     pub fn new(regions: &[Region]) -> BaseDomain {
-        let corners: Vec<[u32; 3]> = regions.iter().map(|r| [0, 1, 2].map(|k| r.corners[k].feature)).collect();
+        let corners: Vec<[u32; 3]> = regions
+            .iter()
+            .map(|r| [0, 1, 2].map(|k| r.corners[k].feature))
+            .collect();
         let mut by_path: HashMap<u32, Vec<(u32, u8)>> = HashMap::new();
         for (t, r) in regions.iter().enumerate() {
             for (k, &(p, _)) in r.sides.iter().enumerate() {
@@ -61,7 +64,9 @@ impl BaseDomain {
         };
         for t in 0..regions.len() as u32 {
             let chart = domain.build_chart(t);
-            domain.chart_index.push(chart.iter().enumerate().map(|(i, c)| (c.0, i)).collect());
+            domain
+                .chart_index
+                .push(chart.iter().enumerate().map(|(i, c)| (c.0, i)).collect());
             domain.charts.push(chart);
         }
         domain
@@ -105,7 +110,9 @@ impl BaseDomain {
 
     /// Corner positions of triangle `other` in the plane of triangle `frame`, when in reach.
     pub fn chart(&self, frame: u32, other: u32) -> Option<&[DVec2; 3]> {
-        self.chart_index[frame as usize].get(&other).map(|&i| &self.charts[frame as usize][i].1)
+        self.chart_index[frame as usize]
+            .get(&other)
+            .map(|&i| &self.charts[frame as usize][i].1)
     }
 
     /// Position of `p` in the plane of triangle `frame`.

@@ -9,12 +9,12 @@ use std::time::Instant;
 
 use glam::DVec3;
 
+use crate::base_domain::BaseDomain;
 use crate::error::{CvpError, Result};
 use crate::patch_map::{parameterize, PatchLayout};
 use crate::path_network::{build_networks, NetworkMesh, NetworkStats};
-use crate::surface::PreparedSurface;
-use crate::base_domain::BaseDomain;
 use crate::smoothing::{initial_points, smooth, SmoothingStats};
+use crate::surface::PreparedSurface;
 use crate::surface_map::{map_vertices, Locator, WorkingPoint};
 use crate::working_mesh::{WorkingMesh, CAP_FACE};
 
@@ -384,7 +384,14 @@ pub fn cross_parameterize(
         let initial = initial_points(&n.mesh, &layouts[k]);
         let mut pts = initial.clone();
         if opts.smoothing_iterations > 0 {
-            smoothing[k] = smooth(&mut n.mesh, &base, &mut pts, &fo, opts.smoothing_iterations, 1e-6);
+            smoothing[k] = smooth(
+                &mut n.mesh,
+                &base,
+                &mut pts,
+                &fo,
+                opts.smoothing_iterations,
+                1e-6,
+            );
             if smoothing[k].flipped > 0 {
                 pts = initial;
                 reverted[k] = true;
@@ -400,10 +407,26 @@ pub fn cross_parameterize(
         Locator::new(&nets[0].mesh, &base, &points[0], &feature_of[0]),
         Locator::new(&nets[1].mesh, &base, &points[1], &feature_of[1]),
     ];
-    let pairs: Vec<(u32, u32)> = source_features.iter().copied().zip(target_features.iter().copied()).collect();
+    let pairs: Vec<(u32, u32)> = source_features
+        .iter()
+        .copied()
+        .zip(target_features.iter().copied())
+        .collect();
     let swapped: Vec<(u32, u32)> = pairs.iter().map(|&(a, b)| (b, a)).collect();
-    let s2t = map_vertices(&points[0], source.main_positions.len(), &locators[1], &nets[1].mesh, &pairs);
-    let t2s = map_vertices(&points[1], target.main_positions.len(), &locators[0], &nets[0].mesh, &swapped);
+    let s2t = map_vertices(
+        &points[0],
+        source.main_positions.len(),
+        &locators[1],
+        &nets[1].mesh,
+        &pairs,
+    );
+    let t2s = map_vertices(
+        &points[1],
+        target.main_positions.len(),
+        &locators[0],
+        &nets[0].mesh,
+        &swapped,
+    );
     let mut caps = [0usize; 2];
     let s2t_orig = to_original(target, &nets[1].mesh, &s2t, &mut caps[1]);
     let t2s_orig = to_original(source, &nets[0].mesh, &t2s, &mut caps[0]);

@@ -7,13 +7,14 @@
 //! [`working_mesh`] (refinable copies that remember their origin), [`path_network`] (matching
 //! networks of paths between features), [`patch_map`] (mean value maps of the patches onto base
 //! triangles), [`surface_map`] (point location and composition) and [`cross_param`] (the whole
-//! stage). Errors are one enum, [`error::CvpError`].
+//! stage), and [`mvc`] (3D mean value coordinates and the volume map). Errors are one enum, [`error::CvpError`].
 
 pub mod base_domain;
 pub mod cross_param;
 pub mod error;
 pub mod gltf_rig;
 pub mod mesh;
+pub mod mvc;
 pub mod patch_map;
 pub mod path_network;
 pub mod smoothing;

@@ -61,7 +61,9 @@ pub fn mean_value_weights(positions: &[DVec3], v: u32, ring: &[u32]) -> Vec<f64>
         .map(|j| {
             let (prev, cur, next) = (ring[(j + d - 1) % d], ring[j], ring[(j + 1) % d]);
             let e = positions[cur as usize] - pv;
-            (tan_half(positions[prev as usize] - pv, e) + tan_half(e, positions[next as usize] - pv)) / e.length().max(1e-300)
+            (tan_half(positions[prev as usize] - pv, e)
+                + tan_half(e, positions[next as usize] - pv))
+                / e.length().max(1e-300)
         })
         .collect()
 }
@@ -291,7 +293,9 @@ fn solve_patch(
             let weights = mean_value_weights(&mesh.positions, v, ring);
             let diag: f64 = weights.iter().sum();
             for (&cur, &w) in ring.iter().zip(&weights) {
-                let ci = idx(cur).ok_or_else(|| fail(format!("vertex {v}'s neighbour {cur} is outside the patch")))?;
+                let ci = idx(cur).ok_or_else(|| {
+                    fail(format!("vertex {v}'s neighbour {cur} is outside the patch"))
+                })?;
                 if is_boundary[ci] {
                     rhs[(k, 0)] += w * uv[ci].x;
                     rhs[(k, 1)] += w * uv[ci].y;

@@ -112,8 +112,12 @@ pub fn smooth(
             let frame = cur.tri;
             // Only where unfolding is unambiguous: neighbours in the vertex's triangle or one of
             // its three edge neighbours, no feature (cone point) in the ring.
-            let near = |t: u32| t == frame || base.neighbor[frame as usize].iter().any(|x| x.0 == t);
-            if rings[v].iter().any(|&j| feature_of[j as usize] != u32::MAX || !near(points[j as usize].tri)) {
+            let near =
+                |t: u32| t == frame || base.neighbor[frame as usize].iter().any(|x| x.0 == t);
+            if rings[v]
+                .iter()
+                .any(|&j| feature_of[j as usize] != u32::MAX || !near(points[j as usize].tri))
+            {
                 continue;
             }
             nbr.clear();
@@ -131,18 +135,27 @@ pub fn smooth(
                 continue;
             }
             let wsum: f64 = weights[v].iter().sum();
-            let x = nbr.iter().zip(&weights[v]).fold(DVec2::ZERO, |acc, (p, &w)| acc + w * *p) / wsum;
+            let x = nbr
+                .iter()
+                .zip(&weights[v])
+                .fold(DVec2::ZERO, |acc, (p, &w)| acc + w * *p)
+                / wsum;
             let d = nbr.len();
             if (0..d).any(|k| (nbr[k] - x).perp_dot(nbr[(k + 1) % d] - x) <= 0.0) {
                 continue; // the move would flip a triangle
             }
-            let Some(p) = base.locate_from(frame, x, 1e-12) else { continue };
+            let Some(p) = base.locate_from(frame, x, 1e-12) else {
+                continue;
+            };
             // After a migration every neighbour must still be one unfolding away.
-            let near_new = |t: u32| t == p.tri || base.neighbor[p.tri as usize].iter().any(|x| x.0 == t);
+            let near_new =
+                |t: u32| t == p.tri || base.neighbor[p.tri as usize].iter().any(|x| x.0 == t);
             if !near(p.tri) || rings[v].iter().any(|&j| !near_new(points[j as usize].tri)) {
                 continue;
             }
-            let old = base.position_in(frame, cur).expect("own triangle is charted");
+            let old = base
+                .position_in(frame, cur)
+                .expect("own triangle is charted");
             max_move = max_move.max(old.distance(x));
             points[v] = p;
         }
@@ -152,29 +165,47 @@ pub fn smooth(
             break;
         }
     }
-    stats.migrated = points.iter().zip(&start).filter(|(p, &s)| p.tri != s).count();
+    stats.migrated = points
+        .iter()
+        .zip(&start)
+        .filter(|(p, &s)| p.tri != s)
+        .count();
     stats.flipped = count_flips(mesh, base, points, feature_of);
     stats
 }
 
 /// Mesh triangles whose parameter triangle (unfolded into the frame of a non-feature corner) has
 /// non-positive area, or cannot be unfolded.
-pub fn count_flips(mesh: &WorkingMesh, base: &BaseDomain, points: &[DomainPoint], feature_of: &[u32]) -> usize {
+pub fn count_flips(
+    mesh: &WorkingMesh,
+    base: &BaseDomain,
+    points: &[DomainPoint],
+    feature_of: &[u32],
+) -> usize {
     mesh.faces
         .par_iter()
         .filter(|t| {
-            let free: Vec<u32> = t.iter().copied().filter(|&v| feature_of[v as usize] == u32::MAX).collect();
+            let free: Vec<u32> = t
+                .iter()
+                .copied()
+                .filter(|&v| feature_of[v as usize] == u32::MAX)
+                .collect();
             if free.is_empty() {
                 return false; // three features: a base triangle itself
             }
             // The frame of a corner from which the others are at most one unfolding away.
-            let near = |frame: u32, x: u32| x == frame || base.neighbor[frame as usize].iter().any(|n| n.0 == x);
+            let near = |frame: u32, x: u32| {
+                x == frame || base.neighbor[frame as usize].iter().any(|n| n.0 == x)
+            };
             let frame = free
                 .iter()
                 .map(|&a| points[a as usize].tri)
                 .find(|&fr| free.iter().all(|&b| near(fr, points[b as usize].tri)))
                 .unwrap_or(points[free[0] as usize].tri);
-            let pos: Option<Vec<DVec2>> = t.iter().map(|&v| vertex_position(base, frame, points, feature_of, v)).collect();
+            let pos: Option<Vec<DVec2>> = t
+                .iter()
+                .map(|&v| vertex_position(base, frame, points, feature_of, v))
+                .collect();
             match pos {
                 Some(p) => (p[1] - p[0]).perp_dot(p[2] - p[0]) <= 0.0,
                 None => true,

@@ -36,7 +36,10 @@ impl TriangleGrid {
     fn cell(&self, x: DVec2) -> (usize, usize) {
         let r = self.res as f64;
         let c = ((x - self.lo) / self.size * r).floor();
-        (c.x.clamp(0.0, r - 1.0) as usize, c.y.clamp(0.0, r - 1.0) as usize)
+        (
+            c.x.clamp(0.0, r - 1.0) as usize,
+            c.y.clamp(0.0, r - 1.0) as usize,
+        )
     }
 }
 
@@ -47,7 +50,12 @@ pub struct Locator {
 
 impl Locator {
     /// Indexes the faces of `mesh` whose corners have base-domain locations `points`.
-    pub fn new(mesh: &WorkingMesh, base: &BaseDomain, points: &[DomainPoint], feature_of: &[u32]) -> Locator {
+    pub fn new(
+        mesh: &WorkingMesh,
+        base: &BaseDomain,
+        points: &[DomainPoint],
+        feature_of: &[u32],
+    ) -> Locator {
         // Which base triangles each face touches: those of its non-feature corners, both sides
         // for a corner on a base edge; a face of three features is its own base triangle.
         let mut touching: Vec<Vec<u32>> = vec![Vec::new(); base.len()];
@@ -124,7 +132,11 @@ impl Locator {
         Locator { grids }
     }
 
-    fn best(grid: &TriangleGrid, candidates: impl Iterator<Item = u32>, x: DVec2) -> Option<(f64, u32, DVec3)> {
+    fn best(
+        grid: &TriangleGrid,
+        candidates: impl Iterator<Item = u32>,
+        x: DVec2,
+    ) -> Option<(f64, u32, DVec3)> {
         let mut best: Option<(f64, u32, DVec3)> = None;
         for k in candidates {
             let (f, c) = grid.faces[k as usize];
@@ -141,7 +153,8 @@ impl Locator {
     /// rounding error outside every triangle snap to the closest one.
     pub fn locate(&self, p: DomainPoint) -> WorkingPoint {
         let g = &self.grids[p.tri as usize];
-        let x = BASE_CORNERS[0] * p.bary.x + BASE_CORNERS[1] * p.bary.y + BASE_CORNERS[2] * p.bary.z;
+        let x =
+            BASE_CORNERS[0] * p.bary.x + BASE_CORNERS[1] * p.bary.y + BASE_CORNERS[2] * p.bary.z;
         let (cx, cy) = g.cell(x);
         let mut best = Self::best(g, g.cells[cy * g.res + cx].iter().copied(), x);
         if best.is_none_or(|(s, ..)| s < -1e-9) {
@@ -165,7 +178,10 @@ pub fn map_vertices(
     into_mesh: &WorkingMesh,
     feature_pairs: &[(u32, u32)],
 ) -> Vec<WorkingPoint> {
-    let mut out: Vec<WorkingPoint> = (0..count).into_par_iter().map(|v| into.locate(from_points[v])).collect();
+    let mut out: Vec<WorkingPoint> = (0..count)
+        .into_par_iter()
+        .map(|v| into.locate(from_points[v]))
+        .collect();
     for &(fv, iv) in feature_pairs {
         if (fv as usize) < count {
             let (face, bary) = into_mesh.vertex_location(iv);

@@ -6,6 +6,7 @@
 mod convert;
 mod cross;
 mod errors;
+mod mvc;
 
 use std::path::PathBuf;
 
@@ -433,6 +434,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(prepare_surface, m)?)?;
     m.add_function(wrap_pyfunction!(require_manifold, m)?)?;
     m.add_function(wrap_pyfunction!(cross::cross_parameterize, m)?)?;
+    mvc::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
