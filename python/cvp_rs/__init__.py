@@ -11,6 +11,7 @@ Volume Parameterization*, with a Rust core. Loading and surface preparation::
 """
 
 from ._core import __version__
+from .cross import CrossMap, SurfaceMap, cross_parameterize
 from .errors import ArgumentError, CvpError, FeatureError, FileFormatError, InternalError, MeshError
 from .features import FeaturePairs, load_features, parse_features
 from .mvc import VolumeMapResult, mvc_interpolate, mvc_weights, volume_map
@@ -18,6 +19,9 @@ from .rig import Channel, Clip, Mesh, Part, Rig, load_mesh, load_rig
 from .surface import DEFAULT_WELD_TOLERANCE, Component, Surface
 
 __all__ = [
+    "CrossMap",
+    "SurfaceMap",
+    "cross_parameterize",
     "DEFAULT_WELD_TOLERANCE",
     "ArgumentError",
     "Channel",

@@ -8,7 +8,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import _core
+from .errors import ArgumentError, MeshError
 from .features import FeaturePairs, load_features
+from .mvc import VolumeMapResult, volume_map
 from .rig import Mesh, Rig, load_any
 from .surface import DEFAULT_WELD_TOLERANCE
 
@@ -57,6 +59,43 @@ class CrossMap:
     target_to_source: SurfaceMap
     source_to_target: SurfaceMap
     stats: dict
+    source: Rig | Mesh = field(repr=False)
+    target: Rig | Mesh = field(repr=False)
+
+    def _cage(self, direction: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(cage vertices, cage faces, cage images, other closed vertices, other closed faces)."""
+        if direction == "source_to_target":
+            frm, to, smap = self.source, self.target, self.source_to_target
+        elif direction == "target_to_source":
+            frm, to, smap = self.target, self.source, self.target_to_source
+        else:
+            raise ArgumentError(
+                f"map_points: direction must be 'source_to_target' or 'target_to_source', not {direction!r}"
+            )
+        fs, ts = frm.surface(), to.surface()
+        if fs.closed_positions is None or ts.closed_positions is None:
+            raise MeshError(f"{frm.path}: main surface cannot be closed for the volume map")
+        images_raw = smap.positions()
+        n_main = len(fs.main_positions)
+        images = np.empty((len(fs.closed_positions), 3))
+        images[:n_main] = images_raw[fs.raw_of_main_vertex]
+        # Cap centres (filled holes) follow the mean image of their rim.
+        cap_faces = fs.closed_faces[len(fs.main_faces) :]
+        for c in range(n_main, len(fs.closed_positions)):
+            rim = np.unique(cap_faces[(cap_faces == c).any(axis=1)])
+            rim = rim[rim != c]
+            images[c] = images[rim].mean(axis=0)
+        return fs.closed_positions, fs.closed_faces, images, ts.closed_positions, ts.closed_faces
+
+    def map_points(self, points: np.ndarray, direction: str = "source_to_target") -> VolumeMapResult:
+        """The volume map (METHOD.md §5): x ↦ Σ_i λ_i(x; cage) · image_i.
+
+        The cage is the closed main surface of the mesh the points live on (holes capped); its
+        vertices' images come from the surface map. Reports per point whether the image lies
+        inside the other mesh and its distance to that surface.
+        """
+        cv, cf, ci, tv, tf = self._cage(direction)
+        return volume_map(cv, cf, ci, points, tv, tf)
 
 
 def cross_parameterize(
@@ -105,4 +144,6 @@ def cross_parameterize(
         target_to_source=SurfaceMap(t2s["face"], t2s["bary"], src.positions, src.faces),
         source_to_target=SurfaceMap(s2t["face"], s2t["bary"], tgt.positions, tgt.faces),
         stats=d["stats"],
+        source=src,
+        target=tgt,
     )
