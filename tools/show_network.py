@@ -1,6 +1,6 @@
 """Debug picture of a cross-parameterization: both meshes coloured by patch, paths drawn.
 
-    python tools/show_network.py SOURCE TARGET FEATURES out.png
+python tools/show_network.py SOURCE TARGET FEATURES out.png
 """
 
 from __future__ import annotations
@@ -10,12 +10,10 @@ import sys
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
-
 import cvp_rs  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402
 from cvp_rs.cross import cross_parameterize  # noqa: E402
+from mpl_toolkits.mplot3d.art3d import Poly3DCollection  # noqa: E402
 
 
 def draw(ax, positions, faces, patch, paths, features, title, elev, azim):

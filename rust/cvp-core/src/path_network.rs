@@ -622,8 +622,10 @@ pub fn build_networks(
                         stats.rejected_already_joined += 1;
                     }
                     let score = dist[fa as usize][fb as usize];
-                    let key = (joined, score);
-                    if best.is_none_or(|(bs, bj, ..)| key.0 < bj || (key.0 == bj && score < bs)) {
+                    // Unjoined pairs first, then the shortest.
+                    if best.is_none_or(|(bs, bj, ..)| {
+                        (joined, score).partial_cmp(&(bj, bs)) == Some(Ordering::Less)
+                    }) {
                         best = Some((score, joined, r, i, j));
                     }
                 }
@@ -654,6 +656,9 @@ pub fn build_networks(
     Ok((comb, stats))
 }
 
+/// A traced path and its length.
+type Candidate = Option<(f64, Vec<u32>)>;
+
 fn trace_tree_path(
     meshes: &mut [NetworkMesh; 2],
     comb: &Combinatorics,
@@ -668,7 +673,8 @@ fn trace_tree_path(
         comb.rot[anchor as usize].iter().map(|&q| Some(q)).collect()
     };
     for _round in 0..=REFINEMENT_ROUNDS {
-        let mut options: Vec<Vec<Option<(f64, Vec<u32>)>>> = Vec::new();
+        // Per mesh, per sector: the best (length, path) into that sector.
+        let mut options: Vec<Vec<Candidate>> = Vec::new();
         for m in meshes.iter_mut() {
             let s = m.search(comb, leaf, None, anchor);
             options.push(

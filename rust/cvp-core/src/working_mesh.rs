@@ -408,12 +408,11 @@ mod tests {
         // Every working corner is the interpolation of its original face's corners.
         let orig = octahedron();
         for (f, t) in m.faces.iter().enumerate() {
-            for k in 0..3 {
+            for (&v, w) in t.iter().zip(m.corner_bary[f]) {
                 let o = m.face_origin[f] as usize;
                 let [a, b, c] = orig.faces[o].map(|v| orig.positions[v as usize]);
-                let w = m.corner_bary[f][k];
                 let p = a * w.x + b * w.y + c * w.z;
-                assert!((p - m.positions[t[k] as usize]).length() < 1e-12);
+                assert!((p - m.positions[v as usize]).length() < 1e-12);
             }
         }
         assert!(y > x && m.steiner_vertices > 2);
