@@ -279,7 +279,23 @@ impl NetworkMesh {
 
     /// Shortest edge path from feature `a` (leaving into `start`) to feature `b`, through free
     /// vertices only, ending at any free ring neighbour of `b` (reported per end slot).
-    fn search(&mut self, comb: &Combinatorics, a: u32, start: Option<u32>, b: u32) -> Search {
+    fn search(
+        &mut self,
+        comb: &Combinatorics,
+        a: u32,
+        start: Option<u32>,
+        b: u32,
+        guide: Option<&Guide>,
+    ) -> Search {
+        let mut penalty_cache: HashMap<u32, f64> = HashMap::new();
+        let mut pen = |m: &WorkingMesh, v: u32| -> f64 {
+            match guide {
+                None => 1.0,
+                Some(g) => *penalty_cache
+                    .entry(v)
+                    .or_insert_with(|| g.penalty(m.positions[v as usize])),
+            }
+        };
         let va = self.feature_vertex[a as usize];
         let vb = self.feature_vertex[b as usize];
         let start_slots = self.sector_slots(comb, a, start);
@@ -297,7 +313,7 @@ impl NetworkMesh {
         let mut heap = BinaryHeap::new();
         for &s in &start_slots {
             if self.is_free(s) {
-                let d = pos(&self.mesh, va).distance(pos(&self.mesh, s));
+                let d = pos(&self.mesh, va).distance(pos(&self.mesh, s)) * pen(&self.mesh, s);
                 if dist.get(&s).is_none_or(|&old| d < old) {
                     dist.insert(s, d);
                     pred.insert(s, va);
@@ -323,7 +339,7 @@ impl NetworkMesh {
                 if !self.is_free(w) || settled.contains(&w) {
                     continue;
                 }
-                let nd = d + pu.distance(pos(&self.mesh, w));
+                let nd = d + pu.distance(pos(&self.mesh, w)) * pen(&self.mesh, w);
                 if dist.get(&w).is_none_or(|&old| nd < old) {
                     dist.insert(w, nd);
                     pred.insert(w, u);
@@ -487,6 +503,8 @@ pub struct NetworkStats {
     pub paths_traced: usize,
     pub tree_paths: usize,
     pub split_paths: usize,
+    /// Candidate paths traced on both meshes to choose among the closest few.
+    pub candidates_evaluated: usize,
     /// Diagonal candidates skipped because their features were already joined.
     pub rejected_already_joined: usize,
     /// Diagonal candidates skipped because both corners are the same feature.
@@ -571,7 +589,20 @@ pub fn build_networks(
         ));
     }
 
-    // Tree phase (Prim on the combined distances).
+    let feature_positions = |m: &NetworkMesh| -> Vec<DVec3> {
+        m.feature_vertex
+            .iter()
+            .map(|&v| m.mesh.positions[v as usize])
+            .collect()
+    };
+    let align = affine_fit(
+        &feature_positions(&meshes[0]),
+        &feature_positions(&meshes[1]),
+    );
+
+    // Tree phase: Prim on the combined distances, but among the closest few candidates the one
+    // whose consistent paths are actually shortest wins (a candidate that must detour on one
+    // mesh to enter the right sector loses).
     let mut in_tree = vec![false; u];
     let root = (0..u)
         .min_by(|&a, &b| {
@@ -582,13 +613,38 @@ pub fn build_networks(
         .expect("at least one feature");
     in_tree[root] = true;
     for _ in 1..u {
-        let (leaf, anchor) = (0..u)
+        let mut cands: Vec<(u32, u32)> = (0..u)
             .filter(|&x| !in_tree[x])
-            .flat_map(|x| (0..u).filter(|&w| in_tree[w]).map(move |w| (x, w)))
-            .min_by(|&(a, b), &(c, d)| dist[a][b].total_cmp(&dist[c][d]).then((a, b).cmp(&(c, d))))
-            .expect("a feature outside the tree");
-        let (leaf, anchor) = (leaf as u32, anchor as u32);
-        let (sector, paths) = trace_tree_path(meshes, &comb, leaf, anchor, names, &mut stats)?;
+            .flat_map(|x| {
+                (0..u)
+                    .filter(|&w| in_tree[w])
+                    .map(move |w| (x as u32, w as u32))
+            })
+            .collect();
+        cands.sort_by(|&(a, b), &(c, d)| {
+            dist[a as usize][b as usize]
+                .total_cmp(&dist[c as usize][d as usize])
+                .then((a, b).cmp(&(c, d)))
+        });
+        let mut chosen: Option<(f64, u32, u32, Option<u32>, [Vec<u32>; 2])> = None;
+        for &(leaf, anchor) in cands.iter().take(CANDIDATES) {
+            if let Some((score, sector, paths)) = try_tree_path(meshes, &comb, &align, leaf, anchor)
+            {
+                stats.candidates_evaluated += 1;
+                if chosen.as_ref().is_none_or(|c| score < c.0) {
+                    chosen = Some((score, leaf, anchor, sector, paths));
+                }
+            }
+        }
+        let (leaf, anchor, sector, paths) = match chosen {
+            Some((_, l, a, s, p)) => (l, a, s, p),
+            None => {
+                let (leaf, anchor) = cands[0];
+                let (sector, paths) =
+                    trace_tree_path(meshes, &comb, leaf, anchor, names, &mut stats)?;
+                (leaf, anchor, sector, paths)
+            }
+        };
         let p = comb.add_path(leaf, None, anchor, sector);
         for (m, path) in meshes.iter_mut().zip(paths) {
             m.commit(p, path);
@@ -597,12 +653,13 @@ pub fn build_networks(
         stats.tree_paths += 1;
     }
 
-    // Split phase.
+    // Split phase: diagonals of regions with more than three corners, unjoined feature pairs
+    // first; among the closest few, the one with the shortest consistent paths.
     let max_paths = 3 * u - 6;
     while comb.ends.len() < max_paths {
         let regions = comb.regions();
-        let mut best: Option<(f64, bool, usize, usize, usize)> = None; // (score, joined, region, i, j)
-        for (r, reg) in regions.iter().enumerate() {
+        let mut cands: Vec<(bool, f64, Corner, Corner)> = Vec::new();
+        for reg in &regions {
             let k = reg.corners.len();
             if k <= 3 {
                 continue;
@@ -612,36 +669,58 @@ pub fn build_networks(
                     if i == 0 && j == k - 1 {
                         continue; // adjacent around the cycle
                     }
-                    let (fa, fb) = (reg.corners[i].feature, reg.corners[j].feature);
-                    if fa == fb {
+                    let (ca, cb) = (reg.corners[i], reg.corners[j]);
+                    if ca.feature == cb.feature {
                         stats.rejected_same_feature += 1;
                         continue;
                     }
-                    let joined = comb.connected(fa, fb);
+                    let joined = comb.connected(ca.feature, cb.feature);
                     if joined {
                         stats.rejected_already_joined += 1;
                     }
-                    let score = dist[fa as usize][fb as usize];
-                    // Unjoined pairs first, then the shortest.
-                    if best.is_none_or(|(bs, bj, ..)| {
-                        (joined, score).partial_cmp(&(bj, bs)) == Some(Ordering::Less)
-                    }) {
-                        best = Some((score, joined, r, i, j));
-                    }
+                    cands.push((
+                        joined,
+                        dist[ca.feature as usize][cb.feature as usize],
+                        ca,
+                        cb,
+                    ));
                 }
             }
         }
-        let Some((_, _, r, i, j)) = best else {
+        if cands.is_empty() {
             return Err(CvpError::argument(
                 "features",
                 "no valid diagonal: the feature configuration cannot be triangulated consistently",
             ));
-        };
-        let (ca, cb) = (regions[r].corners[i], regions[r].corners[j]);
-        let mut paths = Vec::with_capacity(2);
-        for (idx, m) in meshes.iter_mut().enumerate() {
-            paths.push(trace_fixed(m, idx, &comb, ca, cb, names, &mut stats)?);
         }
+        // Stable sort keeps region/corner order for ties: deterministic.
+        cands.sort_by(|a, b| {
+            (a.0, a.1)
+                .partial_cmp(&(b.0, b.1))
+                .unwrap_or(Ordering::Equal)
+        });
+        let joined_best = cands[0].0;
+        let mut chosen: Option<(f64, Corner, Corner, [Vec<u32>; 2])> = None;
+        for &(joined, _, ca, cb) in cands.iter().take(CANDIDATES) {
+            if joined != joined_best {
+                break;
+            }
+            if let Some((score, paths)) = try_diagonal(meshes, &comb, &align, ca, cb) {
+                stats.candidates_evaluated += 1;
+                if chosen.as_ref().is_none_or(|c| score < c.0) {
+                    chosen = Some((score, ca, cb, paths));
+                }
+            }
+        }
+        let (ca, cb, paths) = match chosen {
+            Some((_, ca, cb, p)) => (ca, cb, p),
+            None => {
+                let (_, _, ca, cb) = cands[0];
+                let p0 = trace_fixed(&mut meshes[0], 0, &comb, ca, cb, names, &mut stats)?;
+                let p1 = trace_fixed(&mut meshes[1], 1, &comb, ca, cb, names, &mut stats)?;
+                (ca, cb, [p0, p1])
+            }
+        };
         let p = comb.add_path(ca.feature, ca.after, cb.feature, cb.after);
         for (m, path) in meshes.iter_mut().zip(paths) {
             m.commit(p, path);
@@ -658,6 +737,142 @@ pub fn build_networks(
 
 /// A traced path and its length.
 type Candidate = Option<(f64, Vec<u32>)>;
+
+/// Where the source's path runs, carried into the target's space by the least-squares affine
+/// map of the feature pairs. The target's search pays extra for straying from it, so both paths
+/// pass the same features on the same side (the tree phase alone cannot tell sides apart).
+pub struct Guide {
+    points: Vec<DVec3>,
+    scale: f64,
+}
+
+/// Extra cost per unit of distance from the guide, in units of `Guide::scale`.
+const GUIDE_WEIGHT: f64 = 1.0;
+const GUIDE_CAP: f64 = 8.0;
+
+impl Guide {
+    fn penalty(&self, p: DVec3) -> f64 {
+        let mut best = f64::INFINITY;
+        for w in self.points.windows(2) {
+            let (a, b) = (w[0], w[1]);
+            let ab = b - a;
+            let t = if ab.length_squared() > 0.0 {
+                ((p - a).dot(ab) / ab.length_squared()).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            best = best.min(p.distance(a + t * ab));
+        }
+        if self.points.len() == 1 {
+            best = p.distance(self.points[0]);
+        }
+        1.0 + GUIDE_WEIGHT * (best / self.scale).min(GUIDE_CAP)
+    }
+}
+
+/// Least-squares affine map `x ↦ M·x + t` taking `from` onto `to` (identity when degenerate).
+pub fn affine_fit(from: &[DVec3], to: &[DVec3]) -> glam::DAffine3 {
+    let mut xtx = glam::DMat4::ZERO;
+    let mut xty = [DVec3::ZERO; 4];
+    for (f, t) in from.iter().zip(to) {
+        let x = glam::DVec4::new(f.x, f.y, f.z, 1.0);
+        for (r, xr) in x.to_array().iter().enumerate() {
+            *xtx.col_mut(r) += x * *xr;
+            xty[r] += *t * *xr;
+        }
+    }
+    if xtx.determinant().abs() < 1e-300 {
+        return glam::DAffine3::IDENTITY;
+    }
+    let inv = xtx.inverse();
+    // W (4×3) = inv · XᵀY; rows of W are the coefficients of x, y, z and 1.
+    let mut w = [DVec3::ZERO; 4];
+    for (r, wr) in w.iter_mut().enumerate() {
+        for (k, xk) in xty.iter().enumerate() {
+            *wr += *xk * inv.col(k)[r];
+        }
+    }
+    glam::DAffine3::from_mat3_translation(glam::DMat3::from_cols(w[0], w[1], w[2]), w[3])
+}
+
+fn guide_from(meshes: &[NetworkMesh; 2], align: &glam::DAffine3, path: &[u32]) -> Guide {
+    let points = path
+        .iter()
+        .map(|&v| align.transform_point3(meshes[0].mesh.positions[v as usize]))
+        .collect();
+    Guide {
+        points,
+        scale: 0.02 * diag(&meshes[1].mesh),
+    }
+}
+
+/// How many of the closest candidates are traced before one is chosen.
+const CANDIDATES: usize = 6;
+
+fn scale_free(meshes: &[NetworkMesh; 2], l0: f64, l1: f64) -> f64 {
+    l0 / diag(&meshes[0].mesh) + l1 / diag(&meshes[1].mesh)
+}
+
+/// Traces tree path leaf → anchor on both meshes without refining; the best common sector.
+fn path_length(m: &NetworkMesh, path: &[u32]) -> f64 {
+    path.windows(2)
+        .map(|w| m.mesh.positions[w[0] as usize].distance(m.mesh.positions[w[1] as usize]))
+        .sum()
+}
+
+/// Traces tree path leaf → anchor without refining: the source first, in each sector of the
+/// anchor, then the target guided by it; the common sector with the shortest pair wins.
+fn try_tree_path(
+    meshes: &mut [NetworkMesh; 2],
+    comb: &Combinatorics,
+    align: &glam::DAffine3,
+    leaf: u32,
+    anchor: u32,
+) -> Option<(f64, Option<u32>, [Vec<u32>; 2])> {
+    let sectors: Vec<Option<u32>> = if comb.rot[anchor as usize].is_empty() {
+        vec![None]
+    } else {
+        comb.rot[anchor as usize].iter().map(|&q| Some(q)).collect()
+    };
+    let s0 = meshes[0].search(comb, leaf, None, anchor, None);
+    let mut firsts: Vec<(f64, usize, Vec<u32>)> = Vec::new();
+    for (k, &q) in sectors.iter().enumerate() {
+        if let Some((l0, p0)) = meshes[0].best_into(comb, &s0, leaf, anchor, q) {
+            firsts.push((l0, k, p0));
+        }
+    }
+    firsts.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    let mut best: Option<(f64, usize, [Vec<u32>; 2])> = None;
+    for (l0, k, p0) in firsts.into_iter().take(3) {
+        let guide = guide_from(meshes, align, &p0);
+        let s1 = meshes[1].search(comb, leaf, None, anchor, Some(&guide));
+        if let Some((_, p1)) = meshes[1].best_into(comb, &s1, leaf, anchor, sectors[k]) {
+            let score = scale_free(meshes, l0, path_length(&meshes[1], &p1));
+            if best.as_ref().is_none_or(|b| score < b.0) {
+                best = Some((score, k, [p0, p1]));
+            }
+        }
+    }
+    let (score, k, paths) = best?;
+    Some((score, sectors[k], paths))
+}
+
+/// Traces diagonal ca → cb without refining: the source first, the target guided by it.
+fn try_diagonal(
+    meshes: &mut [NetworkMesh; 2],
+    comb: &Combinatorics,
+    align: &glam::DAffine3,
+    ca: Corner,
+    cb: Corner,
+) -> Option<(f64, [Vec<u32>; 2])> {
+    let s0 = meshes[0].search(comb, ca.feature, ca.after, cb.feature, None);
+    let (l0, p0) = meshes[0].best_into(comb, &s0, ca.feature, cb.feature, cb.after)?;
+    let guide = guide_from(meshes, align, &p0);
+    let s1 = meshes[1].search(comb, ca.feature, ca.after, cb.feature, Some(&guide));
+    let (_, p1) = meshes[1].best_into(comb, &s1, ca.feature, cb.feature, cb.after)?;
+    let l1 = path_length(&meshes[1], &p1);
+    Some((scale_free(meshes, l0, l1), [p0, p1]))
+}
 
 fn trace_tree_path(
     meshes: &mut [NetworkMesh; 2],
@@ -676,7 +891,7 @@ fn trace_tree_path(
         // Per mesh, per sector: the best (length, path) into that sector.
         let mut options: Vec<Vec<Candidate>> = Vec::new();
         for m in meshes.iter_mut() {
-            let s = m.search(comb, leaf, None, anchor);
+            let s = m.search(comb, leaf, None, anchor, None);
             options.push(
                 sectors
                     .iter()
@@ -721,7 +936,7 @@ fn trace_fixed(
     stats: &mut NetworkStats,
 ) -> Result<Vec<u32>> {
     for _round in 0..=REFINEMENT_ROUNDS {
-        let s = m.search(comb, ca.feature, ca.after, cb.feature);
+        let s = m.search(comb, ca.feature, ca.after, cb.feature, None);
         if let Some((_, path)) = m.best_into(comb, &s, ca.feature, cb.feature, cb.after) {
             return Ok(path);
         }

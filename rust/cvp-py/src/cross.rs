@@ -124,6 +124,7 @@ pub fn cross_parameterize<'py>(
     s.set_item("paths_traced", n.paths_traced)?;
     s.set_item("tree_paths", n.tree_paths)?;
     s.set_item("split_paths", n.split_paths)?;
+    s.set_item("candidates_evaluated", n.candidates_evaluated)?;
     s.set_item("rejected_already_joined", n.rejected_already_joined)?;
     s.set_item("rejected_same_feature", n.rejected_same_feature)?;
     s.set_item("refinements", n.refinements.to_vec())?;
