@@ -626,7 +626,8 @@ pub fn build_networks(
                 .total_cmp(&dist[c as usize][d as usize])
                 .then((a, b).cmp(&(c, d)))
         });
-        let mut chosen: Option<(f64, u32, u32, Option<u32>, [Vec<u32>; 2])> = None;
+        // (score, leaf, anchor, sector at the anchor, paths)
+        let mut chosen: Option<TreeChoice> = None;
         for &(leaf, anchor) in cands.iter().take(CANDIDATES) {
             if let Some((score, sector, paths)) = try_tree_path(meshes, &comb, &align, leaf, anchor)
             {
@@ -734,6 +735,9 @@ pub fn build_networks(
     check_rotations(meshes, &comb)?;
     Ok((comb, stats))
 }
+
+/// A tree path candidate: (score, leaf, anchor, sector at the anchor, paths on both meshes).
+type TreeChoice = (f64, u32, u32, Option<u32>, [Vec<u32>; 2]);
 
 /// A traced path and its length.
 type Candidate = Option<(f64, Vec<u32>)>;
