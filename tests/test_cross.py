@@ -85,8 +85,8 @@ def test_images_lie_on_the_other_surface(pair):
 def test_round_trip(pair):
     """target → source → target: measured on the real pairs (different characters).
 
-    The issue's goal is ≤ 0.5 % mean; the current implementation (no smoothing) reaches 1.3–2.5 %
-    mean on these pairs; this bound guards against regressions until smoothing lands.
+    The issue's goal is ≤ 0.5 % mean; the current implementation reaches 1.2–2.8 % mean on these
+    pairs of different characters; this bound guards against regressions.
     """
     name, src, tgt, cm = pair
     back = cm.target_to_source.interpolate(cm.source_to_target.positions())
@@ -139,8 +139,8 @@ def remeshed_copy(v, f, keep, rng, amount=0.15):
 
 
 def test_remeshed_copy_of_cesium_man():
-    """A mesh mapped to a remeshed copy of itself. Measured: mean 0.56 %, max 3.7 % of the bbox
-    diagonal (the issue's goal is ≤ 0.5 % / ≤ 2 %; smoothing is what should close the gap)."""
+    """A mesh mapped to a remeshed copy of itself. Measured: mean 0.30 %, max 2.19 % of the bbox
+    diagonal (the issue's goal: ≤ 0.5 % mean, ≤ 2 % max)."""
     rig = cvp_rs.load_rig(SOURCES / "CesiumMan.glb")
     s, t, f = pair_files("CesiumMan__SMPL_human_man.json")
     pairs = cvp_rs.load_features(f, rig, cvp_rs.load_mesh(t))
@@ -163,7 +163,7 @@ def test_remeshed_copy_of_cesium_man():
     cm = cvp_rs.cross_parameterize(src, tgt, fp)
     err = np.linalg.norm(cm.target_to_source.positions() - nv, axis=1) / surf.bbox_diagonal
     print(f"remesh: mean {err.mean():.5f} max {err.max():.5f}")
-    assert err.mean() < 0.008 and err.max() < 0.05
+    assert err.mean() < 0.005 and err.max() < 0.03
 
 
 DETERMINISM = """

@@ -24,7 +24,7 @@
 //! [`NetworkMesh`] with the geometric realisation.
 
 use std::cmp::Ordering;
-use std::collections::{BinaryHeap, HashMap, HashSet};
+use std::collections::{BinaryHeap, HashMap};
 
 use glam::DVec3;
 
@@ -173,6 +173,7 @@ pub struct NetworkMesh {
     pub paths: Vec<Vec<u32>>,
     path_edges: HashMap<u64, u32>,
     pub refinement_rounds: usize,
+    scratch: Scratch,
 }
 
 #[derive(Clone, Copy, PartialEq)]
@@ -198,8 +199,21 @@ impl Ord for HeapItem {
 struct Search {
     end_slots: Vec<u32>,
     total: Vec<f64>,
-    pred: HashMap<u32, u32>,
     direct: Option<f64>,
+    /// The scratch epoch holding this search's predecessors.
+    epoch: u32,
+}
+
+/// Reusable search state; an entry is valid when its stamp equals the current epoch.
+#[derive(Debug, Clone, Default)]
+struct Scratch {
+    epoch: u32,
+    stamp: Vec<u32>,
+    settled: Vec<u32>,
+    dist: Vec<f64>,
+    pred: Vec<u32>,
+    pen_stamp: Vec<u32>,
+    pen: Vec<f64>,
 }
 
 impl NetworkMesh {
@@ -216,6 +230,7 @@ impl NetworkMesh {
             paths: Vec::new(),
             path_edges: HashMap::new(),
             refinement_rounds: 0,
+            scratch: Scratch::default(),
         }
     }
 
@@ -279,6 +294,10 @@ impl NetworkMesh {
 
     /// Shortest edge path from feature `a` (leaving into `start`) to feature `b`, through free
     /// vertices only, ending at any free ring neighbour of `b` (reported per end slot).
+    /// Shortest edge path from feature `a` (leaving into `start`) to feature `b`, through free
+    /// vertices only, ending at any free ring neighbour of `b` (reported per end slot). With a
+    /// guide, edges far from it cost more. Scratch arrays are reused between searches (stamped),
+    /// so a search costs what it visits, not the mesh size.
     fn search(
         &mut self,
         comb: &Combinatorics,
@@ -287,85 +306,117 @@ impl NetworkMesh {
         b: u32,
         guide: Option<&Guide>,
     ) -> Search {
-        let mut penalty_cache: HashMap<u32, f64> = HashMap::new();
-        let mut pen = |m: &WorkingMesh, v: u32| -> f64 {
-            match guide {
-                None => 1.0,
-                Some(g) => *penalty_cache
-                    .entry(v)
-                    .or_insert_with(|| g.penalty(m.positions[v as usize])),
-            }
-        };
+        let n = self.mesh.vertex_count();
+        let sc = &mut self.scratch;
+        if sc.stamp.len() < n {
+            sc.stamp.resize(n, 0);
+            sc.settled.resize(n, 0);
+            sc.pen_stamp.resize(n, 0);
+            sc.dist.resize(n, 0.0);
+            sc.pred.resize(n, u32::MAX);
+            sc.pen.resize(n, 1.0);
+        }
+        sc.epoch = sc.epoch.wrapping_add(1);
+        if sc.epoch == 0 {
+            sc.stamp.fill(0);
+            sc.settled.fill(0);
+            sc.pen_stamp.fill(0);
+            sc.epoch = 1;
+        }
+        let epoch = sc.epoch;
         let va = self.feature_vertex[a as usize];
         let vb = self.feature_vertex[b as usize];
         let start_slots = self.sector_slots(comb, a, start);
         let end_slots = self.mesh.ring(vb).to_vec();
-        let pos = |m: &WorkingMesh, v: u32| m.positions[v as usize];
         let direct = (start_slots.contains(&vb) && !self.is_path_edge(va, vb))
-            .then(|| pos(&self.mesh, va).distance(pos(&self.mesh, vb)));
-        let end_set: HashSet<u32> = end_slots
+            .then(|| self.mesh.positions[va as usize].distance(self.mesh.positions[vb as usize]));
+        let end_free: Vec<u32> = end_slots
             .iter()
             .copied()
             .filter(|&v| self.is_free(v))
             .collect();
-        let mut dist: HashMap<u32, f64> = HashMap::new();
-        let mut pred: HashMap<u32, u32> = HashMap::new();
+        let mut remaining = end_free.len();
+        let mesh = &mut self.mesh;
+        let owner = &self.owner;
+        let sc = &mut self.scratch;
+        let free = |v: u32| owner.get(v as usize).copied().unwrap_or(FREE) == FREE;
+        let pen = |sc: &mut Scratch, p: glam::DVec3, v: u32| -> f64 {
+            match guide {
+                None => 1.0,
+                Some(g) => {
+                    if sc.pen_stamp[v as usize] != epoch {
+                        sc.pen_stamp[v as usize] = epoch;
+                        sc.pen[v as usize] = g.penalty(p);
+                    }
+                    sc.pen[v as usize]
+                }
+            }
+        };
         let mut heap = BinaryHeap::new();
-        for &s in &start_slots {
-            if self.is_free(s) {
-                let d = pos(&self.mesh, va).distance(pos(&self.mesh, s)) * pen(&self.mesh, s);
-                if dist.get(&s).is_none_or(|&old| d < old) {
-                    dist.insert(s, d);
-                    pred.insert(s, va);
-                    heap.push(HeapItem(d, s));
+        let pa = mesh.positions[va as usize];
+        for &s0 in &start_slots {
+            if free(s0) {
+                let ps = mesh.positions[s0 as usize];
+                let d = pa.distance(ps) * pen(sc, ps, s0);
+                if sc.stamp[s0 as usize] != epoch || d < sc.dist[s0 as usize] {
+                    sc.stamp[s0 as usize] = epoch;
+                    sc.dist[s0 as usize] = d;
+                    sc.pred[s0 as usize] = va;
+                    heap.push(HeapItem(d, s0));
                 }
             }
         }
-        let mut settled: HashSet<u32> = HashSet::new();
-        let mut remaining = end_set.len();
         while let Some(HeapItem(d, u)) = heap.pop() {
-            if !settled.insert(u) {
+            if sc.settled[u as usize] == epoch {
                 continue;
             }
-            if end_set.contains(&u) {
+            sc.settled[u as usize] = epoch;
+            if end_free.contains(&u) {
                 remaining -= 1;
                 if remaining == 0 {
                     break;
                 }
             }
-            let pu = pos(&self.mesh, u);
-            let nbrs = self.mesh.ring(u).to_vec();
-            for w in nbrs {
-                if !self.is_free(w) || settled.contains(&w) {
+            let pu = mesh.positions[u as usize];
+            mesh.warm_ring(u);
+            for &w in mesh.cached_ring(u) {
+                if !free(w) || sc.settled[w as usize] == epoch {
                     continue;
                 }
-                let nd = d + pu.distance(pos(&self.mesh, w)) * pen(&self.mesh, w);
-                if dist.get(&w).is_none_or(|&old| nd < old) {
-                    dist.insert(w, nd);
-                    pred.insert(w, u);
+                let pw = mesh.positions[w as usize];
+                let nd = d + pu.distance(pw) * pen(sc, pw, w);
+                if sc.stamp[w as usize] != epoch || nd < sc.dist[w as usize] {
+                    sc.stamp[w as usize] = epoch;
+                    sc.dist[w as usize] = nd;
+                    sc.pred[w as usize] = u;
                     heap.push(HeapItem(nd, w));
                 }
             }
         }
-        let pb = pos(&self.mesh, vb);
+        let pb = mesh.positions[vb as usize];
         let total = end_slots
             .iter()
-            .map(
-                |&m| match (settled.contains(&m) && end_set.contains(&m), dist.get(&m)) {
-                    (true, Some(&d)) => d + pos(&self.mesh, m).distance(pb),
-                    _ => f64::INFINITY,
-                },
-            )
+            .map(|&m| {
+                if free(m) && sc.settled[m as usize] == epoch {
+                    sc.dist[m as usize] + mesh.positions[m as usize].distance(pb)
+                } else {
+                    f64::INFINITY
+                }
+            })
             .collect();
         Search {
             end_slots,
             total,
-            pred,
             direct,
+            epoch,
         }
     }
 
     fn rebuild(&self, s: &Search, a: u32, b: u32, end: Option<u32>) -> Vec<u32> {
+        assert_eq!(
+            s.epoch, self.scratch.epoch,
+            "a search is rebuilt before the next one starts"
+        );
         let (va, vb) = (
             self.feature_vertex[a as usize],
             self.feature_vertex[b as usize],
@@ -373,11 +424,9 @@ impl NetworkMesh {
         let Some(m) = end else { return vec![va, vb] };
         let mut rev = vec![vb, m];
         let mut cur = m;
-        while let Some(&p) = s.pred.get(&cur) {
+        while cur != va {
+            let p = self.scratch.pred[cur as usize];
             rev.push(p);
-            if p == va {
-                break;
-            }
             cur = p;
         }
         rev.reverse();
@@ -539,8 +588,8 @@ fn feature_distances(mesh: &mut WorkingMesh, features: &[u32]) -> Vec<Vec<f64>> 
                 }
             }
             let pu = mesh.positions[u as usize];
-            let nbrs = mesh.ring(u).to_vec();
-            for w in nbrs {
+            mesh.warm_ring(u);
+            for &w in mesh.cached_ring(u) {
                 let nd = d + pu.distance(mesh.positions[w as usize]);
                 if nd < dist[w as usize] {
                     dist[w as usize] = nd;
@@ -811,7 +860,7 @@ fn guide_from(meshes: &[NetworkMesh; 2], align: &glam::DAffine3, path: &[u32]) -
 }
 
 /// How many of the closest candidates are traced before one is chosen.
-const CANDIDATES: usize = 6;
+const CANDIDATES: usize = 3;
 
 fn scale_free(meshes: &[NetworkMesh; 2], l0: f64, l1: f64) -> f64 {
     l0 / diag(&meshes[0].mesh) + l1 / diag(&meshes[1].mesh)

@@ -111,6 +111,21 @@ impl WorkingMesh {
         self.ring_cache[v as usize].as_deref().expect("just filled")
     }
 
+    /// Fills the ring cache of `v` if needed (so that [`WorkingMesh::cached_ring`] can borrow).
+    pub fn warm_ring(&mut self, v: u32) {
+        if self.ring_cache[v as usize].is_none() {
+            let r = self.compute_ring(v);
+            self.ring_cache[v as usize] = Some(r);
+        }
+    }
+
+    /// The cached one-ring of `v`; call [`WorkingMesh::warm_ring`] first.
+    pub fn cached_ring(&self, v: u32) -> &[u32] {
+        self.ring_cache[v as usize]
+            .as_deref()
+            .expect("warm_ring first")
+    }
+
     /// Like [`WorkingMesh::ring`] without caching (for shared borrows).
     pub fn compute_ring(&self, v: u32) -> Vec<u32> {
         let mut next: Vec<(u32, u32)> = self.vertex_faces[v as usize]
