@@ -1,0 +1,61 @@
+"""Cross-parameterization speed: the four shared pairs and subdivided targets.
+
+Run: python -m pytest benches/test_bench_cross.py --benchmark-enable --benchmark-group-by=group -s
+The per-stage split (from CrossMap.stats["times"]) is printed for each case.
+"""
+
+from __future__ import annotations
+
+import cvp_rs
+import numpy as np
+import pytest
+from shared_data import PAIRS, pair_files
+
+
+def subdivide(v, f):
+    """Midpoint 1→4 subdivision (the surface does not move)."""
+    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+    uniq, inv = np.unique(e, axis=0, return_inverse=True)
+    mids = len(v) + inv.reshape(3, -1).T  # (F, 3): midpoints of (01, 12, 20)
+    nv = np.vstack([v, (v[uniq[:, 0]] + v[uniq[:, 1]]) / 2])
+    a, b, c = f.T
+    ab, bc, ca = mids.T
+    nf = np.concatenate([np.stack(x, 1) for x in ([a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca])])
+    return nv, nf
+
+
+@pytest.mark.benchmark(group="cross_parameterize: shared pairs")
+@pytest.mark.parametrize("name", PAIRS)
+def test_cross_parameterize_pair(benchmark, name):
+    s, t, f = pair_files(name)
+    src, tgt = cvp_rs.load_rig(s), cvp_rs.load_mesh(t)
+    pairs = cvp_rs.load_features(f, src, tgt)
+    cm = benchmark.pedantic(cvp_rs.cross_parameterize, args=(src, tgt, pairs), rounds=5, iterations=1)
+    print(f"\n{name}: {len(src.positions)}/{len(tgt.positions)} vertices, stages {cm.stats['times']}")
+
+
+@pytest.mark.benchmark(group="cross_parameterize: CesiumMan -> subdivided SMPL")
+@pytest.mark.parametrize("levels", [0, 1, 2, 3])
+def test_cross_parameterize_scaling(benchmark, levels):
+    s, t, f = pair_files("CesiumMan__SMPL_human_man.json")
+    src, tgt = cvp_rs.load_rig(s), cvp_rs.load_mesh(t)
+    pairs = cvp_rs.load_features(f, src, tgt)
+    v, fc = tgt.positions, tgt.faces
+    for _ in range(levels):
+        v, fc = subdivide(v, fc)
+    big = cvp_rs.Mesh(f"smpl_x{4**levels}.obj", v, fc, np.zeros(len(v), int), ["s"])
+    # Subdivision keeps the original vertices first, so the feature indices stay valid.
+    fp = cvp_rs.FeaturePairs(
+        pairs.path,
+        pairs.names,
+        pairs.source_vertex,
+        pairs.target_vertex,
+        pairs.source_main,
+        big.surface().main_vertex_of_raw[pairs.target_vertex],
+        pairs.source_snap_distance,
+        pairs.target_snap_distance,
+    )
+    cm = benchmark.pedantic(
+        cvp_rs.cross_parameterize, args=(src, big, fp), rounds=2 if levels < 3 else 1, iterations=1
+    )
+    print(f"\nSMPL x{4**levels}: {len(v)} target vertices, stages {cm.stats['times']}")
