@@ -3,16 +3,14 @@
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import os
 import subprocess
 import sys
 
+import cvp_rs
 import numpy as np
 import pytest
 from shared_data import PAIRS, ROOT, SOURCES, pair_files
-
-import cvp_rs
 
 
 @pytest.fixture(scope="module", params=PAIRS)
@@ -171,8 +169,9 @@ import hashlib, sys, numpy as np, cvp_rs
 s, t, f = sys.argv[1:4]
 cm = cvp_rs.cross_parameterize(s, t, f)
 h = hashlib.sha256()
-for a in (cm.base_triangles, cm.path_ends, cm.source_patch, cm.target_patch, cm.target_to_source.face,
-          cm.target_to_source.bary, cm.source_to_target.face, cm.source_to_target.bary, *cm.source_paths, *cm.target_paths):
+arrays = [cm.base_triangles, cm.path_ends, cm.source_patch, cm.target_patch, cm.target_to_source.face,
+          cm.target_to_source.bary, cm.source_to_target.face, cm.source_to_target.bary]
+for a in arrays + cm.source_paths + cm.target_paths:
     h.update(np.ascontiguousarray(a).tobytes())
 print(h.hexdigest())
 """
