@@ -106,6 +106,7 @@ def cross_parameterize(
     min_working_vertices: int = 3000,
     max_subdivisions: int = 3,
     smoothing_iterations: int = 0,
+    base_shape: str = "path_lengths",
 ) -> CrossMap:
     """Maps two genus-0 characters onto each other through their feature points.
 
@@ -130,6 +131,7 @@ def cross_parameterize(
         min_working_vertices,
         max_subdivisions,
         smoothing_iterations,
+        base_shape,
     )
     t2s = d["target_to_source"]
     s2t = d["source_to_target"]

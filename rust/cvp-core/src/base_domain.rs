@@ -10,7 +10,6 @@ use std::collections::HashMap;
 
 use glam::{DVec2, DVec3};
 
-use crate::patch_map::BASE_CORNERS;
 use crate::path_network::Region;
 
 /// A point of the base domain.
@@ -28,6 +27,9 @@ const CHART_DEPTH: usize = 4;
 pub struct BaseDomain {
     /// Corner features of each triangle, counter-clockwise.
     pub corners: Vec<[u32; 3]>,
+    /// Planar shape of each triangle (its own frame), counter-clockwise; a side shared by two
+    /// triangles has the same length in both.
+    pub shape: Vec<[DVec2; 3]>,
     /// `neighbor[t][k]` = (triangle across side k, that triangle's side index).
     pub neighbor: Vec<[(u32, u8); 3]>,
     /// For every triangle t, the corner positions of nearby triangles in t's plane, in BFS order.
@@ -36,9 +38,10 @@ pub struct BaseDomain {
 }
 
 impl BaseDomain {
-    /// Builds the domain from the network's (triangular) regions; side `k` of region `r` runs from
-    /// corner `k` to corner `k + 1` along a path shared with exactly one other region.
-    pub fn new(regions: &[Region]) -> BaseDomain {
+    /// Builds the domain from the network's (triangular) regions with planar `shape`s; side `k`
+    /// of region `r` runs from corner `k` to corner `k + 1` along a path shared with exactly one
+    /// other region.
+    pub fn new(regions: &[Region], shape: Vec<[DVec2; 3]>) -> BaseDomain {
         let corners: Vec<[u32; 3]> = regions
             .iter()
             .map(|r| [0, 1, 2].map(|k| r.corners[k].feature))
@@ -58,6 +61,7 @@ impl BaseDomain {
         }
         let mut domain = BaseDomain {
             corners,
+            shape,
             neighbor,
             charts: Vec::new(),
             chart_index: Vec::new(),
@@ -81,7 +85,7 @@ impl BaseDomain {
     }
 
     fn build_chart(&self, t: u32) -> Vec<(u32, [DVec2; 3])> {
-        let mut out = vec![(t, BASE_CORNERS)];
+        let mut out = vec![(t, self.shape[t as usize])];
         let mut frontier = vec![0usize];
         for _ in 0..CHART_DEPTH {
             let mut next = Vec::new();
@@ -94,11 +98,27 @@ impl BaseDomain {
                     }
                     // Side k of `cur` runs q[k] → q[k+1]; the neighbour traverses it backwards as
                     // its side nk: its corner nk sits at q[k+1], corner nk+1 at q[k].
-                    let mut pos = [DVec2::ZERO; 3];
+                    // The rigid motion taking the neighbour's own corners nk, nk+1 onto them.
                     let nk = nk as usize;
+                    let own = self.shape[nt as usize];
+                    let motion = |x: DVec2| -> DVec2 {
+                        let (p0, p1) = (own[nk], own[(nk + 1) % 3]);
+                        let (q0, q1) = (q[(k + 1) % 3], q[k]);
+                        let d = p1 - p0;
+                        let e = q1 - q0;
+                        // Complex ratio e / d: rotation (and the tiny scale mismatch, if any).
+                        let alpha = DVec2::new(e.x * d.x + e.y * d.y, e.y * d.x - e.x * d.y)
+                            / d.length_squared();
+                        let z = x - p0;
+                        q0 + DVec2::new(
+                            alpha.x * z.x - alpha.y * z.y,
+                            alpha.x * z.y + alpha.y * z.x,
+                        )
+                    };
+                    let mut pos = [DVec2::ZERO; 3];
                     pos[nk] = q[(k + 1) % 3];
                     pos[(nk + 1) % 3] = q[k];
-                    pos[(nk + 2) % 3] = q[k] + q[(k + 1) % 3] - q[(k + 2) % 3];
+                    pos[(nk + 2) % 3] = motion(own[(nk + 2) % 3]);
                     out.push((nt, pos));
                     next.push(out.len() - 1);
                 }
@@ -137,6 +157,31 @@ impl BaseDomain {
         None
     }
 }
+
+/// Planar triangle with side lengths `l0` (corner 0 → 1), `l1` (1 → 2), `l2` (2 → 0), corner 0
+/// at the origin and corner 1 on the +x axis, counter-clockwise. Lengths are clamped so that
+/// no side exceeds 0.9 × the sum of the other two (paths are curves: their lengths need not
+/// satisfy the triangle inequality).
+pub fn triangle_from_sides(l0: f64, l1: f64, l2: f64) -> [DVec2; 3] {
+    let mut l = [l0, l1, l2];
+    for _ in 0..3 {
+        for k in 0..3 {
+            let others = l[(k + 1) % 3] + l[(k + 2) % 3];
+            l[k] = l[k].min(0.9 * others);
+        }
+    }
+    let [a, b, c] = l;
+    let x = (a * a + c * c - b * b) / (2.0 * a);
+    let y = (c * c - x * x).max(0.0).sqrt();
+    [DVec2::ZERO, DVec2::new(a, 0.0), DVec2::new(x, y)]
+}
+
+/// The equilateral shape with unit sides.
+pub const EQUILATERAL: [DVec2; 3] = [
+    DVec2::new(0.0, 0.0),
+    DVec2::new(1.0, 0.0),
+    DVec2::new(0.5, 0.866_025_403_784_438_6),
+];
 
 /// Barycentric coordinates of `p` in triangle (a, b, c); −∞ for a degenerate triangle.
 pub fn barycentric(p: DVec2, a: DVec2, b: DVec2, c: DVec2) -> DVec3 {

@@ -25,6 +25,8 @@ pub struct CrossParamOptions {
     pub min_working_vertices: usize,
     /// ...but at most this many times.
     pub max_subdivisions: usize,
+    /// Shape of the base triangles.
+    pub base_shape: BaseShape,
     /// Gauss–Seidel sweeps of smoothing with vertex migration (0, the default, disables it: on
     /// the shared remeshing test it does not yet lower the map error; see `smoothing`).
     pub smoothing_iterations: usize,
@@ -36,8 +38,55 @@ impl Default for CrossParamOptions {
             min_working_vertices: 3000,
             max_subdivisions: 3,
             smoothing_iterations: 0,
+            base_shape: BaseShape::PathLengths,
         }
     }
+}
+
+/// Planar shape given to every base triangle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BaseShape {
+    /// All equilateral.
+    Equilateral,
+    /// Side lengths = the mean over both meshes of the paths' lengths (each mesh's lengths
+    /// normalized by their sum), so patches are mapped with less stretch.
+    PathLengths,
+}
+
+fn base_shapes(
+    nets: &[NetworkMesh; 2],
+    regions: &[crate::path_network::Region],
+    shape: BaseShape,
+) -> Vec<[glam::DVec2; 3]> {
+    if shape == BaseShape::Equilateral {
+        return vec![crate::base_domain::EQUILATERAL; regions.len()];
+    }
+    let n_paths = nets[0].paths.len();
+    let mut len = vec![0.0f64; n_paths];
+    for n in nets {
+        let l: Vec<f64> = n
+            .paths
+            .iter()
+            .map(|p| {
+                p.windows(2)
+                    .map(|w| {
+                        n.mesh.positions[w[0] as usize].distance(n.mesh.positions[w[1] as usize])
+                    })
+                    .sum()
+            })
+            .collect();
+        let total: f64 = l.iter().sum::<f64>().max(f64::MIN_POSITIVE);
+        for (acc, x) in len.iter_mut().zip(l) {
+            *acc += 0.5 * x / total * n_paths as f64;
+        }
+    }
+    regions
+        .iter()
+        .map(|r| {
+            let [a, b, c] = [0, 1, 2].map(|k| len[r.sides[k].0 as usize]);
+            crate::base_domain::triangle_from_sides(a, b, c)
+        })
+        .collect()
 }
 
 /// Points on a mesh's original faces: `face[i] < 0` when the point has no image (its vertex is
@@ -364,14 +413,15 @@ pub fn cross_parameterize(
     times.push(("path network".to_string(), t.elapsed().as_secs_f64()));
 
     let t = Instant::now();
+    let shapes = base_shapes(&nets, &regions, opts.base_shape);
     let mut layouts = Vec::with_capacity(2);
     for n in nets.iter_mut() {
-        layouts.push(parameterize(n, &comb, &regions)?);
+        layouts.push(parameterize(n, &comb, &regions, &shapes)?);
     }
     times.push(("patch maps".to_string(), t.elapsed().as_secs_f64()));
 
     let t = Instant::now();
-    let base = BaseDomain::new(&regions);
+    let base = BaseDomain::new(&regions, shapes);
     let mut points = Vec::with_capacity(2);
     let mut feature_of = Vec::with_capacity(2);
     let mut smoothing = [SmoothingStats::default(); 2];
@@ -381,7 +431,7 @@ pub fn cross_parameterize(
         for (i, &v) in n.feature_vertex.iter().enumerate() {
             fo[v as usize] = i as u32;
         }
-        let initial = initial_points(&n.mesh, &layouts[k]);
+        let initial = initial_points(&n.mesh, &layouts[k], &base);
         let mut pts = initial.clone();
         if opts.smoothing_iterations > 0 {
             smoothing[k] = smooth(

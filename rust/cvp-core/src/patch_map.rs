@@ -1,7 +1,7 @@
 //! Patches of a finished network and their mean value parameterization onto base triangles.
 //!
-//! Every base triangle gets the same planar shape, an equilateral triangle with corners
-//! `(0, 0)`, `(1, 0)`, `(1/2, √3/2)` in counter-clockwise order. A patch's three paths go onto its
+//! Every base triangle has a planar shape (equilateral, or the triangle of its paths' lengths;
+//! see [`crate::base_domain`]), corners counter-clockwise. A patch's three paths go onto its
 //! sides by arc length; interior vertices solve Floater's mean value system (one sparse LU per
 //! patch, patches in parallel). Positive weights and a convex boundary make the map bijective;
 //! [`PatchLayout::flipped`] counts the triangles that nevertheless come out with non-positive area
@@ -157,11 +157,13 @@ pub fn label_faces(
     Ok(label)
 }
 
-/// Parameterizes every patch (see the module docs). `regions` must all be triangles.
+/// Parameterizes every patch onto its base triangle `shape[r]` (see the module docs). `regions`
+/// must all be triangles.
 pub fn parameterize(
     m: &mut NetworkMesh,
     comb: &Combinatorics,
     regions: &[Region],
+    shape: &[[DVec2; 3]],
 ) -> Result<PatchLayout> {
     let face_patch = label_faces(m, comb, regions)?;
     let mut faces_of: Vec<Vec<u32>> = vec![Vec::new(); regions.len()];
@@ -176,7 +178,8 @@ pub fn parameterize(
     let name = m.name.clone();
     let boundaries: Vec<Vec<(u32, DVec2)>> = regions
         .iter()
-        .map(|reg| {
+        .zip(shape)
+        .map(|(reg, corners)| {
             let mut out = Vec::new();
             for (k, &(p, fwd)) in reg.sides.iter().enumerate() {
                 let mut verts = m.paths[p as usize].clone();
@@ -185,7 +188,7 @@ pub fn parameterize(
                 }
                 let pts: Vec<DVec3> = verts.iter().map(|&v| mesh.positions[v as usize]).collect();
                 let total: f64 = pts.windows(2).map(|w| w[0].distance(w[1])).sum();
-                let (c0, c1) = (BASE_CORNERS[k], BASE_CORNERS[(k + 1) % 3]);
+                let (c0, c1) = (corners[k], corners[(k + 1) % 3]);
                 let mut acc = 0.0;
                 for i in 0..verts.len() - 1 {
                     if i > 0 {

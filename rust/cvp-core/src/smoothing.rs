@@ -12,7 +12,7 @@ use glam::DVec2;
 use rayon::prelude::*;
 
 use crate::base_domain::{barycentric, BaseDomain, DomainPoint};
-use crate::patch_map::{mean_value_weights, PatchLayout, BASE_CORNERS};
+use crate::patch_map::{mean_value_weights, PatchLayout};
 use crate::working_mesh::WorkingMesh;
 
 /// What smoothing did.
@@ -30,7 +30,11 @@ pub struct SmoothingStats {
 
 /// Domain points of every working vertex from the patch maps (vertices on paths: the
 /// lowest-numbered patch containing them).
-pub fn initial_points(mesh: &WorkingMesh, layout: &PatchLayout) -> Vec<DomainPoint> {
+pub fn initial_points(
+    mesh: &WorkingMesh,
+    layout: &PatchLayout,
+    base: &BaseDomain,
+) -> Vec<DomainPoint> {
     let mut out = vec![
         DomainPoint {
             tri: u32::MAX,
@@ -41,7 +45,8 @@ pub fn initial_points(mesh: &WorkingMesh, layout: &PatchLayout) -> Vec<DomainPoi
     for (r, p) in layout.patches.iter().enumerate() {
         for (k, &v) in p.vertices.iter().enumerate() {
             if out[v as usize].tri == u32::MAX {
-                let w = barycentric(p.uv[k], BASE_CORNERS[0], BASE_CORNERS[1], BASE_CORNERS[2]);
+                let [c0, c1, c2] = base.shape[r];
+                let w = barycentric(p.uv[k], c0, c1, c2);
                 out[v as usize] = DomainPoint {
                     tri: r as u32,
                     bary: w.max(glam::DVec3::ZERO) / w.max(glam::DVec3::ZERO).element_sum(),
@@ -65,7 +70,7 @@ pub fn vertex_position(
     if f != u32::MAX {
         let c = base.corners[frame as usize];
         if let Some(k) = c.iter().position(|&x| x == f) {
-            return Some(BASE_CORNERS[k]);
+            return Some(base.shape[frame as usize][k]);
         }
         for t in 0..base.len() as u32 {
             if let Some(k) = base.corners[t as usize].iter().position(|&x| x == f) {

@@ -9,7 +9,6 @@ use glam::{DVec2, DVec3};
 use rayon::prelude::*;
 
 use crate::base_domain::{barycentric, BaseDomain, DomainPoint};
-use crate::patch_map::BASE_CORNERS;
 use crate::smoothing::vertex_position;
 use crate::working_mesh::WorkingMesh;
 
@@ -46,6 +45,7 @@ impl TriangleGrid {
 /// Point location in one mesh's parameterization over the base domain.
 pub struct Locator {
     grids: Vec<TriangleGrid>,
+    shape: Vec<[DVec2; 3]>,
 }
 
 impl Locator {
@@ -107,8 +107,11 @@ impl Locator {
                         Some((f, [p0, p1, p2]))
                     })
                     .collect();
-                let lo = DVec2::new(-MARGIN, -MARGIN);
-                let size = DVec2::new(1.0 + 2.0 * MARGIN, BASE_CORNERS[2].y + 2.0 * MARGIN);
+                let sh = base.shape[bt as usize];
+                let (slo, shi) = (sh[0].min(sh[1]).min(sh[2]), sh[0].max(sh[1]).max(sh[2]));
+                let pad = MARGIN * (shi - slo).max_element();
+                let lo = slo - DVec2::splat(pad);
+                let size = (shi - slo) + DVec2::splat(2.0 * pad);
                 let res = ((faces.len() as f64).sqrt().ceil() as usize).clamp(1, 512);
                 let mut grid = TriangleGrid {
                     res,
@@ -129,7 +132,10 @@ impl Locator {
                 grid
             })
             .collect();
-        Locator { grids }
+        Locator {
+            grids,
+            shape: base.shape.clone(),
+        }
     }
 
     fn best(
@@ -153,8 +159,8 @@ impl Locator {
     /// rounding error outside every triangle snap to the closest one.
     pub fn locate(&self, p: DomainPoint) -> WorkingPoint {
         let g = &self.grids[p.tri as usize];
-        let x =
-            BASE_CORNERS[0] * p.bary.x + BASE_CORNERS[1] * p.bary.y + BASE_CORNERS[2] * p.bary.z;
+        let [c0, c1, c2] = self.shape[p.tri as usize];
+        let x = c0 * p.bary.x + c1 * p.bary.y + c2 * p.bary.z;
         let (cx, cy) = g.cell(x);
         let mut best = Self::best(g, g.cells[cy * g.res + cx].iter().copied(), x);
         if best.is_none_or(|(s, ..)| s < -1e-9) {

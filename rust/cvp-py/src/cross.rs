@@ -1,6 +1,8 @@
 //! Binding of the consistent surface parameterization (`cvp_core::cross_param`).
 
-use cvp_core::cross_param::{cross_parameterize as core_cross, CrossParamOptions, SurfacePoints};
+use cvp_core::cross_param::{
+    cross_parameterize as core_cross, BaseShape, CrossParamOptions, SurfacePoints,
+};
 use cvp_core::mesh::TriMesh;
 use cvp_core::surface::{MainComponent, PreparedSurface};
 use numpy::{PyReadonlyArray1, PyReadonlyArray2};
@@ -34,7 +36,7 @@ fn points_dict<'py>(py: Python<'py>, p: &SurfacePoints) -> PyResult<Bound<'py, P
 #[pyfunction]
 #[pyo3(signature = (source_name, source_positions, source_faces, target_name, target_positions, target_faces,
     source_features, target_features, names, weld_tolerance=cvp_core::surface::DEFAULT_WELD_TOLERANCE,
-    min_working_vertices=3000, max_subdivisions=3, smoothing_iterations=0))]
+    min_working_vertices=3000, max_subdivisions=3, smoothing_iterations=0, base_shape="path_lengths"))]
 #[allow(clippy::too_many_arguments)]
 pub fn cross_parameterize<'py>(
     py: Python<'py>,
@@ -51,6 +53,7 @@ pub fn cross_parameterize<'py>(
     min_working_vertices: usize,
     max_subdivisions: usize,
     smoothing_iterations: usize,
+    base_shape: &str,
 ) -> PyResult<Py<PyDict>> {
     let sp = points_from_numpy(&source_name, "positions", &source_positions)?;
     let sf = faces_from_numpy(&source_name, &source_faces, sp.len())?;
@@ -58,7 +61,17 @@ pub fn cross_parameterize<'py>(
     let tf = faces_from_numpy(&target_name, &target_faces, tp.len())?;
     let sfeat = indices("source_features", &source_features)?;
     let tfeat = indices("target_features", &target_features)?;
+    let base_shape = match base_shape {
+        "path_lengths" => BaseShape::PathLengths,
+        "equilateral" => BaseShape::Equilateral,
+        other => {
+            return Err(ArgumentError::new_err(format!(
+                "base_shape: '{other}' is not 'path_lengths' or 'equilateral'"
+            )))
+        }
+    };
     let opts = CrossParamOptions {
+        base_shape,
         min_working_vertices,
         max_subdivisions,
         smoothing_iterations,
