@@ -352,6 +352,14 @@ impl NetworkMesh {
                 }
             }
         };
+        // A*: the straight-line distance to b's ring is a consistent lower bound (every edge
+        // costs at least its length), so settled distances stay exact and far regions are skipped.
+        let pb = mesh.positions[vb as usize];
+        let ring_radius = end_slots
+            .iter()
+            .map(|&m| mesh.positions[m as usize].distance(pb))
+            .fold(0.0, f64::max);
+        let h = |p: glam::DVec3| (p.distance(pb) - ring_radius).max(0.0);
         let mut heap = BinaryHeap::new();
         let pa = mesh.positions[va as usize];
         for &s0 in &start_slots {
@@ -362,15 +370,16 @@ impl NetworkMesh {
                     sc.stamp[s0 as usize] = epoch;
                     sc.dist[s0 as usize] = d;
                     sc.pred[s0 as usize] = va;
-                    heap.push(HeapItem(d, s0));
+                    heap.push(HeapItem(d + h(ps), s0));
                 }
             }
         }
-        while let Some(HeapItem(d, u)) = heap.pop() {
+        while let Some(HeapItem(_, u)) = heap.pop() {
             if sc.settled[u as usize] == epoch {
                 continue;
             }
             sc.settled[u as usize] = epoch;
+            let d = sc.dist[u as usize];
             if end_free.contains(&u) {
                 remaining -= 1;
                 if remaining == 0 {
@@ -389,11 +398,10 @@ impl NetworkMesh {
                     sc.stamp[w as usize] = epoch;
                     sc.dist[w as usize] = nd;
                     sc.pred[w as usize] = u;
-                    heap.push(HeapItem(nd, w));
+                    heap.push(HeapItem(nd + h(pw), w));
                 }
             }
         }
-        let pb = mesh.positions[vb as usize];
         let total = end_slots
             .iter()
             .map(|&m| {
@@ -566,40 +574,46 @@ pub struct NetworkStats {
 
 /// Geodesic (edge-graph) distances between all features on one mesh.
 fn feature_distances(mesh: &mut WorkingMesh, features: &[u32]) -> Vec<Vec<f64>> {
+    use rayon::prelude::*;
     let n = mesh.vertex_count();
-    let mut out = Vec::with_capacity(features.len());
-    let index: HashMap<u32, usize> = features.iter().enumerate().map(|(i, &v)| (v, i)).collect();
-    for &src in features {
-        let mut dist = vec![f64::INFINITY; n];
-        let mut row = vec![f64::INFINITY; features.len()];
-        let mut heap = BinaryHeap::new();
-        dist[src as usize] = 0.0;
-        heap.push(HeapItem(0.0, src));
-        let mut found = 0;
-        while let Some(HeapItem(d, u)) = heap.pop() {
-            if d > dist[u as usize] {
-                continue;
-            }
-            if let Some(&i) = index.get(&u) {
-                row[i] = d;
-                found += 1;
-                if found == features.len() {
-                    break;
-                }
-            }
-            let pu = mesh.positions[u as usize];
-            mesh.warm_ring(u);
-            for &w in mesh.cached_ring(u) {
-                let nd = d + pu.distance(mesh.positions[w as usize]);
-                if nd < dist[w as usize] {
-                    dist[w as usize] = nd;
-                    heap.push(HeapItem(nd, w));
-                }
-            }
-        }
-        out.push(row);
+    for v in 0..n as u32 {
+        mesh.warm_ring(v);
     }
-    out
+    let mesh = &*mesh;
+    let index: HashMap<u32, usize> = features.iter().enumerate().map(|(i, &v)| (v, i)).collect();
+    // One independent Dijkstra per feature: parallel, and identical for any thread count.
+    features
+        .par_iter()
+        .map(|&src| {
+            let mut dist = vec![f64::INFINITY; n];
+            let mut row = vec![f64::INFINITY; features.len()];
+            let mut heap = BinaryHeap::new();
+            dist[src as usize] = 0.0;
+            heap.push(HeapItem(0.0, src));
+            let mut found = 0;
+            while let Some(HeapItem(d, u)) = heap.pop() {
+                if d > dist[u as usize] {
+                    continue;
+                }
+                if let Some(&i) = index.get(&u) {
+                    row[i] = d;
+                    found += 1;
+                    if found == features.len() {
+                        break;
+                    }
+                }
+                let pu = mesh.positions[u as usize];
+                for &w in mesh.cached_ring(u) {
+                    let nd = d + pu.distance(mesh.positions[w as usize]);
+                    if nd < dist[w as usize] {
+                        dist[w as usize] = nd;
+                        heap.push(HeapItem(nd, w));
+                    }
+                }
+            }
+            row
+        })
+        .collect()
 }
 
 fn diag(mesh: &WorkingMesh) -> f64 {
@@ -800,7 +814,7 @@ pub struct Guide {
 }
 
 /// Extra cost per unit of distance from the guide, in units of `Guide::scale`.
-const GUIDE_WEIGHT: f64 = 1.0;
+const GUIDE_WEIGHT: f64 = 4.0;
 const GUIDE_CAP: f64 = 8.0;
 
 impl Guide {
