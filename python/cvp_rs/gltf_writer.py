@@ -1,0 +1,291 @@
+"""Writing a transferred rig as binary glTF 2.0 (pygltflib).
+
+Layout: node 0 is the skinned target mesh (no transform), then one node per joint in the
+source's joint order. The similarity that aligns the source with the target (``Transfer.armature``)
+is folded into the root joints' local transforms and their animation keys, so the skin space is
+the target's own coordinate frame and the root joints have no parent. Everything is written
+deterministically (same inputs → same bytes).
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pygltflib as gl
+
+if TYPE_CHECKING:
+    from .transfer import Transfer
+
+ARRAY_BUFFER = 34962
+ELEMENT_ARRAY_BUFFER = 34963
+
+
+class _Blob:
+    """Accumulates aligned buffer views and accessors."""
+
+    def __init__(self, doc: gl.GLTF2):
+        self.doc = doc
+        self.data = bytearray()
+
+    def view(self, raw: bytes, target: int | None = None) -> int:
+        self.data += b"\0" * (-len(self.data) % 4)
+        self.doc.bufferViews.append(
+            gl.BufferView(buffer=0, byteOffset=len(self.data), byteLength=len(raw), target=target)
+        )
+        self.data += raw
+        return len(self.doc.bufferViews) - 1
+
+    def accessor(
+        self, a: np.ndarray, kind: str, target: int | None = None, minmax: bool = False, normalized=None
+    ) -> int:
+        comp = {
+            np.dtype("float32"): gl.FLOAT,
+            np.dtype("uint32"): gl.UNSIGNED_INT,
+            np.dtype("uint16"): gl.UNSIGNED_SHORT,
+        }[a.dtype]
+        a = np.ascontiguousarray(a)
+        view = self.view(a.tobytes(), target)
+        flat = a.reshape(len(a), -1)
+        acc = gl.Accessor(bufferView=view, componentType=comp, count=len(a), type=kind, normalized=normalized)
+        if minmax:
+            acc.min = [float(x) for x in flat.min(axis=0)]
+            acc.max = [float(x) for x in flat.max(axis=0)]
+        self.doc.accessors.append(acc)
+        return len(self.doc.accessors) - 1
+
+
+def _vertex_normals(p: np.ndarray, f: np.ndarray) -> np.ndarray:
+    fn = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])
+    n = np.zeros_like(p)
+    for k in range(3):
+        np.add.at(n, f[:, k], fn)
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    n = np.where(length > 0, n / np.where(length > 0, length, 1), np.array([0.0, 1.0, 0.0]))
+    return n.astype(np.float32)
+
+
+def _copy_material(doc: gl.GLTF2, blob: _Blob, tr: Transfer) -> int | None:
+    """Copies the source material most of the target lands on, with its base colour texture."""
+    src = tr.source
+    faces = tr.cross_map.target_to_source.face
+    faces = faces[faces >= 0]
+    if not len(faces):
+        return None
+    part = np.bincount(src.face_part[faces], minlength=len(src.parts)).argmax()
+    mat_index = src.parts[part].material
+    if mat_index < 0:
+        return None
+    sdoc = gl.GLTF2().load(src.path)
+    m = sdoc.materials[mat_index]
+    pbr = m.pbrMetallicRoughness or gl.PbrMetallicRoughness()
+    out = gl.Material(
+        name=m.name,
+        doubleSided=m.doubleSided,
+        alphaMode=m.alphaMode,
+        alphaCutoff=m.alphaCutoff,
+        pbrMetallicRoughness=gl.PbrMetallicRoughness(
+            baseColorFactor=pbr.baseColorFactor,
+            metallicFactor=pbr.metallicFactor,
+            roughnessFactor=pbr.roughnessFactor,
+        ),
+    )
+    tex = pbr.baseColorTexture
+    if tex is not None and tr.uv is not None:
+        stex = sdoc.textures[tex.index]
+        img = sdoc.images[stex.source]
+        if img.bufferView is not None:
+            bv = sdoc.bufferViews[img.bufferView]
+            raw = sdoc.binary_blob()[(bv.byteOffset or 0) : (bv.byteOffset or 0) + bv.byteLength]
+        elif img.uri and not img.uri.startswith("data:"):
+            raw = open(os.path.join(os.path.dirname(src.path), img.uri), "rb").read()
+        else:
+            raw = None
+        if raw is not None:
+            doc.images.append(
+                gl.Image(
+                    bufferView=blob.view(bytes(raw)), mimeType=img.mimeType or "image/png", name=img.name
+                )
+            )
+            sampler = None
+            if stex.sampler is not None:
+                s = sdoc.samplers[stex.sampler]
+                doc.samplers.append(
+                    gl.Sampler(magFilter=s.magFilter, minFilter=s.minFilter, wrapS=s.wrapS, wrapT=s.wrapT)
+                )
+                sampler = len(doc.samplers) - 1
+            doc.textures.append(gl.Texture(source=len(doc.images) - 1, sampler=sampler))
+            out.pbrMetallicRoughness.baseColorTexture = gl.TextureInfo(
+                index=len(doc.textures) - 1, texCoord=0
+            )
+    doc.materials.append(out)
+    return len(doc.materials) - 1
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a·b of (x, y, z, w) quaternions (b may be (N, 4))."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
+    return np.stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ],
+        axis=1,
+    )
+
+
+def _map_values(
+    tr: Transfer,
+    joint: int,
+    path: str,
+    v: np.ndarray,
+    cubic: bool,
+    local_t: np.ndarray,
+    src_bind_t: np.ndarray,
+    rho: float,
+) -> np.ndarray:
+    """Maps source local values of one joint (keys, or the rest pose as a single key) to the
+    output. Non-root translations keep their offset from the bind pose; root translations scale
+    by `rho`; root values then go through the aligning similarity."""
+    v = v.astype(np.float64)
+    root = tr.source.joint_parents[joint] < 0
+    if path == "translation":
+        factor = rho if root else 1.0
+        out = v * factor if cubic else np.empty_like(v)
+        vals = slice(1, None, 3) if cubic else slice(None)
+        out[vals] = local_t[joint] + (v[vals] - src_bind_t[joint]) * factor
+        v = out
+    if root:
+        a = tr.armature
+        scale = float(np.cbrt(np.linalg.det(a[:3, :3])))
+        if path == "translation":
+            v = (a[:3, :3] @ v.T).T
+            if cubic:
+                v[1::3] += a[:3, 3]
+            else:
+                v += a[:3, 3]
+        elif path == "rotation":
+            from .geometry import matrix_to_quat
+
+            v = _quat_mul(matrix_to_quat(a[:3, :3] / scale), v)
+        elif path == "scale":
+            v = v * scale
+    return v
+
+
+def write_transfer(tr: Transfer) -> bytes:
+    from .transfer import local_bind_trs
+
+    src, tgt = tr.source, tr.target
+    doc = gl.GLTF2(asset=gl.Asset(generator="cvp-rs", version="2.0"))
+    doc.buffers.append(gl.Buffer())
+    blob = _Blob(doc)
+
+    pos = tgt.positions.astype(np.float32)
+    faces = tgt.faces.astype(np.uint32)
+    attrs = gl.Attributes(
+        POSITION=blob.accessor(pos, gl.VEC3, ARRAY_BUFFER, minmax=True),
+        NORMAL=blob.accessor(_vertex_normals(tgt.positions, tgt.faces), gl.VEC3, ARRAY_BUFFER),
+    )
+    if tr.uv is not None:
+        attrs.TEXCOORD_0 = blob.accessor(tr.uv.astype(np.float32), gl.VEC2, ARRAY_BUFFER)
+    attrs.JOINTS_0 = blob.accessor(tr.weight_joints[:, :4].astype(np.uint16), gl.VEC4, ARRAY_BUFFER)
+    attrs.WEIGHTS_0 = blob.accessor(tr.weights[:, :4].astype(np.float32), gl.VEC4, ARRAY_BUFFER)
+    if tr.weights.shape[1] > 4:
+        attrs.JOINTS_1 = blob.accessor(tr.weight_joints[:, 4:8].astype(np.uint16), gl.VEC4, ARRAY_BUFFER)
+        attrs.WEIGHTS_1 = blob.accessor(tr.weights[:, 4:8].astype(np.float32), gl.VEC4, ARRAY_BUFFER)
+    indices = blob.accessor(faces.reshape(-1), gl.SCALAR, ELEMENT_ARRAY_BUFFER, minmax=True)
+    material = _copy_material(doc, blob, tr)
+    doc.meshes.append(
+        gl.Mesh(
+            name=os.path.splitext(os.path.basename(tgt.path))[0],
+            primitives=[gl.Primitive(attributes=attrs, indices=indices, material=material)],
+        )
+    )
+
+    parents = src.joint_parents
+    world_bind = tr.armature[None] @ tr.bind
+    # Offsets are taken in the armature frame (before the similarity), against the source's
+    # bind pose; the nodes get the source's rest (default) pose mapped like a key, so joints no
+    # clip animates stand as they do in the source.
+    t_arm, _, _ = local_bind_trs(tr.bind, parents)
+    src_t, _, _ = src.bind_local_trs()
+    ext = lambda b: float(np.linalg.norm(b.max(0) - b.min(0))) or 1.0  # noqa: E731
+    rho = ext(tr.bind[:, :3, 3]) / ext(src.bind_positions)
+    first = 1
+    doc.nodes.append(gl.Node(name=doc.meshes[0].name, mesh=0, skin=0))
+    for j in range(src.joint_count):
+        kids = [first + c for c in range(src.joint_count) if parents[c] == j]
+        rest = {
+            path: _map_values(tr, j, path, val[j][None], False, t_arm, src_t, rho)[0]
+            for path, val in (
+                ("translation", src.rest_translation),
+                ("rotation", src.rest_rotation),
+                ("scale", src.rest_scale),
+            )
+        }
+        q = rest["rotation"] / np.linalg.norm(rest["rotation"])
+        doc.nodes.append(
+            gl.Node(
+                name=src.joint_names[j],
+                translation=rest["translation"].tolist(),
+                rotation=q.tolist(),
+                scale=rest["scale"].tolist(),
+                children=kids or None,
+            )
+        )
+    ibm = np.linalg.inv(world_bind)
+    ibm[:, 3, :] = [0.0, 0.0, 0.0, 1.0]  # exact last row, as glTF requires
+    ibm_acc = blob.accessor(ibm.transpose(0, 2, 1).reshape(-1, 16).astype(np.float32), gl.MAT4)
+    roots = [first + j for j in range(src.joint_count) if parents[j] < 0]
+    doc.skins.append(
+        gl.Skin(
+            joints=[first + j for j in range(src.joint_count)],
+            inverseBindMatrices=ibm_acc,
+            skeleton=roots[0] if len(roots) == 1 else None,
+            name="skin",
+        )
+    )
+    doc.scenes.append(gl.Scene(nodes=[0, *roots]))
+    doc.scene = 0
+
+    skipped = 0
+    for clip in src.clips:
+        if clip.name not in tr.clips:
+            continue
+        anim = gl.Animation(name=clip.name)
+        for ch in clip.channels:
+            if ch.joint < 0 or ch.path == "weights":
+                skipped += 1
+                continue
+            inp = blob.accessor(ch.times.astype(np.float32), gl.SCALAR, minmax=True)
+            kind = gl.VEC4 if ch.path == "rotation" else gl.VEC3
+            vals = _map_values(
+                tr, ch.joint, ch.path, ch.values, ch.interpolation == "CUBICSPLINE", t_arm, src_t, rho
+            )
+            if ch.path == "rotation" and ch.interpolation != "CUBICSPLINE":
+                vals = vals / np.linalg.norm(vals, axis=1, keepdims=True)
+            out = blob.accessor(vals.astype(np.float32), kind)
+            anim.samplers.append(gl.AnimationSampler(input=inp, output=out, interpolation=ch.interpolation))
+            anim.channels.append(
+                gl.AnimationChannel(
+                    sampler=len(anim.samplers) - 1,
+                    target=gl.AnimationChannelTarget(node=first + ch.joint, path=ch.path),
+                )
+            )
+        if anim.channels:
+            doc.animations.append(anim)
+    tr.report["channels_skipped"] = skipped
+    tr.report["root_translation_scale"] = rho
+
+    doc.buffers[0].byteLength = len(blob.data)
+    doc.set_binary_blob(bytes(blob.data))
+    parts = doc.save_to_bytes()
+    data = b"".join(parts)
+    assert struct.unpack_from("<I", data, 8)[0] == len(data)
+    return data
