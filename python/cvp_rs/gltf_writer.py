@@ -100,7 +100,8 @@ def _copy_material(doc: gl.GLTF2, blob: _Blob, tr: Transfer) -> int | None:
             bv = sdoc.bufferViews[img.bufferView]
             raw = sdoc.binary_blob()[(bv.byteOffset or 0) : (bv.byteOffset or 0) + bv.byteLength]
         elif img.uri and not img.uri.startswith("data:"):
-            raw = open(os.path.join(os.path.dirname(src.path), img.uri), "rb").read()
+            with open(os.path.join(os.path.dirname(src.path), img.uri), "rb") as fh:
+                raw = fh.read()
         else:
             raw = None
         if raw is not None:
