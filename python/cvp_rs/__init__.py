@@ -17,10 +17,13 @@ from .features import FeaturePairs, load_features, parse_features
 from .mvc import VolumeMapResult, mvc_interpolate, mvc_weights, volume_map
 from .rig import Channel, Clip, Mesh, Part, Rig, load_mesh, load_rig
 from .surface import DEFAULT_WELD_TOLERANCE, Component, Surface
+from .transfer import Transfer, transfer
 
 __all__ = [
     "CrossMap",
     "SurfaceMap",
+    "Transfer",
+    "transfer",
     "cross_parameterize",
     "DEFAULT_WELD_TOLERANCE",
     "ArgumentError",

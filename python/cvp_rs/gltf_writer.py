@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import struct
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -67,6 +68,39 @@ def _vertex_normals(p: np.ndarray, f: np.ndarray) -> np.ndarray:
     return n.astype(np.float32)
 
 
+def _read_source_json(path: str) -> tuple[dict, list[bytes]]:
+    """The JSON document and buffers of the source (GLB chunks, data URIs or files); plain json
+    and struct, because pygltflib's dataclass decoding costs ~1 s on a textured character."""
+    import base64
+    import json
+    from urllib.parse import unquote
+
+    raw = Path(path).read_bytes()
+    blob = b""
+    if raw[:4] == b"glTF":
+        off, doc = 12, None
+        while off + 8 <= len(raw):
+            n, kind = struct.unpack_from("<I4s", raw, off)
+            chunk = raw[off + 8 : off + 8 + n]
+            if kind == b"JSON":
+                doc = json.loads(chunk)
+            elif kind == b"BIN\x00":
+                blob = chunk
+            off += 8 + n
+    else:
+        doc = json.loads(raw)
+    buffers = []
+    for b in doc.get("buffers", []):
+        uri = b.get("uri")
+        if uri is None:
+            buffers.append(blob)
+        elif uri.startswith("data:"):
+            buffers.append(base64.b64decode(uri.split(",", 1)[1]))
+        else:
+            buffers.append((Path(path).parent / unquote(uri)).read_bytes())
+    return doc, buffers
+
+
 def _copy_material(doc: gl.GLTF2, blob: _Blob, tr: Transfer) -> int | None:
     """Copies the source material most of the target lands on, with its base colour texture."""
     src = tr.source
@@ -78,43 +112,53 @@ def _copy_material(doc: gl.GLTF2, blob: _Blob, tr: Transfer) -> int | None:
     mat_index = src.parts[part].material
     if mat_index < 0:
         return None
-    sdoc = gl.GLTF2().load(src.path)
-    m = sdoc.materials[mat_index]
-    pbr = m.pbrMetallicRoughness or gl.PbrMetallicRoughness()
+    sdoc, buffers = _read_source_json(src.path)
+    m = sdoc["materials"][mat_index]
+    pbr = m.get("pbrMetallicRoughness", {})
     out = gl.Material(
-        name=m.name,
-        doubleSided=m.doubleSided,
-        alphaMode=m.alphaMode,
-        alphaCutoff=m.alphaCutoff,
+        name=m.get("name"),
+        doubleSided=m.get("doubleSided", False),
+        alphaMode=m.get("alphaMode", "OPAQUE"),
+        alphaCutoff=m.get("alphaCutoff"),
         pbrMetallicRoughness=gl.PbrMetallicRoughness(
-            baseColorFactor=pbr.baseColorFactor,
-            metallicFactor=pbr.metallicFactor,
-            roughnessFactor=pbr.roughnessFactor,
+            baseColorFactor=pbr.get("baseColorFactor", [1.0, 1.0, 1.0, 1.0]),
+            metallicFactor=pbr.get("metallicFactor", 1.0),
+            roughnessFactor=pbr.get("roughnessFactor", 1.0),
         ),
     )
-    tex = pbr.baseColorTexture
-    if tex is not None and tr.uv is not None:
-        stex = sdoc.textures[tex.index]
-        img = sdoc.images[stex.source]
-        if img.bufferView is not None:
-            bv = sdoc.bufferViews[img.bufferView]
-            raw = sdoc.binary_blob()[(bv.byteOffset or 0) : (bv.byteOffset or 0) + bv.byteLength]
-        elif img.uri and not img.uri.startswith("data:"):
-            with open(os.path.join(os.path.dirname(src.path), img.uri), "rb") as fh:
-                raw = fh.read()
-        else:
-            raw = None
-        if raw is not None:
+    tex = pbr.get("baseColorTexture")
+    if tex is not None and tr.uv is not None and tex.get("texCoord", 0) == 0:
+        stex = sdoc["textures"][tex["index"]]
+        img = sdoc["images"][stex["source"]]
+        data = None
+        if "bufferView" in img:
+            bv = sdoc["bufferViews"][img["bufferView"]]
+            start = bv.get("byteOffset", 0)
+            data = buffers[bv["buffer"]][start : start + bv["byteLength"]]
+        elif "uri" in img:
+            import base64
+            from urllib.parse import unquote
+
+            uri = img["uri"]
+            if uri.startswith("data:"):
+                data = base64.b64decode(uri.split(",", 1)[1])
+            else:
+                data = (Path(src.path).parent / unquote(uri)).read_bytes()
+        if data is not None:
+            mime = img.get("mimeType") or ("image/jpeg" if data[:2] == b"\xff\xd8" else "image/png")
             doc.images.append(
-                gl.Image(
-                    bufferView=blob.view(bytes(raw)), mimeType=img.mimeType or "image/png", name=img.name
-                )
+                gl.Image(bufferView=blob.view(bytes(data)), mimeType=mime, name=img.get("name"))
             )
             sampler = None
-            if stex.sampler is not None:
-                s = sdoc.samplers[stex.sampler]
+            if "sampler" in stex:
+                sm = sdoc["samplers"][stex["sampler"]]
                 doc.samplers.append(
-                    gl.Sampler(magFilter=s.magFilter, minFilter=s.minFilter, wrapS=s.wrapS, wrapT=s.wrapT)
+                    gl.Sampler(
+                        magFilter=sm.get("magFilter"),
+                        minFilter=sm.get("minFilter"),
+                        wrapS=sm.get("wrapS", 10497),
+                        wrapT=sm.get("wrapT", 10497),
+                    )
                 )
                 sampler = len(doc.samplers) - 1
             doc.textures.append(gl.Texture(source=len(doc.images) - 1, sampler=sampler))

@@ -83,19 +83,8 @@ class Transfer:
         """Writes a binary glTF atomically (temporary file + rename): a failure leaves nothing."""
         from .gltf_writer import write_transfer
 
-        out = Path(path)
-        data = write_transfer(self)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                fh.write(data)
-            os.replace(tmp, out)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
-        return out
+        _check_output_path(path)
+        return write_atomic(path, write_transfer(self))
 
 
 def _dense_source_weights(rig: Rig) -> np.ndarray:
@@ -227,6 +216,26 @@ def check_bind_round_trip(tr: Transfer) -> float:
 
 def report_json(tr: Transfer) -> str:
     return json.dumps(tr.report, indent=2, sort_keys=True, default=float)
+
+
+def write_atomic(path: str | os.PathLike, data: bytes) -> Path:
+    """Writes `data` to a temporary file beside `path`, then renames it into place."""
+    out = Path(path)
+    if not out.parent.exists():
+        raise FileFormatError(f"{out}: cannot write: directory {out.parent} does not exist")
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; outputs are ordinary files
+        os.replace(tmp, out)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return out
 
 
 def _check_output_path(path: str | os.PathLike) -> None:
