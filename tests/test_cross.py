@@ -58,6 +58,13 @@ def test_every_main_face_in_exactly_one_patch_and_no_flips(pair):
         assert seen <= set(range(len(cm.base_triangles))) and len(seen) >= 0.8 * len(cm.base_triangles)
 
 
+def test_path_length_shaped_base_triangles_keep_maps_bijective():
+    s, t, f = pair_files("Quaternius_Husky__koala_low_resolution.json")
+    cm = cvp_rs.cross_parameterize(s, t, f, base_shape="path_lengths", smoothing_iterations=10)
+    assert cm.stats["flipped_triangles"] == [0, 0]
+    assert all(x["flipped_after"] == 0 or x["reverted"] for x in cm.stats["smoothing"])
+
+
 def test_features_map_exactly_onto_their_partners(pair):
     _, src, tgt, cm = pair
     p = cm.pairs

@@ -106,7 +106,7 @@ def cross_parameterize(
     min_working_vertices: int = 3000,
     max_subdivisions: int = 3,
     smoothing_iterations: int = 0,
-    base_shape: str = "path_lengths",
+    base_shape: str = "equilateral",
 ) -> CrossMap:
     """Maps two genus-0 characters onto each other through their feature points.
 

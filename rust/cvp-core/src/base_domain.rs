@@ -159,21 +159,33 @@ impl BaseDomain {
 }
 
 /// Planar triangle with side lengths `l0` (corner 0 → 1), `l1` (1 → 2), `l2` (2 → 0), corner 0
-/// at the origin and corner 1 on the +x axis, counter-clockwise. Lengths are clamped so that
-/// no side exceeds 0.9 × the sum of the other two (paths are curves: their lengths need not
-/// satisfy the triangle inequality).
+/// at the origin and corner 1 on the +x axis, counter-clockwise. Paths are curves, so their
+/// lengths need not satisfy the triangle inequality, and a sliver would ruin the maps: the
+/// lengths are blended halfway towards their mean, and a triangle with an angle under 10° or
+/// any violated inequality falls back to the equilateral shape.
 pub fn triangle_from_sides(l0: f64, l1: f64, l2: f64) -> [DVec2; 3] {
-    let mut l = [l0, l1, l2];
-    for _ in 0..3 {
-        for k in 0..3 {
-            let others = l[(k + 1) % 3] + l[(k + 2) % 3];
-            l[k] = l[k].min(0.9 * others);
-        }
+    let mean = (l0 + l1 + l2) / 3.0;
+    if !(mean.is_finite() && mean > 0.0) {
+        return EQUILATERAL;
     }
-    let [a, b, c] = l;
+    let [a, b, c] = [l0, l1, l2].map(|l| 0.5 * (l / mean) + 0.5);
+    if a >= b + c || b >= a + c || c >= a + b {
+        return EQUILATERAL;
+    }
     let x = (a * a + c * c - b * b) / (2.0 * a);
     let y = (c * c - x * x).max(0.0).sqrt();
-    [DVec2::ZERO, DVec2::new(a, 0.0), DVec2::new(x, y)]
+    let t = [DVec2::ZERO, DVec2::new(a, 0.0), DVec2::new(x, y)];
+    let min_angle = (0..3)
+        .map(|k| {
+            let (u, v) = (t[(k + 1) % 3] - t[k], t[(k + 2) % 3] - t[k]);
+            u.angle_to(v).abs()
+        })
+        .fold(f64::INFINITY, f64::min);
+    if min_angle < 10f64.to_radians() {
+        EQUILATERAL
+    } else {
+        t
+    }
 }
 
 /// The equilateral shape with unit sides.

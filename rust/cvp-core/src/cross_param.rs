@@ -38,7 +38,7 @@ impl Default for CrossParamOptions {
             min_working_vertices: 3000,
             max_subdivisions: 3,
             smoothing_iterations: 0,
-            base_shape: BaseShape::PathLengths,
+            base_shape: BaseShape::Equilateral,
         }
     }
 }
@@ -48,8 +48,9 @@ impl Default for CrossParamOptions {
 pub enum BaseShape {
     /// All equilateral.
     Equilateral,
-    /// Side lengths = the mean over both meshes of the paths' lengths (each mesh's lengths
-    /// normalized by their sum), so patches are mapped with less stretch.
+    /// Side lengths from the mean over both meshes of the paths' lengths (each mesh's lengths
+    /// normalized by their sum; see [`crate::base_domain::triangle_from_sides`]). The patch maps
+    /// are affine-invariant, so this changes only smoothing.
     PathLengths,
 }
 
@@ -378,7 +379,36 @@ pub fn cross_parameterize(
         ));
     }
     let (wm0, l0) = working_copy(source, opts)?;
-    let (wm1, l1) = working_copy(target, opts)?;
+    let (mut wm1, l1) = working_copy(target, opts)?;
+    // Work on the target in the source's frame: pulled back by the least-squares affine map of
+    // the features. Paths, angles and lengths then compare like for like, and an affine copy of
+    // the source maps exactly onto it. A mirroring or degenerate fit is not used.
+    let src_pts: Vec<DVec3> = source_features
+        .iter()
+        .map(|&v| source.main_positions[v as usize])
+        .collect();
+    let tgt_pts: Vec<DVec3> = target_features
+        .iter()
+        .map(|&v| target.main_positions[v as usize])
+        .collect();
+    let fit = crate::path_network::affine_fit(&src_pts, &tgt_pts);
+    let near_identity = (fit.matrix3 - glam::DMat3::IDENTITY)
+        .abs()
+        .to_cols_array()
+        .iter()
+        .all(|&x| x < 1e-9)
+        && fit.translation.length() < 1e-9 * target.main_info().area.sqrt().max(f64::MIN_POSITIVE);
+    let proper = fit.matrix3.determinant() > 1e-12 * fit.matrix3.col(0).length().powi(3);
+    // Identical frames stay bit-identical (rounding would break ties between equal paths).
+    let align = if proper && !near_identity {
+        fit
+    } else {
+        glam::DAffine3::IDENTITY
+    };
+    let pull_back = align.inverse();
+    for p in wm1.positions.iter_mut() {
+        *p = pull_back.transform_point3(*p);
+    }
     let mut nets = [
         NetworkMesh::new(
             format!("{} (source)", source.name),
@@ -509,7 +539,18 @@ pub fn cross_parameterize(
                 .map(|p| crate::path_network::path_polyline(&nets[0], p))
                 .collect(),
             (0..comb.ends.len() as u32)
-                .map(|p| crate::path_network::path_polyline(&nets[1], p))
+                .map(|p| {
+                    let mut line: Vec<DVec3> = crate::path_network::path_polyline(&nets[1], p)
+                        .into_iter()
+                        .map(|x| align.transform_point3(x))
+                        .collect();
+                    // The ends are features: exactly the target's own positions.
+                    let [a, b] = comb.ends[p as usize];
+                    let n = line.len();
+                    line[0] = target.main_positions[target_features[a as usize] as usize];
+                    line[n - 1] = target.main_positions[target_features[b as usize] as usize];
+                    line
+                })
                 .collect(),
         ],
         face_patch: [

@@ -214,7 +214,8 @@ pub fn parameterize(
     let patches: Vec<Patch> = patches.into_iter().collect::<Result<_>>()?;
     let mut flipped = 0;
     let mut degenerate = 0;
-    for p in &patches {
+    for (pi, p) in patches.iter().enumerate() {
+        let before = flipped;
         for &f in &p.faces {
             let t = mesh.faces[f as usize];
             let [a, b, c] = t.map(|v| p.uv_of(v).expect("face vertex in patch"));
@@ -224,6 +225,21 @@ pub fn parameterize(
             } else if area < 1e-14 {
                 degenerate += 1;
             }
+        }
+        if std::env::var_os("CVP_DEBUG_FLIPS").is_some() && flipped > before {
+            eprintln!(
+                "{}: patch {pi}: {} of {} faces flipped, {} interior; region {:?}; path lens {:?}",
+                m.name,
+                flipped - before,
+                p.faces.len(),
+                p.interior,
+                regions[pi],
+                regions[pi]
+                    .sides
+                    .iter()
+                    .map(|s| m.paths[s.0 as usize].len())
+                    .collect::<Vec<_>>()
+            );
         }
     }
     Ok(PatchLayout {

@@ -174,6 +174,20 @@ pub struct NetworkMesh {
     path_edges: HashMap<u64, u32>,
     pub refinement_rounds: usize,
     scratch: Scratch,
+    /// Length quantum of all path costs (the same on both meshes). Costs are whole multiples of
+    /// it, so equal paths tie exactly and ties break by vertex index, not by rounding noise: an
+    /// affine copy of a mesh, pulled back, gets exactly the same paths.
+    pub unit: f64,
+}
+
+/// `x` in whole quanta of `unit` (`unit == 0`: unchanged).
+#[inline]
+fn quantize(x: f64, unit: f64) -> f64 {
+    if unit > 0.0 {
+        (x / unit).round()
+    } else {
+        x
+    }
 }
 
 #[derive(Clone, Copy, PartialEq)]
@@ -231,6 +245,7 @@ impl NetworkMesh {
             path_edges: HashMap::new(),
             refinement_rounds: 0,
             scratch: Scratch::default(),
+            unit: 0.0,
         }
     }
 
@@ -328,8 +343,12 @@ impl NetworkMesh {
         let vb = self.feature_vertex[b as usize];
         let start_slots = self.sector_slots(comb, a, start);
         let end_slots = self.mesh.ring(vb).to_vec();
-        let direct = (start_slots.contains(&vb) && !self.is_path_edge(va, vb))
-            .then(|| self.mesh.positions[va as usize].distance(self.mesh.positions[vb as usize]));
+        let direct = (start_slots.contains(&vb) && !self.is_path_edge(va, vb)).then(|| {
+            quantize(
+                self.mesh.positions[va as usize].distance(self.mesh.positions[vb as usize]),
+                self.unit,
+            )
+        });
         let end_free: Vec<u32> = end_slots
             .iter()
             .copied()
@@ -359,13 +378,23 @@ impl NetworkMesh {
             .iter()
             .map(|&m| mesh.positions[m as usize].distance(pb))
             .fold(0.0, f64::max);
-        let h = |p: glam::DVec3| (p.distance(pb) - ring_radius).max(0.0);
+        let unit = self.unit;
+        // Shrunk a little and floored so that rounding of the quantized edge costs cannot make it
+        // overestimate.
+        let h = |p: glam::DVec3| {
+            let x = ((p.distance(pb) - ring_radius) * (1.0 - 1e-4)).max(0.0);
+            if unit > 0.0 {
+                (x / unit).floor()
+            } else {
+                x
+            }
+        };
         let mut heap = BinaryHeap::new();
         let pa = mesh.positions[va as usize];
         for &s0 in &start_slots {
             if free(s0) {
                 let ps = mesh.positions[s0 as usize];
-                let d = pa.distance(ps) * pen(sc, ps, s0);
+                let d = quantize(pa.distance(ps) * pen(sc, ps, s0), unit);
                 if sc.stamp[s0 as usize] != epoch || d < sc.dist[s0 as usize] {
                     sc.stamp[s0 as usize] = epoch;
                     sc.dist[s0 as usize] = d;
@@ -393,7 +422,7 @@ impl NetworkMesh {
                     continue;
                 }
                 let pw = mesh.positions[w as usize];
-                let nd = d + pu.distance(pw) * pen(sc, pw, w);
+                let nd = d + quantize(pu.distance(pw) * pen(sc, pw, w), unit);
                 if sc.stamp[w as usize] != epoch || nd < sc.dist[w as usize] {
                     sc.stamp[w as usize] = epoch;
                     sc.dist[w as usize] = nd;
@@ -406,7 +435,7 @@ impl NetworkMesh {
             .iter()
             .map(|&m| {
                 if free(m) && sc.settled[m as usize] == epoch {
-                    sc.dist[m as usize] + mesh.positions[m as usize].distance(pb)
+                    sc.dist[m as usize] + quantize(mesh.positions[m as usize].distance(pb), unit)
                 } else {
                     f64::INFINITY
                 }
@@ -573,7 +602,7 @@ pub struct NetworkStats {
 }
 
 /// Geodesic (edge-graph) distances between all features on one mesh.
-fn feature_distances(mesh: &mut WorkingMesh, features: &[u32]) -> Vec<Vec<f64>> {
+fn feature_distances(mesh: &mut WorkingMesh, features: &[u32], unit: f64) -> Vec<Vec<f64>> {
     use rayon::prelude::*;
     let n = mesh.vertex_count();
     for v in 0..n as u32 {
@@ -604,7 +633,7 @@ fn feature_distances(mesh: &mut WorkingMesh, features: &[u32]) -> Vec<Vec<f64>> 
                 }
                 let pu = mesh.positions[u as usize];
                 for &w in mesh.cached_ring(u) {
-                    let nd = d + pu.distance(mesh.positions[w as usize]);
+                    let nd = d + quantize(pu.distance(mesh.positions[w as usize]), unit);
                     if nd < dist[w as usize] {
                         dist[w as usize] = nd;
                         heap.push(HeapItem(nd, w));
@@ -632,12 +661,17 @@ pub fn build_networks(
     let u = meshes[0].feature_vertex.len();
     let mut comb = Combinatorics::new(u);
     let mut stats = NetworkStats::default();
-    // Combined, scale-free geodesic distances order the candidates.
-    let d0 = feature_distances(&mut meshes[0].mesh, &meshes[0].feature_vertex.clone());
-    let d1 = feature_distances(&mut meshes[1].mesh, &meshes[1].feature_vertex.clone());
-    let (s0, s1) = (diag(&meshes[0].mesh), diag(&meshes[1].mesh));
+    // One length quantum for both meshes (the target arrives pulled back onto the source's
+    // frame, so the source's size is the common scale).
+    let unit = diag(&meshes[0].mesh) * 2f64.powi(-24);
+    for m in meshes.iter_mut() {
+        m.unit = unit;
+    }
+    // Combined geodesic distances order the candidates.
+    let d0 = feature_distances(&mut meshes[0].mesh, &meshes[0].feature_vertex.clone(), unit);
+    let d1 = feature_distances(&mut meshes[1].mesh, &meshes[1].feature_vertex.clone(), unit);
     let dist: Vec<Vec<f64>> = (0..u)
-        .map(|i| (0..u).map(|j| d0[i][j] / s0 + d1[i][j] / s1).collect())
+        .map(|i| (0..u).map(|j| d0[i][j] + d1[i][j]).collect())
         .collect();
     if let Some((i, j)) = (0..u)
         .flat_map(|i| (0..u).map(move |j| (i, j)))
@@ -876,14 +910,22 @@ fn guide_from(meshes: &[NetworkMesh; 2], align: &glam::DAffine3, path: &[u32]) -
 /// How many of the closest candidates are traced before one is chosen.
 const CANDIDATES: usize = 3;
 
-fn scale_free(meshes: &[NetworkMesh; 2], l0: f64, l1: f64) -> f64 {
-    l0 / diag(&meshes[0].mesh) + l1 / diag(&meshes[1].mesh)
+/// Combined length of a pair of paths. Both meshes share one quantum and (the target pulled
+/// back onto the source) one scale, so the lengths add up directly and ties stay exact.
+fn scale_free(_meshes: &[NetworkMesh; 2], l0: f64, l1: f64) -> f64 {
+    l0 + l1
 }
 
 /// Traces tree path leaf → anchor on both meshes without refining; the best common sector.
+/// Length of a path in the mesh's quanta (see [`NetworkMesh::unit`]).
 fn path_length(m: &NetworkMesh, path: &[u32]) -> f64 {
     path.windows(2)
-        .map(|w| m.mesh.positions[w[0] as usize].distance(m.mesh.positions[w[1] as usize]))
+        .map(|w| {
+            quantize(
+                m.mesh.positions[w[0] as usize].distance(m.mesh.positions[w[1] as usize]),
+                m.unit,
+            )
+        })
         .sum()
 }
 

@@ -36,7 +36,7 @@ fn points_dict<'py>(py: Python<'py>, p: &SurfacePoints) -> PyResult<Bound<'py, P
 #[pyfunction]
 #[pyo3(signature = (source_name, source_positions, source_faces, target_name, target_positions, target_faces,
     source_features, target_features, names, weld_tolerance=cvp_core::surface::DEFAULT_WELD_TOLERANCE,
-    min_working_vertices=3000, max_subdivisions=3, smoothing_iterations=0, base_shape="path_lengths"))]
+    min_working_vertices=3000, max_subdivisions=3, smoothing_iterations=0, base_shape="equilateral"))]
 #[allow(clippy::too_many_arguments)]
 pub fn cross_parameterize<'py>(
     py: Python<'py>,
