@@ -66,10 +66,84 @@ pub struct Cage<'a> {
     /// (p_1 − p_0) × (p_2 − p_0) per face and its unit vector.
     normals: Vec<DVec3>,
     unit_normals: Vec<DVec3>,
+    /// Far-field data per face (centroid, bounding radius, quadrature nodes).
+    far: Vec<FarFace>,
+    /// Opening ratio: faces with radius ≤ τ·|x − centroid| take the quadrature.
+    far_ratio2: f64,
     /// Vertices used by some face: only those can be snapped to.
     referenced: Vec<bool>,
     /// Absolute on-surface tolerance.
     tolerance: f64,
+}
+
+/// Radon's 7-point degree-5 rule on a triangle: nodes a (a, a, 1 − 2a) and b (b, b, 1 − 2b)
+/// (three each) and the centroid, with weights summing to 1.
+const QA: f64 = (6.0 - 3.872_983_346_207_417) / 21.0;
+const QB: f64 = (6.0 + 3.872_983_346_207_417) / 21.0;
+const WA: f64 = (155.0 - 3.872_983_346_207_417) / 1200.0;
+const WB: f64 = (155.0 + 3.872_983_346_207_417) / 1200.0;
+const WC: f64 = 9.0 / 40.0;
+
+/// Default opening ratio for the far-field quadrature (face radius / distance to its centroid).
+pub const FAR_RATIO: f64 = 0.05;
+
+/// A face as the far-field quadrature sees it.
+#[derive(Debug, Clone, Copy)]
+struct FarFace {
+    centroid: DVec3,
+    /// Squared distance from the centroid to the farthest vertex.
+    radius2: f64,
+    /// Quadrature nodes: a-nodes (vertex k weighted 1 − 2a), b-nodes, in vertex order.
+    a: [DVec3; 3],
+    b: [DVec3; 3],
+    /// (p_1 − p_0) × (p_2 − p_0) = 2A n̂, so that 2hA = normal·(p_0 − x).
+    normal: DVec3,
+    p0: DVec3,
+}
+
+impl FarFace {
+    fn new(p: [DVec3; 3], normal: DVec3) -> Self {
+        let centroid = (p[0] + p[1] + p[2]) / 3.0;
+        let radius2 = p
+            .iter()
+            .map(|q| (*q - centroid).length_squared())
+            .fold(0.0, f64::max);
+        let node = |t: f64, k: usize| {
+            let (j, l) = ((k + 1) % 3, (k + 2) % 3);
+            (1.0 - 2.0 * t) * p[k] + t * p[j] + t * p[l]
+        };
+        FarFace {
+            centroid,
+            radius2,
+            a: [0, 1, 2].map(|k| node(QA, k)),
+            b: [0, 1, 2].map(|k| node(QB, k)),
+            normal,
+            p0: p[0],
+        }
+    }
+
+    /// w_i = 2h ∫_T λ_i / |p − x|⁴ dA with h = n̂·(p_0 − x), by the 7-point rule: twice the mean
+    /// value weight of the face, ∫ over its spherical image of λ_i / r dΩ (dΩ = h dA / r³), the
+    /// same scale as the closed form.
+    #[inline]
+    fn weights(&self, x: DVec3) -> [f64; 3] {
+        let ha = self.normal.dot(self.p0 - x);
+        let k = |q: DVec3| {
+            let r2 = (q - x).length_squared();
+            let inv = 1.0 / r2;
+            inv * inv
+        };
+        let c = WC / 3.0 * k(self.centroid);
+        let sa = self.a.map(k);
+        let sb = self.b.map(k);
+        let ta = QA * (sa[0] + sa[1] + sa[2]);
+        let tb = QB * (sb[0] + sb[1] + sb[2]);
+        [0, 1, 2].map(|i| {
+            ha * (c
+                + WA * (ta + (1.0 - 3.0 * QA) * sa[i])
+                + WB * (tb + (1.0 - 3.0 * QB) * sb[i]))
+        })
+    }
 }
 
 /// A unit direction from the evaluation point to a vertex, and the distance.
@@ -107,6 +181,7 @@ impl<'a> Cage<'a> {
         check_triangle_mesh(name, vertices, faces)?;
         let mut normals = Vec::with_capacity(faces.len());
         let mut unit_normals = Vec::with_capacity(faces.len());
+        let mut far = Vec::with_capacity(faces.len());
         for (f, face) in faces.iter().enumerate() {
             if let Some(k) = (0..3).find(|&k| face[k] == face[(k + 1) % 3]) {
                 return Err(CvpError::mesh(
@@ -125,6 +200,7 @@ impl<'a> Cage<'a> {
                     "has zero area (its plane is undefined)",
                 ));
             }
+            far.push(FarFace::new([a, b, c], n));
             normals.push(n);
             unit_normals.push(n / len);
         }
@@ -141,6 +217,14 @@ impl<'a> Cage<'a> {
             faces,
             normals,
             unit_normals,
+            far,
+            far_ratio2: {
+                let t = std::env::var("CVP_MVC_TAU")
+                    .ok()
+                    .and_then(|v| v.parse::<f64>().ok())
+                    .unwrap_or(FAR_RATIO);
+                t * t
+            },
             referenced,
             tolerance: ON_SURFACE_TOLERANCE * (hi - lo).length(),
         })
@@ -189,6 +273,10 @@ impl<'a> Cage<'a> {
 
     /// The contribution of face `f` to point `x` (see the module docs for the formulas).
     fn face_term(&self, f: usize, x: DVec3, spokes: &[Spoke]) -> FaceTerm {
+        let ff = &self.far[f];
+        if ff.radius2 <= self.far_ratio2 * (x - ff.centroid).length_squared() {
+            return FaceTerm::Weights(ff.weights(x));
+        }
         let face = self.faces[f];
         let p0 = self.vertices[face[0] as usize];
         let plane_distance = self.unit_normals[f].dot(x - p0);
