@@ -57,12 +57,11 @@ def _point_sets(p, f, rng):
 
 
 # Measured worst cases of |Σλp − x| / diag over these seeded sets (spot / knight / SMPL):
-#   bbox 2e-11 / 2e-10 / 1.5e-8, near the surface (±1e-7 diag) 1e-15 / 1.3e-15 / 5.7e-15,
-#   outside (0.6–2 diag from the centre) 2.6e-7 / 6e-8 / 7.4e-6.
-# Far from a face its spherical triangle is small or seen edge-on, and the paper's numerator
-# θ_i − c_{i+1}θ_{i−1} − c_{i−1}θ_{i+1} cancels (O(θ³) from O(θ) terms, 0/0 as det[u] → 0): that,
-# not the surface cases, bounds the precision. The bounds are ~3× the measurements.
-LINEAR_BOUND = {"bbox": 5e-8, "near": 2e-14, "outside": 3e-5}
+#   bbox 2.0e-11 / 1.3e-10 / 1.2e-11, near the surface (±1e-7 diag) 1.1e-15 / 1.3e-15 / 5.4e-15,
+#   outside (0.6–2 diag from the centre) 4.2e-11 / 3.8e-10 / 6.8e-13.
+# Far faces take the cancellation-free quadrature of 2h∫λ_i/r⁴ dA (see cvp_core::mvc); what is
+# left comes from near faces seen almost edge-on in the closed form. The bounds are the issue's.
+LINEAR_BOUND = {"bbox": 1e-9, "near": 1e-9, "outside": 1e-9}
 
 
 @pytest.mark.parametrize("cage", sorted(CAGES))
@@ -123,9 +122,10 @@ def test_volume_map_reproduces_affine_maps(cage):
     err = np.linalg.norm(m.positions - (x @ a.T + t), axis=1).max() / _diag(images)
     n_in = len(sets["bbox"])
     err_in = np.linalg.norm(m.positions[:n_in] - (sets["bbox"] @ a.T + t), axis=1).max() / _diag(images)
-    # Measured: inside the bbox 2.5e-11 / 3.7e-10 / 3.5e-9, outside 7e-8 / 6.6e-7 / 3.7e-6.
-    assert err_in <= 1e-8, err_in
-    assert err <= 2e-5, err
+    # Measured (knight / SMPL / spot): inside the bbox 6.7e-11 / 1.5e-11 / 3.5e-11, outside
+    # 2.8e-9 / 1.1e-12 / 7e-11 (relative to the image's diagonal, which the affine map distorts).
+    assert err_in <= 3e-10, err_in
+    assert err <= 1e-8, err
 
 
 def _numpy_mvc(p, f, x):
@@ -169,7 +169,7 @@ def test_agrees_with_an_independent_numpy_implementation(cage):
     x = lo + rng.random((200, 3)) * (hi - lo)
     got = cvp_rs.mvc_weights(p, f, x)
     ref = np.array([_numpy_mvc(p, f, xi) for xi in x])
-    # Measured max |Δλ|: 2.3e-10 (spot), 1.7e-10 (knight). The printed formulas (√(1 − c²) for s,
+    # Measured max |Δλ|: 1.1e-10 (spot), 1.7e-10 (knight). The printed formulas (√(1 − c²) for s,
     # 2·asin) lose digits where c ≈ ±1 or θ ≈ π, which the Rust side avoids; 1e-10 is not met.
     assert np.abs(got - ref).max() <= 1e-9
 

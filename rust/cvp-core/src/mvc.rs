@@ -34,6 +34,18 @@
 //!   there would throw away the dominant weights. Exactly in the plane (outside the triangle) a
 //!   face contributes nothing and is skipped.
 //!
+//! Far faces: when a face's bounding radius (from its centroid) is at most [`FAR_RATIO`] times the
+//! distance from x to the centroid, its weights come instead from the equivalent integral over
+//! the flat triangle, w_i = 2h ∫_T λ_i(p) / |p − x|⁴ dA with h = n̂·(p_0 − x) (the spherical
+//! integral ∫ λ_i / r dΩ with dΩ = h dA / r³, scaled like the closed form above), by Radon's
+//! 7-point degree-5 rule. This is proportional to h, so a face seen edge-on or from far away
+//! loses nothing to cancellation (the closed form's θ_i − c_{i+1}θ_{i−1} − c_{i−1}θ_{i+1} is
+//! O(θ³) from O(θ) terms and 0/0 as det[u] → 0), and it needs no transcendental function. The
+//! rule's relative error is bounded by ~84·(ρ/2R)⁶ (the sixth Taylor term of r⁻⁴ over a face of
+//! radius ρ at distance R): ≤ 1.3e-9 per face at the default ratio 0.05, and the errors are
+//! smooth and largely cancel over a closed cage; measured linear precision on the real meshes is
+//! ≤ 4e-10 × bbox diagonal (see tests/test_mvc.py).
+//!
 //! Parallelism (rayon) is over points; with fewer than 4 points per thread it is over faces of each
 //! point instead. Either way the faces are summed in fixed chunks of [`FACE_CHUNK`] in index order
 //! and the chunk sums are combined in chunk order, so results are bit-identical for every thread
@@ -139,9 +151,7 @@ impl FarFace {
         let ta = QA * (sa[0] + sa[1] + sa[2]);
         let tb = QB * (sb[0] + sb[1] + sb[2]);
         [0, 1, 2].map(|i| {
-            ha * (c
-                + WA * (ta + (1.0 - 3.0 * QA) * sa[i])
-                + WB * (tb + (1.0 - 3.0 * QB) * sb[i]))
+            ha * (c + WA * (ta + (1.0 - 3.0 * QA) * sa[i]) + WB * (tb + (1.0 - 3.0 * QB) * sb[i]))
         })
     }
 }
@@ -218,13 +228,7 @@ impl<'a> Cage<'a> {
             normals,
             unit_normals,
             far,
-            far_ratio2: {
-                let t = std::env::var("CVP_MVC_TAU")
-                    .ok()
-                    .and_then(|v| v.parse::<f64>().ok())
-                    .unwrap_or(FAR_RATIO);
-                t * t
-            },
+            far_ratio2: FAR_RATIO * FAR_RATIO,
             referenced,
             tolerance: ON_SURFACE_TOLERANCE * (hi - lo).length(),
         })
@@ -247,32 +251,18 @@ impl<'a> Cage<'a> {
         }
     }
 
-    /// Spokes to every vertex, sequentially.
-    fn fill_spokes(&self, x: DVec3, spokes: &mut [Spoke]) {
-        for (v, s) in spokes.iter_mut().enumerate() {
-            *s = self.spoke(x, v);
-        }
-    }
-
-    /// Spokes to every vertex, in parallel (element-wise, so the result is the same).
-    fn fill_spokes_parallel(&self, x: DVec3, spokes: &mut [Spoke]) {
-        spokes
-            .par_iter_mut()
-            .enumerate()
-            .for_each(|(v, s)| *s = self.spoke(x, v));
-    }
-
-    /// The lowest-index used vertex within the tolerance of x, if any.
-    fn snapped_vertex(&self, spokes: &[Spoke]) -> Option<usize> {
-        spokes
+    /// The lowest-index used vertex within the tolerance of x, if any (squared distances, no
+    /// square roots: this scan is the only per-vertex work of a point).
+    fn snapped_vertex(&self, x: DVec3) -> Option<usize> {
+        let t2 = self.tolerance * self.tolerance;
+        self.vertices
             .iter()
-            .enumerate()
-            .find(|(v, s)| s.d <= self.tolerance && self.referenced[*v])
-            .map(|(v, _)| v)
+            .zip(&self.referenced)
+            .position(|(p, &r)| r && (*p - x).length_squared() <= t2)
     }
 
     /// The contribution of face `f` to point `x` (see the module docs for the formulas).
-    fn face_term(&self, f: usize, x: DVec3, spokes: &[Spoke]) -> FaceTerm {
+    fn face_term(&self, f: usize, x: DVec3) -> FaceTerm {
         let ff = &self.far[f];
         if ff.radius2 <= self.far_ratio2 * (x - ff.centroid).length_squared() {
             return FaceTerm::Weights(ff.weights(x));
@@ -289,7 +279,7 @@ impl<'a> Cage<'a> {
             // In the plane, outside the triangle: the face subtends no solid angle.
             return FaceTerm::Skip;
         }
-        let sp = face.map(|v| spokes[v as usize]);
+        let sp = face.map(|v| self.spoke(x, v as usize));
         // Half-angle sines and cosines of θ_i, the arc opposite vertex i.
         let mut sh = [0.0; 3];
         let mut ch = [0.0; 3];
@@ -338,14 +328,7 @@ impl<'a> Cage<'a> {
     }
 
     /// Σ w f and Σ w over chunk `c` of the faces, stopping at the first face x lies on.
-    fn chunk_partial(
-        &self,
-        c: usize,
-        x: DVec3,
-        spokes: &[Spoke],
-        values: &[f64],
-        dims: usize,
-    ) -> Partial {
+    fn chunk_partial(&self, c: usize, x: DVec3, values: &[f64], dims: usize) -> Partial {
         let mut p = Partial {
             on_surface: None,
             numerator: vec![0.0; dims],
@@ -353,7 +336,7 @@ impl<'a> Cage<'a> {
         };
         let end = ((c + 1) * FACE_CHUNK).min(self.faces.len());
         for f in c * FACE_CHUNK..end {
-            match self.face_term(f, x, spokes) {
+            match self.face_term(f, x) {
                 FaceTerm::Skip => {}
                 FaceTerm::OnSurface(b) => {
                     p.on_surface = Some((f, b));
@@ -418,19 +401,17 @@ impl<'a> Cage<'a> {
         &self,
         point: usize,
         x: DVec3,
-        spokes: &mut [Spoke],
         values: &[f64],
         dims: usize,
         out: &mut [f64],
     ) -> Result<()> {
-        self.fill_spokes(x, spokes);
-        if let Some(v) = self.snapped_vertex(spokes) {
+        if let Some(v) = self.snapped_vertex(x) {
             out.copy_from_slice(&values[v * dims..(v + 1) * dims]);
             return Ok(());
         }
         let mut partials = Vec::with_capacity(self.chunk_count());
         for c in 0..self.chunk_count() {
-            let p = self.chunk_partial(c, x, spokes, values, dims);
+            let p = self.chunk_partial(c, x, values, dims);
             let stop = p.on_surface.is_some();
             partials.push(p);
             if stop {
@@ -445,20 +426,17 @@ impl<'a> Cage<'a> {
         &self,
         point: usize,
         x: DVec3,
-        spokes: &mut [Spoke],
         values: &[f64],
         dims: usize,
         out: &mut [f64],
     ) -> Result<()> {
-        self.fill_spokes_parallel(x, spokes);
-        if let Some(v) = self.snapped_vertex(spokes) {
+        if let Some(v) = self.snapped_vertex(x) {
             out.copy_from_slice(&values[v * dims..(v + 1) * dims]);
             return Ok(());
         }
-        let spokes = &*spokes;
         let partials: Vec<Partial> = (0..self.chunk_count())
             .into_par_iter()
-            .map(|c| self.chunk_partial(c, x, spokes, values, dims))
+            .map(|c| self.chunk_partial(c, x, values, dims))
             .collect();
         self.finish_interpolation(point, partials, values, dims, out)
     }
@@ -513,34 +491,29 @@ pub fn mvc_weights(vertices: &[DVec3], faces: &[[u32; 3]], points: &[DVec3]) -> 
     let nv = cage.vertex_count();
     let mut out = vec![0.0; points.len() * nv];
     if parallel_over_faces(points.len()) {
-        let mut spokes = vec![Spoke::default(); nv];
         for (p, (x, row)) in points.iter().zip(out.chunks_mut(nv)).enumerate() {
-            cage.fill_spokes_parallel(*x, &mut spokes);
-            if let Some(v) = cage.snapped_vertex(&spokes) {
+            if let Some(v) = cage.snapped_vertex(*x) {
                 Cage::snap_row(v, row);
                 continue;
             }
             let terms: Vec<FaceTerm> = (0..faces.len())
                 .into_par_iter()
-                .map(|f| cage.face_term(f, *x, &spokes))
+                .map(|f| cage.face_term(f, *x))
                 .collect();
             cage.finish_weights(p, terms, row)?;
         }
     } else {
-        out.par_chunks_mut(nv).enumerate().try_for_each_init(
-            || vec![Spoke::default(); nv],
-            |spokes, (p, row)| {
+        out.par_chunks_mut(nv)
+            .enumerate()
+            .try_for_each(|(p, row)| {
                 let x = points[p];
-                cage.fill_spokes(x, spokes);
-                if let Some(v) = cage.snapped_vertex(spokes) {
+                if let Some(v) = cage.snapped_vertex(x) {
                     Cage::snap_row(v, row);
                     return Ok(());
                 }
-                let spokes = &*spokes;
-                let terms = (0..faces.len()).map(|f| cage.face_term(f, x, spokes));
+                let terms = (0..faces.len()).map(|f| cage.face_term(f, x));
                 cage.finish_weights(p, terms, row)
-            },
-        )?;
+            })?;
     }
     Ok(out)
 }
@@ -561,20 +534,62 @@ pub fn mvc_interpolate(
     let cage = Cage::new("cage", vertices, faces)?;
     check_points("points", points)?;
     check_values(values, dims, vertices.len())?;
-    let nv = cage.vertex_count();
-    let mut out = vec![0.0; points.len() * dims];
-    if parallel_over_faces(points.len()) {
-        let mut spokes = vec![Spoke::default(); nv];
-        for (p, (x, row)) in points.iter().zip(out.chunks_mut(dims)).enumerate() {
-            cage.interpolate_point_parallel(p, *x, &mut spokes, values, dims, row)?;
+    cage.interpolate(points, values, dims)
+}
+
+/// Points per block of the face-chunk-parallel path (their partial sums are held per chunk).
+const POINT_BLOCK: usize = 256;
+
+impl Cage<'_> {
+    /// [`mvc_interpolate`] on a checked cage (points and values checked by the caller).
+    ///
+    /// With many face chunks, blocks of points are evaluated chunk by chunk in parallel, so that
+    /// a chunk's face data is read once for the whole block (cache); otherwise parallel over
+    /// points. Every point sums its faces chunk by chunk in index order either way: same bits.
+    pub fn interpolate(&self, points: &[DVec3], values: &[f64], dims: usize) -> Result<Vec<f64>> {
+        let mut out = vec![0.0; points.len() * dims];
+        let n_chunks = self.chunk_count();
+        if n_chunks >= 2 * rayon::current_num_threads() {
+            for (b, (block, out_block)) in points
+                .chunks(POINT_BLOCK)
+                .zip(out.chunks_mut(POINT_BLOCK * dims))
+                .enumerate()
+            {
+                let snapped: Vec<Option<usize>> =
+                    block.par_iter().map(|&x| self.snapped_vertex(x)).collect();
+                let per_chunk: Vec<Vec<Partial>> = (0..n_chunks)
+                    .into_par_iter()
+                    .map(|c| {
+                        block
+                            .iter()
+                            .zip(&snapped)
+                            .filter(|(_, s)| s.is_none())
+                            .map(|(&x, _)| self.chunk_partial(c, x, values, dims))
+                            .collect()
+                    })
+                    .collect();
+                let mut k = 0;
+                for (i, row) in out_block.chunks_mut(dims).enumerate() {
+                    if let Some(v) = snapped[i] {
+                        row.copy_from_slice(&values[v * dims..(v + 1) * dims]);
+                        continue;
+                    }
+                    let partials = per_chunk.iter().map(|ps| ps[k].clone());
+                    self.finish_interpolation(b * POINT_BLOCK + i, partials, values, dims, row)?;
+                    k += 1;
+                }
+            }
+        } else if parallel_over_faces(points.len()) {
+            for (p, (x, row)) in points.iter().zip(out.chunks_mut(dims)).enumerate() {
+                self.interpolate_point_parallel(p, *x, values, dims, row)?;
+            }
+        } else {
+            out.par_chunks_mut(dims)
+                .enumerate()
+                .try_for_each(|(p, row)| self.interpolate_point(p, points[p], values, dims, row))?;
         }
-    } else {
-        out.par_chunks_mut(dims).enumerate().try_for_each_init(
-            || vec![Spoke::default(); nv],
-            |spokes, (p, row)| cage.interpolate_point(p, points[p], spokes, values, dims, row),
-        )?;
+        Ok(out)
     }
-    Ok(out)
 }
 
 /// The volume map of a set of points: their images, and where those lie relative to a target.
