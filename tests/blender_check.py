@@ -1,0 +1,58 @@
+"""Run by Blender's Python (bpy==5.0.1, a separate venv): imports a glTF and prints what it
+found as one JSON line. Usage: python blender_check.py FILE.glb"""
+
+import json
+import sys
+
+import bpy
+import numpy as np
+
+path = sys.argv[1]
+bpy.ops.wm.read_factory_settings(use_empty=True)
+bpy.ops.import_scene.gltf(filepath=path)
+arms = [o for o in bpy.data.objects if o.type == "ARMATURE"]
+skinned = [o for o in bpy.data.objects if o.type == "MESH" and o.vertex_groups]
+out = {
+    "armatures": len(arms),
+    "bones": sorted(b.name for b in arms[0].data.bones) if arms else [],
+    "skinned_meshes": len(skinned),
+    "vertex_groups": sorted(g.name for g in skinned[0].vertex_groups) if skinned else [],
+    "vertices": len(skinned[0].data.vertices) if skinned else 0,
+    "actions": {a.name: [float(x) for x in a.frame_range] for a in bpy.data.actions},
+    "poses": [],
+}
+if arms and skinned:
+    arm, mesh = arms[0], skinned[0]
+    scene = bpy.context.scene
+    # The importer leaves the file's default pose on the pose bones; channels an action does not
+    # animate must come back to it (not keep the previous action's values).
+    default = {
+        pb.name: (pb.location.copy(), pb.rotation_quaternion.copy(), pb.scale.copy()) for pb in arm.pose.bones
+    }
+    for action in list(bpy.data.actions)[:3]:
+        for pb in arm.pose.bones:
+            pb.location, pb.rotation_quaternion, pb.scale = default[pb.name]
+        arm.animation_data_create()
+        arm.animation_data.action = action
+        if hasattr(arm.animation_data, "action_slot") and action.slots:
+            arm.animation_data.action_slot = action.slots[0]
+        lo, hi = action.frame_range
+        for frame in np.linspace(lo, hi, 3):
+            scene.frame_set(int(round(frame)))
+            dg = bpy.context.evaluated_depsgraph_get()
+            ev = mesh.evaluated_get(dg)
+            m = ev.to_mesh()
+            co = np.array([(mesh.matrix_world @ v.co)[:] for v in m.vertices])
+            ev.to_mesh_clear()
+            out["poses"].append(
+                {
+                    "action": action.name,
+                    "frame": float(int(round(frame))),
+                    "fps": scene.render.fps,
+                    "finite": bool(np.isfinite(co).all()),
+                    "extent": float(np.linalg.norm(co.max(0) - co.min(0))),
+                    # A few vertices, in glTF axes (Blender imports Y-up as Z-up: (x, y, z) -> (x, -z, y)).
+                    "sample": [[c[0], c[2], -c[1]] for c in co[:: max(1, len(co) // 50)].tolist()],
+                }
+            )
+print("CVP-BLENDER " + json.dumps(out))
