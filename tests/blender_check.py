@@ -43,6 +43,7 @@ if arms and skinned:
             ev = mesh.evaluated_get(dg)
             m = ev.to_mesh()
             co = np.array([(mesh.matrix_world @ v.co)[:] for v in m.vertices])
+            step = max(1, len(co) // 50)
             ev.to_mesh_clear()
             out["poses"].append(
                 {
@@ -52,7 +53,7 @@ if arms and skinned:
                     "finite": bool(np.isfinite(co).all()),
                     "extent": float(np.linalg.norm(co.max(0) - co.min(0))),
                     # A few vertices, in glTF axes (Blender imports Y-up as Z-up: (x, y, z) -> (x, -z, y)).
-                    "sample": [[c[0], c[2], -c[1]] for c in co[:: max(1, len(co) // 50)].tolist()],
+                    "sample": [[c[0], c[2], -c[1]] for c in co[::step].tolist()],
                 }
             )
 print("CVP-BLENDER " + json.dumps(out))

@@ -50,6 +50,7 @@ def test_blender_imports_and_poses_the_output(tmp_path, name):
     s, t, f = pair_files(name)
     tr = cvp_rs.transfer(s, t, f)
     path = tr.save(tmp_path / "out.glb")
+    n = len(tr.target.positions)
     r = subprocess.run(
         [BPY, str(ROOT / "tests" / "blender_check.py"), str(path)],
         capture_output=True,
@@ -62,7 +63,8 @@ def test_blender_imports_and_poses_the_output(tmp_path, name):
     src = tr.source
     assert got["armatures"] == 1 and got["skinned_meshes"] == 1
     assert got["bones"] == sorted(src.joint_names)
-    assert got["vertices"] == len(tr.target.positions)
+    # Blender may merge seam copies whose attributes came out equal; the target's own stay.
+    assert n <= got["vertices"] <= len(tr.vertex_of_output)
     assert got["vertex_groups"] and set(got["vertex_groups"]) <= set(src.joint_names)
     assert set(got["actions"]) == {c.name for c in src.clips}
     out = cvp_rs.load_rig(path)
@@ -77,6 +79,11 @@ def test_blender_imports_and_poses_the_output(tmp_path, name):
         assert p["finite"] and 0.3 * diag < p["extent"] < 3.0 * diag, p
         if p["action"] == first:
             # Blender poses the file exactly as our own evaluator does.
-            ours = posed_positions(out, clips[first], p["frame"] / fps)[:: max(1, len(out.positions) // 50)]
+            # Blender does not keep the file's vertex order once it merges duplicates, and its
+            # mesh rest shape is the default pose: every posed Blender vertex must coincide with
+            # one of ours posed at the same time.
+            ours = posed_positions(out, clips[first], p["frame"] / fps)
+            sample = np.array(p["sample"])
+            gap = np.sqrt(((ours[None, :, :] - sample[:, None, :]) ** 2).sum(-1)).min(axis=1)
             # Blender keeps float32 matrices: 1e-3 of the diagonal.
-            assert np.abs(ours - np.array(p["sample"])).max() <= 1e-3 * diag
+            assert gap.max() <= 1e-3 * diag

@@ -9,6 +9,8 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
+from pathlib import Path
 
 import cvp_rs
 import numpy as np
@@ -45,10 +47,14 @@ def test_output_reloads_with_source_skeleton_and_target_mesh(outputs, name):
     assert out.joint_names == src.joint_names
     np.testing.assert_array_equal(out.joint_parents, src.joint_parents)
     assert [c.name for c in out.clips] == [c.name for c in src.clips]
+    # The target's own vertices first, in its order; then copies split along UV seams.
+    n = len(tr.target.positions)
+    np.testing.assert_array_equal(tr.vertex_of_output[:n], np.arange(n))
     np.testing.assert_allclose(
-        out.positions, tr.target.positions, atol=1e-6 * tr.target.surface().bbox_diagonal
+        out.positions, tr.target.positions[tr.vertex_of_output], atol=1e-6 * tr.target.surface().bbox_diagonal
     )
-    np.testing.assert_array_equal(out.faces, tr.target.faces)
+    np.testing.assert_array_equal(out.faces, tr.faces)
+    np.testing.assert_array_equal(tr.vertex_of_output[tr.faces], tr.target.faces)
     np.testing.assert_allclose(out.bind_positions, tr.joints, atol=1e-5 * tr.target.surface().bbox_diagonal)
     np.testing.assert_array_equal(out.skin_to_world, np.eye(4))
     w = out.weights.astype(np.float64)
@@ -132,13 +138,16 @@ def test_ground_truth_identity(tmp_path, name):
     out = cvp_rs.load_rig(tr.save(tmp_path / "self.glb"))
     diag = rig.surface().bbox_diagonal
     assert np.abs(out.bind_positions - rig.bind_positions).max() <= 1e-3 * diag
-    a, b = _dense(out), _dense(rig)
+    # Per original vertex (seam copies come after them).
+    a, b = _dense(out)[: len(rig.positions)], _dense(rig)
     a, b = a / a.sum(1, keepdims=True), b / b.sum(1, keepdims=True)
     assert np.abs(a - b).sum(1).max() <= 0.01
     for clip, oclip in zip(rig.clips[:4], out.clips[:4]):
         for t in np.linspace(0, clip.duration, 5):
             rms = np.sqrt(
-                ((posed_positions(rig, clip, t) - posed_positions(out, oclip, t)) ** 2).sum(1).mean()
+                ((posed_positions(rig, clip, t) - posed_positions(out, oclip, t)[: len(rig.positions)]) ** 2)
+                .sum(1)
+                .mean()
             )
             assert rms <= 1e-6 * diag, (clip.name, t, rms / diag)
 
@@ -225,3 +234,25 @@ def test_inputs_untouched_by_transfer(tmp_path):
     s, t, f = pair_files("Quaternius_Husky__koala_low_resolution.json")
     assert _cli("transfer", s, t, "--features", f, "-o", tmp_path / "k.glb", "--quiet").returncode == 0
     assert {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in files} == before
+
+
+def test_uv_seams_are_split():
+    """Target faces straddling the source's UV seams get split vertices, so far fewer faces
+    stretch across the texture atlas than when UVs are interpolated blindly."""
+    s, t, f = pair_files("CesiumMan__SMPL_human_man.json")
+    tr = cvp_rs.transfer(s, t, f)
+    n = len(tr.target.positions)
+    assert tr.report["uv_seam_vertices_split"] > 100
+    assert len(tr.uv) == n + tr.report["uv_seam_vertices_split"]
+    np.testing.assert_array_equal(tr.vertex_of_output[:n], np.arange(n))
+    naive = tr.uv[:n].astype(np.float64)[tr.target.faces]
+    split = tr.uv.astype(np.float64)[tr.faces]
+
+    def stretched(tri):
+        return int((np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(1) > 0.3).sum())
+
+    print(f"faces spanning > 0.3 of the atlas: naive {stretched(naive)}, split {stretched(split)}")
+    assert stretched(split) <= 0.6 * stretched(naive)
+    # Copies keep the position of the vertex they copy.
+    out = cvp_rs.load_rig(tr.save(Path(tempfile.mkdtemp()) / "c.glb"))
+    np.testing.assert_allclose(out.positions, tr.target.positions[tr.vertex_of_output], atol=1e-6)

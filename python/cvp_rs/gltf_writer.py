@@ -231,19 +231,23 @@ def write_transfer(tr: Transfer) -> bytes:
     doc.buffers.append(gl.Buffer())
     blob = _Blob(doc)
 
-    pos = tgt.positions.astype(np.float32)
-    faces = tgt.faces.astype(np.uint32)
+    # Output vertices: the target's own, then copies split along UV seams (same position,
+    # normal and weights as the vertex they copy).
+    src_of = tr.vertex_of_output
+    pos = tgt.positions[src_of].astype(np.float32)
+    faces = tr.faces.astype(np.uint32)
     attrs = gl.Attributes(
         POSITION=blob.accessor(pos, gl.VEC3, ARRAY_BUFFER, minmax=True),
-        NORMAL=blob.accessor(_vertex_normals(tgt.positions, tgt.faces), gl.VEC3, ARRAY_BUFFER),
+        NORMAL=blob.accessor(_vertex_normals(tgt.positions, tgt.faces)[src_of], gl.VEC3, ARRAY_BUFFER),
     )
     if tr.uv is not None:
         attrs.TEXCOORD_0 = blob.accessor(tr.uv.astype(np.float32), gl.VEC2, ARRAY_BUFFER)
-    attrs.JOINTS_0 = blob.accessor(tr.weight_joints[:, :4].astype(np.uint16), gl.VEC4, ARRAY_BUFFER)
-    attrs.WEIGHTS_0 = blob.accessor(tr.weights[:, :4].astype(np.float32), gl.VEC4, ARRAY_BUFFER)
-    if tr.weights.shape[1] > 4:
-        attrs.JOINTS_1 = blob.accessor(tr.weight_joints[:, 4:8].astype(np.uint16), gl.VEC4, ARRAY_BUFFER)
-        attrs.WEIGHTS_1 = blob.accessor(tr.weights[:, 4:8].astype(np.float32), gl.VEC4, ARRAY_BUFFER)
+    wj, ww = tr.weight_joints[src_of], tr.weights[src_of]
+    attrs.JOINTS_0 = blob.accessor(wj[:, :4].astype(np.uint16), gl.VEC4, ARRAY_BUFFER)
+    attrs.WEIGHTS_0 = blob.accessor(ww[:, :4].astype(np.float32), gl.VEC4, ARRAY_BUFFER)
+    if ww.shape[1] > 4:
+        attrs.JOINTS_1 = blob.accessor(wj[:, 4:8].astype(np.uint16), gl.VEC4, ARRAY_BUFFER)
+        attrs.WEIGHTS_1 = blob.accessor(ww[:, 4:8].astype(np.float32), gl.VEC4, ARRAY_BUFFER)
     indices = blob.accessor(faces.reshape(-1), gl.SCALAR, ELEMENT_ARRAY_BUFFER, minmax=True)
     material = _copy_material(doc, blob, tr)
     doc.meshes.append(

@@ -75,8 +75,11 @@ class Transfer:
     bind: np.ndarray  # (J, 4, 4) joint bind matrices in armature space
     weight_joints: np.ndarray  # (N, k) uint16
     weights: np.ndarray  # (N, k) float32
-    uv: np.ndarray | None  # (N, 2) float32
+    uv: np.ndarray | None  # (N + S, 2) float32, S = vertices split along UV seams
     clips: list[str]
+    # Output faces and, per output vertex, the target vertex it copies (identity for the first N).
+    faces: np.ndarray = None  # type: ignore[assignment]
+    vertex_of_output: np.ndarray = None  # type: ignore[assignment]
     report: dict = field(default_factory=dict)
 
     def save(self, path: str | os.PathLike) -> Path:
@@ -160,9 +163,13 @@ def transfer(
             dense[v] = dense[nearest]
     wj, ww = top_k_weights(dense, max_influences)
     uv = None
+    out_faces, vertex_of_output = tgt.faces.copy(), np.arange(len(tgt.positions))
+    seams = 0
     if any(p.uv_sets > 0 for p in src.parts):
-        uv = t2s.interpolate(src.uv0.astype(np.float64)).astype(np.float32)
+        uv = t2s.interpolate(src.uv0.astype(np.float64))
         uv[~on] = 0
+        out_faces, vertex_of_output, uv, seams = split_uv_seams(src, tgt.faces, t2s, uv)
+        uv = uv.astype(np.float32)
     times["weights_uv"] = time.perf_counter() - t
     log(
         f"weights: up to {max_influences} influences per vertex; UVs {'copied' if uv is not None else 'none'}"
@@ -177,6 +184,7 @@ def transfer(
         "joints_outside_target": [src.joint_names[j] for j in np.flatnonzero(~vm.inside)],
         "joint_distance_to_surface_max": float(vm.distance.max()),
         "vertices_off_main_surface": int((~on).sum()),
+        "uv_seam_vertices_split": seams,
         "max_influences": max_influences,
         "clips": clips if clips is not None else names,
         "cross_parameterization": cm.stats,
@@ -197,7 +205,114 @@ def transfer(
         uv=uv,
         clips=clips if clips is not None else names,
         report=report,
+        faces=out_faces,
+        vertex_of_output=vertex_of_output,
     )
+
+
+def uv_charts(rig: Rig) -> np.ndarray:
+    """UV chart of every source face: faces sharing a file vertex are in the same chart (render
+    meshes duplicate vertices along UV seams, so charts are the raw-vertex components)."""
+    parent = np.arange(len(rig.positions))
+
+    def find(x: int) -> int:
+        while parent[x] != x:
+            parent[x] = parent[parent[x]]
+            x = parent[x]
+        return x
+
+    for a, b, c in rig.faces:
+        ra, rb, rc = find(a), find(b), find(c)
+        parent[rb] = ra
+        parent[find(rc)] = ra
+    return np.array([find(int(f[0])) for f in rig.faces])
+
+
+def _nearest_chart_face(rig, welded, around, chart, start: int, want: int, p: np.ndarray, rings: int = 3):
+    """The face of chart `want` within `rings` face-rings of face `start` that best contains the
+    projection of `p`, with the (possibly extrapolated) barycentrics of that projection."""
+    seen = {start}
+    frontier = [start]
+    cand: list[int] = []
+    for _ in range(rings):
+        nxt = []
+        for f in frontier:
+            for w in rig.faces[f]:
+                for g in around[int(welded[w])]:
+                    if g not in seen:
+                        seen.add(g)
+                        nxt.append(g)
+                        if chart[g] == want:
+                            cand.append(g)
+        if cand:
+            break
+        frontier = nxt
+    if not cand:
+        return -1, None
+    tri = rig.positions[rig.faces[np.array(sorted(cand))]]  # (k, 3, 3)
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    n = np.cross(b - a, c - a)
+    area2 = np.einsum("ij,ij->i", n, n)
+    ok = area2 > 0
+    area2 = np.where(ok, area2, 1.0)
+    q = p - (np.einsum("ij,ij->i", p - a, n) / area2)[:, None] * n
+    w1 = np.einsum("ij,ij->i", np.cross(c - b, q - b), n) / area2
+    w2 = np.einsum("ij,ij->i", np.cross(a - c, q - c), n) / area2
+    w = np.stack([w1, w2, 1 - w1 - w2], axis=1)
+    score = (
+        np.linalg.norm(p - q, axis=1) + np.clip(-w, 0, None).sum(1) * np.sqrt(area2) + np.where(ok, 0, np.inf)
+    )
+    i = int(np.argmin(score))
+    return sorted(cand)[i], w[i]
+
+
+def split_uv_seams(
+    rig: Rig, faces: np.ndarray, t2s, uv: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """Splits target vertices where a target face's corners land in different UV charts.
+
+    Each such face takes the chart most of its corners are in; a corner from another chart gets
+    a copy whose UV is that chart's UV at the same surface point, extrapolated linearly from the
+    nearest face of the chart around the seam. Returns (faces, source vertex of each output
+    vertex, UVs, number of copies). The first N output vertices are the target's own, in order.
+    """
+    chart = uv_charts(rig)
+    img_face = t2s.face
+    pos = t2s.positions()
+    surf = rig.surface()
+    welded = surf.welded_of_raw
+    # Faces around each welded vertex, to find the chart's faces next to a seam.
+    around: dict[int, list[int]] = {}
+    for f, tri in enumerate(rig.faces):
+        for v in tri:
+            around.setdefault(int(welded[v]), []).append(f)
+    out_faces = faces.copy()
+    sources = list(range(len(uv)))
+    uvs = [u for u in uv]
+    copies: dict[tuple[int, int], int] = {}
+    for fi, tri in enumerate(faces):
+        fs = img_face[tri]
+        if (fs < 0).any():
+            continue
+        ch = chart[fs]
+        if ch[0] == ch[1] == ch[2]:
+            continue
+        vals, counts = np.unique(ch, return_counts=True)
+        best = int(vals[np.argmax(counts)]) if counts.max() > 1 else int(ch[0])
+        for k in range(3):
+            if ch[k] == best:
+                continue
+            v = int(tri[k])
+            key = (v, best)
+            if key not in copies:
+                g, w = _nearest_chart_face(rig, welded, around, chart, int(fs[k]), best, pos[v])
+                if g < 0:
+                    continue  # no face of that chart nearby: keep the shared vertex
+                copies[key] = len(sources)
+                sources.append(v)
+                uvs.append(w @ rig.uv0[rig.faces[g]].astype(np.float64))
+            out_faces[fi, k] = copies[key]
+    return out_faces, np.array(sources), np.array(uvs), len(copies)
 
 
 def local_bind_trs(bind: np.ndarray, parents: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
