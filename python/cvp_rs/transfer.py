@@ -228,44 +228,6 @@ def uv_charts(rig: Rig) -> np.ndarray:
     return np.array([find(int(f[0])) for f in rig.faces])
 
 
-def _nearest_chart_face(rig, welded, around, chart, start: int, want: int, p: np.ndarray, rings: int = 3):
-    """The face of chart `want` within `rings` face-rings of face `start` that best contains the
-    projection of `p`, with the (possibly extrapolated) barycentrics of that projection."""
-    seen = {start}
-    frontier = [start]
-    cand: list[int] = []
-    for _ in range(rings):
-        nxt = []
-        for f in frontier:
-            for w in rig.faces[f]:
-                for g in around[int(welded[w])]:
-                    if g not in seen:
-                        seen.add(g)
-                        nxt.append(g)
-                        if chart[g] == want:
-                            cand.append(g)
-        if cand:
-            break
-        frontier = nxt
-    if not cand:
-        return -1, None
-    tri = rig.positions[rig.faces[np.array(sorted(cand))]]  # (k, 3, 3)
-    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    n = np.cross(b - a, c - a)
-    area2 = np.einsum("ij,ij->i", n, n)
-    ok = area2 > 0
-    area2 = np.where(ok, area2, 1.0)
-    q = p - (np.einsum("ij,ij->i", p - a, n) / area2)[:, None] * n
-    w1 = np.einsum("ij,ij->i", np.cross(c - b, q - b), n) / area2
-    w2 = np.einsum("ij,ij->i", np.cross(a - c, q - c), n) / area2
-    w = np.stack([w1, w2, 1 - w1 - w2], axis=1)
-    score = (
-        np.linalg.norm(p - q, axis=1) + np.clip(-w, 0, None).sum(1) * np.sqrt(area2) + np.where(ok, 0, np.inf)
-    )
-    i = int(np.argmin(score))
-    return sorted(cand)[i], w[i]
-
-
 def split_uv_seams(
     rig: Rig, faces: np.ndarray, t2s, uv: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
@@ -273,46 +235,51 @@ def split_uv_seams(
 
     Each such face takes the chart most of its corners are in; a corner from another chart gets
     a copy whose UV is that chart's UV at the same surface point, extrapolated linearly from the
-    nearest face of the chart around the seam. Returns (faces, source vertex of each output
+    image face of a corner that lies in the chart. Returns (faces, source vertex of each output
     vertex, UVs, number of copies). The first N output vertices are the target's own, in order.
     """
     chart = uv_charts(rig)
     img_face = t2s.face
     pos = t2s.positions()
-    surf = rig.surface()
-    welded = surf.welded_of_raw
-    # Faces around each welded vertex, to find the chart's faces next to a seam.
-    around: dict[int, list[int]] = {}
-    for f, tri in enumerate(rig.faces):
-        for v in tri:
-            around.setdefault(int(welded[v]), []).append(f)
     out_faces = faces.copy()
-    sources = list(range(len(uv)))
-    uvs = [u for u in uv]
+    n = len(uv)
     copies: dict[tuple[int, int], int] = {}
-    for fi, tri in enumerate(faces):
-        fs = img_face[tri]
-        if (fs < 0).any():
-            continue
+    jobs: list[tuple[int, int]] = []  # (target vertex, source face to extrapolate from)
+    fs_all = img_face[faces]
+    straddle = np.flatnonzero(
+        (fs_all >= 0).all(1)
+        & ~((chart[fs_all[:, 0]] == chart[fs_all[:, 1]]) & (chart[fs_all[:, 1]] == chart[fs_all[:, 2]]))
+    )
+    for fi in straddle:
+        fs = fs_all[fi]
         ch = chart[fs]
-        if ch[0] == ch[1] == ch[2]:
-            continue
         vals, counts = np.unique(ch, return_counts=True)
         best = int(vals[np.argmax(counts)]) if counts.max() > 1 else int(ch[0])
+        g = int(fs[int(np.flatnonzero(ch == best)[0])])
         for k in range(3):
             if ch[k] == best:
                 continue
-            v = int(tri[k])
-            key = (v, best)
+            key = (int(faces[fi, k]), best)
             if key not in copies:
-                g, w = _nearest_chart_face(rig, welded, around, chart, int(fs[k]), best, pos[v])
-                if g < 0:
-                    continue  # no face of that chart nearby: keep the shared vertex
-                copies[key] = len(sources)
-                sources.append(v)
-                uvs.append(w @ rig.uv0[rig.faces[g]].astype(np.float64))
+                copies[key] = n + len(jobs)
+                jobs.append((key[0], g))
             out_faces[fi, k] = copies[key]
-    return out_faces, np.array(sources), np.array(uvs), len(copies)
+    if not jobs:
+        return out_faces, np.arange(n), uv, 0
+    verts = np.array([v for v, _ in jobs])
+    tri = rig.positions[rig.faces[np.array([g for _, g in jobs])]]  # (m, 3, 3)
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    nrm = np.cross(b - a, c - a)
+    area2 = np.einsum("ij,ij->i", nrm, nrm)
+    area2 = np.where(area2 > 0, area2, np.inf)  # a degenerate source face extrapolates to its corner 3
+    p = pos[verts]
+    q = p - (np.einsum("ij,ij->i", p - a, nrm) / area2)[:, None] * nrm
+    w1 = np.einsum("ij,ij->i", np.cross(c - b, q - b), nrm) / area2
+    w2 = np.einsum("ij,ij->i", np.cross(a - c, q - c), nrm) / area2
+    w = np.stack([w1, w2, 1 - w1 - w2], axis=1)
+    corner_uv = rig.uv0[rig.faces[np.array([g for _, g in jobs])]].astype(np.float64)  # (m, 3, 2)
+    new_uv = np.einsum("mk,mkd->md", w, corner_uv)
+    return out_faces, np.concatenate([np.arange(n), verts]), np.concatenate([uv, new_uv]), len(jobs)
 
 
 def local_bind_trs(bind: np.ndarray, parents: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
