@@ -58,8 +58,9 @@ def local_pose(rig: Rig, clip: Clip, t: float) -> tuple[np.ndarray, np.ndarray, 
 
 
 def posed_positions(rig: Rig, clip: Clip, t: float) -> np.ndarray:
-    """Skinned vertex positions at time `t`, in the rig's skin space."""
+    """Skinned vertex positions at time `t`, in the rig's skin space.
+
+    FK starts at the root joints' parent frame, which the loader takes as skin space
+    (`Rig.skin_to_world` is that parent's world transform)."""
     glob = forward_kinematics(trs_to_matrix(*local_pose(rig, clip, t)), rig.joint_parents)
-    # FK runs in the root's parent frame, which is skin_to_world away from skin space.
-    glob = np.linalg.inv(rig.skin_to_world) @ (rig.skin_to_world @ glob)
     return linear_blend_skinning(rig.positions, rig.joints, rig.weights, glob, rig.inverse_bind_matrices)
