@@ -20,6 +20,8 @@ pub mod path_network;
 pub mod smoothing;
 pub mod surface;
 pub mod surface_map;
+#[cfg(test)]
+mod test_meshes;
 pub mod text_mesh;
 pub mod topology;
 pub mod weld;

@@ -930,27 +930,7 @@ fn check_total(point: usize, total: f64) -> Result<()> {
 mod tests {
     use super::*;
 
-    pub(super) fn octahedron() -> (Vec<DVec3>, Vec<[u32; 3]>) {
-        let p = vec![
-            DVec3::X,
-            -DVec3::X,
-            DVec3::Y,
-            -DVec3::Y,
-            DVec3::Z,
-            -DVec3::Z,
-        ];
-        let f = vec![
-            [0, 2, 4],
-            [2, 1, 4],
-            [1, 3, 4],
-            [3, 0, 4],
-            [2, 0, 5],
-            [1, 2, 5],
-            [3, 1, 5],
-            [0, 3, 5],
-        ];
-        (p, f)
-    }
+    pub(super) use crate::test_meshes::octahedron;
 
     /// The unit cube [0, 1]³ split into 12 triangles, outward oriented.
     fn cube() -> (Vec<DVec3>, Vec<[u32; 3]>) {

@@ -417,27 +417,7 @@ mod tests {
     use super::*;
 
     /// An octahedron: closed, genus 0, 6 vertices, 12 edges, 8 faces.
-    pub(crate) fn octahedron() -> (Vec<DVec3>, Vec<[u32; 3]>) {
-        let p = vec![
-            DVec3::X,
-            -DVec3::X,
-            DVec3::Y,
-            -DVec3::Y,
-            DVec3::Z,
-            -DVec3::Z,
-        ];
-        let f = vec![
-            [0, 2, 4],
-            [2, 1, 4],
-            [1, 3, 4],
-            [3, 0, 4],
-            [2, 0, 5],
-            [1, 2, 5],
-            [3, 1, 5],
-            [0, 3, 5],
-        ];
-        (p, f)
-    }
+    pub(crate) use crate::test_meshes::octahedron;
 
     #[test]
     fn octahedron_is_a_closed_sphere() {

@@ -380,25 +380,8 @@ mod tests {
     use super::*;
 
     fn octahedron() -> WorkingMesh {
-        let p = vec![
-            DVec3::X,
-            -DVec3::X,
-            DVec3::Y,
-            -DVec3::Y,
-            DVec3::Z,
-            -DVec3::Z,
-        ];
-        let f = vec![
-            [0, 2, 4],
-            [2, 1, 4],
-            [1, 3, 4],
-            [3, 0, 4],
-            [2, 0, 5],
-            [1, 2, 5],
-            [3, 1, 5],
-            [0, 3, 5],
-        ];
-        let o = (0..8).collect();
+        let (p, f) = crate::test_meshes::octahedron();
+        let o = (0..f.len() as u32).collect();
         WorkingMesh::new(p, f, o)
     }
 

@@ -29,6 +29,16 @@ pub fn arr3<T: numpy::Element>(
     Ok(v.into_pyarray(py).reshape([n, a, b])?.into_any())
 }
 
+/// Points as an (N, 3) float64 array.
+pub fn points_to_numpy<'py>(py: Python<'py>, points: &[DVec3]) -> PyResult<Bound<'py, PyAny>> {
+    arr2(py, points.iter().flat_map(|p| p.to_array()).collect(), 3)
+}
+
+/// Triangles as an (F, 3) int64 array.
+pub fn faces_to_numpy<'py>(py: Python<'py>, faces: &[[u32; 3]]) -> PyResult<Bound<'py, PyAny>> {
+    arr2(py, faces.iter().flatten().map(|&v| v as i64).collect(), 3)
+}
+
 /// An (N, 3) float64 array as points; the error names `name` and `what`.
 pub fn points_from_numpy(
     name: &str,

@@ -9,7 +9,9 @@ use numpy::{PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
-use crate::convert::{arr1, arr2, faces_from_numpy, points_from_numpy};
+use crate::convert::{
+    arr1, arr2, faces_from_numpy, faces_to_numpy, points_from_numpy, points_to_numpy,
+};
 use crate::errors::{run, ArgumentError};
 
 fn indices(name: &str, a: &PyReadonlyArray1<'_, i64>) -> PyResult<Vec<u32>> {
@@ -90,18 +92,7 @@ pub fn cross_parameterize<'py>(
         core_cross(&s, &t, &sfeat, &tfeat, &names, &opts)
     })?;
     let d = PyDict::new(py);
-    d.set_item(
-        "base_triangles",
-        arr2(
-            py,
-            cm.base_triangles
-                .iter()
-                .flatten()
-                .map(|&v| v as i64)
-                .collect(),
-            3,
-        )?,
-    )?;
+    d.set_item("base_triangles", faces_to_numpy(py, &cm.base_triangles)?)?;
     d.set_item(
         "path_ends",
         arr2(
@@ -113,11 +104,7 @@ pub fn cross_parameterize<'py>(
     for (k, key) in ["source_paths", "target_paths"].iter().enumerate() {
         let l = PyList::empty(py);
         for path in &cm.paths[k] {
-            l.append(arr2(
-                py,
-                path.iter().flat_map(|p| p.to_array()).collect(),
-                3,
-            )?)?;
+            l.append(points_to_numpy(py, path)?)?;
         }
         d.set_item(*key, l)?;
     }

@@ -17,7 +17,9 @@ use numpy::{PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
-use convert::{arr1, arr2, arr3, faces_from_numpy, points_from_numpy};
+use convert::{
+    arr1, arr2, arr3, faces_from_numpy, faces_to_numpy, points_from_numpy, points_to_numpy,
+};
 use errors::run;
 
 /// Loads the rig of a glTF file as a dict of numpy arrays (see `cvp_rs.Rig`).
@@ -27,14 +29,7 @@ fn load_rig(py: Python<'_>, path: PathBuf) -> PyResult<Py<PyDict>> {
     let d = PyDict::new(py);
     let nv = rig.positions.len();
     d.set_item("path", &rig.path)?;
-    d.set_item(
-        "positions",
-        arr2(
-            py,
-            rig.positions.iter().flat_map(|p| p.to_array()).collect(),
-            3,
-        )?,
-    )?;
+    d.set_item("positions", points_to_numpy(py, &rig.positions)?)?;
     d.set_item(
         "normals",
         arr2(py, rig.normals.iter().flatten().copied().collect(), 3)?,
@@ -45,14 +40,7 @@ fn load_rig(py: Python<'_>, path: PathBuf) -> PyResult<Py<PyDict>> {
             arr2(py, uv.iter().flatten().copied().collect(), 2)?,
         )?;
     }
-    d.set_item(
-        "faces",
-        arr2(
-            py,
-            rig.faces.iter().flatten().map(|&v| v as i64).collect(),
-            3,
-        )?,
-    )?;
+    d.set_item("faces", faces_to_numpy(py, &rig.faces)?)?;
     d.set_item(
         "vertex_part",
         arr1(py, rig.vertex_part.iter().map(|&p| p as i64).collect()),
@@ -198,18 +186,8 @@ fn load_rig(py: Python<'_>, path: PathBuf) -> PyResult<Py<PyDict>> {
 fn load_gltf_mesh(py: Python<'_>, path: PathBuf) -> PyResult<Py<PyDict>> {
     let m = run(py, "load_gltf_mesh", || gltf_rig::load_gltf_mesh(&path))?;
     let d = PyDict::new(py);
-    d.set_item(
-        "positions",
-        arr2(
-            py,
-            m.positions.iter().flat_map(|p| p.to_array()).collect(),
-            3,
-        )?,
-    )?;
-    d.set_item(
-        "faces",
-        arr2(py, m.faces.iter().flatten().map(|&v| v as i64).collect(), 3)?,
-    )?;
+    d.set_item("positions", points_to_numpy(py, &m.positions)?)?;
+    d.set_item("faces", faces_to_numpy(py, &m.faces)?)?;
     d.set_item(
         "vertex_part",
         arr1(py, m.vertex_part.iter().map(|&p| p as i64).collect()),
@@ -230,18 +208,8 @@ fn load_text_mesh(py: Python<'_>, path: PathBuf, kind: &str) -> PyResult<Py<PyDi
         }
     })?;
     let d = PyDict::new(py);
-    d.set_item(
-        "positions",
-        arr2(
-            py,
-            m.positions.iter().flat_map(|p| p.to_array()).collect(),
-            3,
-        )?,
-    )?;
-    d.set_item(
-        "faces",
-        arr2(py, m.faces.iter().flatten().map(|&v| v as i64).collect(), 3)?,
-    )?;
+    d.set_item("positions", points_to_numpy(py, &m.positions)?)?;
+    d.set_item("faces", faces_to_numpy(py, &m.faces)?)?;
     Ok(d.unbind())
 }
 
@@ -343,22 +311,8 @@ fn prepare_surface<'py>(
         )?,
     )?;
     d.set_item("main_component", s.main_component)?;
-    d.set_item(
-        "main_positions",
-        arr2(
-            py,
-            s.main_positions.iter().flat_map(|p| p.to_array()).collect(),
-            3,
-        )?,
-    )?;
-    d.set_item(
-        "main_faces",
-        arr2(
-            py,
-            s.main_faces.iter().flatten().map(|&v| v as i64).collect(),
-            3,
-        )?,
-    )?;
+    d.set_item("main_positions", points_to_numpy(py, &s.main_positions)?)?;
+    d.set_item("main_faces", faces_to_numpy(py, &s.main_faces)?)?;
     d.set_item(
         "main_vertex_of_raw",
         arr1(
@@ -386,14 +340,8 @@ fn prepare_surface<'py>(
     )?;
     match closed {
         Some((cp, cf)) => {
-            d.set_item(
-                "closed_positions",
-                arr2(py, cp.iter().flat_map(|p| p.to_array()).collect(), 3)?,
-            )?;
-            d.set_item(
-                "closed_faces",
-                arr2(py, cf.iter().flatten().map(|&v| v as i64).collect(), 3)?,
-            )?;
+            d.set_item("closed_positions", points_to_numpy(py, &cp)?)?;
+            d.set_item("closed_faces", faces_to_numpy(py, &cf)?)?;
         }
         None => {
             d.set_item("closed_positions", py.None())?;
