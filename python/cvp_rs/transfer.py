@@ -23,7 +23,7 @@ import numpy as np
 from .cross import CrossMap, cross_parameterize
 from .errors import ArgumentError, FileFormatError
 from .features import FeaturePairs, load_features
-from .geometry import forward_kinematics, matrix_to_trs, trs_to_matrix
+from .geometry import matrix_to_trs
 from .rig import Mesh, Rig, load_mesh, load_rig
 
 Progress = Callable[[str], None]
@@ -288,12 +288,6 @@ def local_bind_trs(bind: np.ndarray, parents: np.ndarray) -> tuple[np.ndarray, n
     for j, p in enumerate(parents):
         local[j] = bind[j] if p < 0 else np.linalg.inv(bind[p]) @ bind[j]
     return matrix_to_trs(local)
-
-
-def check_bind_round_trip(tr: Transfer) -> float:
-    """Max |FK(local bind TRS) − bind| (a self-check used by tests)."""
-    t, r, s = local_bind_trs(tr.bind, tr.source.joint_parents)
-    return float(np.abs(forward_kinematics(trs_to_matrix(t, r, s), tr.source.joint_parents) - tr.bind).max())
 
 
 def report_json(tr: Transfer) -> str:

@@ -172,7 +172,6 @@ pub struct NetworkMesh {
     /// Vertex sequence of every path, in its direction.
     pub paths: Vec<Vec<u32>>,
     path_edges: HashMap<u64, u32>,
-    pub refinement_rounds: usize,
     scratch: Scratch,
     /// Length quantum of all path costs (the same on both meshes). Costs are whole multiples of
     /// it, so equal paths tie exactly and ties break by vertex index, not by rounding noise: an
@@ -243,7 +242,6 @@ impl NetworkMesh {
             owner,
             paths: Vec::new(),
             path_edges: HashMap::new(),
-            refinement_rounds: 0,
             scratch: Scratch::default(),
             unit: 0.0,
         }
@@ -259,12 +257,6 @@ impl NetworkMesh {
 
     pub fn is_path_edge(&self, a: u32, b: u32) -> bool {
         self.path_edges.contains_key(&edge_key(a, b))
-    }
-
-    /// The path owning vertex `v` (interior vertices only).
-    pub fn path_of_vertex(&self, v: u32) -> Option<u32> {
-        let o = self.owner(v);
-        (o != FREE && o & FEATURE == 0).then_some(o)
     }
 
     /// The neighbour of feature `f`'s vertex along path `p`.
@@ -298,13 +290,6 @@ impl NetworkMesh {
             i = (i + 1) % d;
         }
         out
-    }
-
-    /// Which sector of feature `f` contains ring neighbour `slot` (`None` if `f` has no path).
-    fn sector_of_slot(&mut self, comb: &Combinatorics, f: u32, slot: u32) -> Option<u32> {
-        let rot = comb.rot[f as usize].clone();
-        rot.into_iter()
-            .find(|&q| self.sector_slots(comb, f, Some(q)).contains(&slot))
     }
 
     /// Shortest edge path from feature `a` (leaving into `start`) to feature `b`, through free
@@ -568,7 +553,6 @@ impl NetworkMesh {
         b: u32,
         end: Option<u32>,
     ) {
-        self.refinement_rounds += 1;
         self.make_room(comb, a, start);
         match end {
             Some(q) => self.make_room(comb, b, Some(q)),
@@ -1113,16 +1097,6 @@ fn check_rotations(meshes: &mut [NetworkMesh; 2], comb: &Combinatorics) -> Resul
         }
     }
     Ok(())
-}
-
-/// The sector of `f` containing ring neighbour `slot` — exposed for tests.
-pub fn sector_containing(
-    m: &mut NetworkMesh,
-    comb: &Combinatorics,
-    f: u32,
-    slot: u32,
-) -> Option<u32> {
-    m.sector_of_slot(comb, f, slot)
 }
 
 /// Positions of a path's vertices.
