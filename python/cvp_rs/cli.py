@@ -39,10 +39,12 @@ def _progress(quiet: bool):
     return log
 
 
-def _run_transfer(source, target, features, out, *, max_influences, clips, report, quiet) -> int:
+def _run_transfer(source, target, features, out, *, max_influences, clips, report, quiet, preview) -> int:
     from .transfer import report_json, transfer
 
     log = _progress(quiet)
+    if preview:
+        _check_png(Path(out).with_suffix(".png"))
     tr = transfer(source, target, features, max_influences=max_influences, clips=clips, progress=log)
     path = tr.save(out)
     log(f"wrote {path} ({path.stat().st_size} bytes)")
@@ -51,6 +53,14 @@ def _run_transfer(source, target, features, out, *, max_influences, clips, repor
 
         write_atomic(report, report_json(tr).encode())
         log(f"wrote report {report}")
+    if preview:
+        from .preview import render_preview
+
+        png = path.with_suffix(".png")
+        clip = tr.clips[0] if tr.clips else None
+        pv = render_preview(path, source=tr.source, frames=4 if clip else 0, clip=clip)
+        pv.save(png)
+        log(f"wrote preview {png} ({pv.image.shape[1]}x{pv.image.shape[0]})")
     outside = tr.report["joints_outside_target"]
     if outside:
         log(f"note: {len(outside)} joint(s) landed outside the target: {', '.join(outside)}")
@@ -68,7 +78,36 @@ def _cmd_transfer(args: argparse.Namespace) -> int:
         clips=clips,
         report=args.report,
         quiet=args.quiet,
+        preview=args.preview,
     )
+
+
+def _check_png(path: Path) -> None:
+    from .errors import FileFormatError
+
+    if path.suffix.lower() != ".png":
+        raise FileFormatError(f"{path}: the preview must be a .png file")
+    if not path.parent.exists():
+        raise FileFormatError(f"{path}: cannot write: directory {path.parent} does not exist")
+
+
+def _cmd_preview(args: argparse.Namespace) -> int:
+    from .preview import render_preview
+
+    out = Path(args.output)
+    _check_png(out)
+    log = _progress(args.quiet)
+    pv = render_preview(
+        args.rig,
+        source=args.source,
+        joint=args.joint,
+        frames=args.frames,
+        clip=args.clip,
+        panel_width=args.panel_width,
+    )
+    pv.save(out)
+    log(f"wrote preview {out} ({pv.image.shape[1]}x{pv.image.shape[0]}, {len(pv.panels)} panels)")
+    return 0
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -85,9 +124,11 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         clips=None,
         report=report,
         quiet=args.quiet,
+        preview=True,
     )
     print(f"demo: {out} (the SMPL body rigged and animated with the knight's skeleton and 12 clips)")
-    print(f"      report: {report}; models and licences: {example_path('attribution')}")
+    print(f"      preview: {out.with_suffix('.png')}; report: {report}")
+    print(f"      models and licences: {example_path('attribution')}")
     return code
 
 
@@ -114,8 +155,25 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--clips", help="comma-separated clip names to keep (default: all)")
     p.add_argument("--report", help="write a JSON report (timings, joints outside the target, stage stats)")
+    p.add_argument(
+        "--preview", action="store_true", help="also write OUT.png: weights, bones and 4 posed frames"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(run=_cmd_transfer)
+    p = sub.add_parser(
+        "preview", help="draw a rigged glTF: shaded mesh, bones, weights as colours, posed frames"
+    )
+    p.add_argument("rig", help="rigged glTF (.glb/.gltf), e.g. the output of `cvp-rs transfer`")
+    p.add_argument("-o", "--output", required=True, help="output .png")
+    p.add_argument("--source", help="the source rig: its posed frames are drawn below the rig's")
+    p.add_argument(
+        "--joint", help="draw this joint's weights as a heat map (default: dominant joint colours)"
+    )
+    p.add_argument("--frames", type=int, default=0, help="add a strip of N posed frames (0-24, default 0)")
+    p.add_argument("--clip", help="clip to pose (default: the first clip)")
+    p.add_argument("--panel-width", type=int, default=360, help="pixels per frame panel (120-1200)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.set_defaults(run=_cmd_preview)
     p = sub.add_parser("demo", help="transfer the bundled knight onto the bundled SMPL body")
     p.add_argument("-o", "--output", default="cvp-demo.glb", help="output .glb (default: cvp-demo.glb)")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")

@@ -1,0 +1,201 @@
+"""Preview pictures, checked by reading the PNG back: size, silhouette where the projection says,
+bones drawn, heat maps, posed strips, the CLI and its errors."""
+
+from __future__ import annotations
+
+import cvp_rs
+import numpy as np
+import pytest
+from cvp_rs.cli import main
+from cvp_rs.preview import BACKGROUND, render_preview
+from PIL import Image
+from shared_data import SOURCES, pair_files
+
+PAIR = "CesiumMan__SMPL_human_man.json"
+
+
+@pytest.fixture(scope="module")
+def transferred(tmp_path_factory):
+    s, t, f = pair_files(PAIR)
+    out = tmp_path_factory.mktemp("preview") / "out.glb"
+    cvp_rs.transfer(s, t, f).save(out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def strip(transferred):
+    return render_preview(transferred, source=SOURCES / "CesiumMan.glb", frames=3)
+
+
+def _is_background(rgb: np.ndarray) -> np.ndarray:
+    bg = np.round(np.array(BACKGROUND) * 255)
+    return (np.abs(rgb.astype(int) - bg) <= 2).all(axis=-1)
+
+
+def _expected_mask(panel, shape, step=3) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel centres on a grid of `step` inside any projected triangle (independent rasterization)."""
+    h, w = shape
+    pix = panel.pixels(panel.vertices)
+    cols, rows = np.arange(0, w, step) + 0.5, np.arange(0, h, step) + 0.5
+    mask = np.zeros((len(rows), len(cols)), dtype=bool)
+    for tri in pix[panel.faces]:
+        lo, hi = tri.min(0), tri.max(0)
+        ci = np.flatnonzero((cols >= lo[0]) & (cols <= hi[0]))
+        ri = np.flatnonzero((rows >= lo[1]) & (rows <= hi[1]))
+        if not len(ci) or not len(ri):
+            continue
+        x, y = np.meshgrid(cols[ci], rows[ri])
+        (ax, ay), (bx, by), (cx, cy) = tri
+        d = (bx - ax) * (cy - ay) - (cx - ax) * (by - ay)
+        if abs(d) < 1e-12:
+            continue
+        u = ((bx - x) * (cy - y) - (cx - x) * (by - y)) / d
+        v = ((cx - x) * (ay - y) - (ax - x) * (cy - y)) / d
+        inside = (u >= 0) & (v >= 0) & (u + v <= 1)
+        mask[np.ix_(ri, ci)] |= inside
+    return mask, (rows.astype(int), cols.astype(int))
+
+
+def test_png_reads_back_with_its_size_and_pixels(strip, tmp_path):
+    path = strip.save(tmp_path / "p.png")
+    with Image.open(path) as im:
+        assert im.format == "PNG"
+        back = np.asarray(im.convert("RGB"))
+    assert back.shape == strip.image.shape
+    assert np.array_equal(back, strip.image)
+    # Bind row (front, side), three target frames, three source frames.
+    assert [p.view for p in strip.panels] == ["front", "side"] + ["front"] * 6
+    assert [p.time for p in strip.panels[2:5]] == [p.time for p in strip.panels[5:]]
+
+
+@pytest.mark.parametrize("index", [0, 1, 2, 6])
+def test_silhouette_is_where_the_projected_mesh_is(strip, index):
+    panel = strip.panels[index]
+    c0, r0, c1, r1 = panel.rect
+    img = strip.image
+    expected, (rows, cols) = _expected_mask(panel, img.shape[:2])
+    drawn = ~_is_background(img[np.ix_(rows, cols)])
+    in_panel = (cols[None, :] >= c0) & (cols[None, :] < c1) & (rows[:, None] >= r0) & (rows[:, None] < r1)
+    # Joint dots may stick out of the silhouette by their radius; nothing else is painted.
+    pix = np.concatenate([panel.pixels(panel.vertices), panel.pixels(panel.joints)])
+    lo, hi = pix.min(0) - 6, pix.max(0) + 6
+    in_box = (
+        (cols[None, :] >= lo[0])
+        & (cols[None, :] <= hi[0])
+        & (rows[:, None] >= lo[1])
+        & (rows[:, None] <= hi[1])
+    )
+    assert expected.sum() > 2000, "the mesh covers a real part of the panel"
+    assert not (drawn & in_panel & ~in_box).any(), "paint outside the projected mesh"
+    assert not (expected & ~in_panel).any(), "the projection stays inside its panel"
+    # Disagreement is only the rim: anti-aliased bone strokes and face-coloured edge strokes.
+    agree = (expected == drawn)[in_panel].mean()
+    assert agree >= 0.99, f"silhouette agreement {agree:.4f}"
+    assert drawn[expected].mean() >= 0.999, "every covered pixel centre is painted"
+
+
+def test_bones_are_drawn_on_top(strip):
+    for panel in strip.panels[:3]:
+        pix = panel.pixels(panel.joints)
+        checked = 0
+        for p, c in panel.bones:
+            if np.linalg.norm(pix[c] - pix[p]) < 14:
+                continue
+            col, row = np.round((pix[p] + pix[c]) / 2).astype(int)
+            patch = strip.image[row - 1 : row + 2, col - 1 : col + 2].astype(int)
+            assert patch.max(axis=-1).min() <= 40, f"bone {p}-{c} of {panel.title} not drawn at {col},{row}"
+            checked += 1
+        assert checked >= 8
+
+
+def test_posed_frames_move_and_match_the_source_timing(strip):
+    bind, frames = strip.panels[0], strip.panels[2:5]
+    for f in frames:
+        assert np.isfinite(f.vertices).all()
+        assert np.abs(f.vertices - bind.vertices).max() > 1e-3 * np.ptp(bind.vertices, axis=0).max()
+    assert frames[0].time < frames[1].time < frames[2].time
+
+
+def test_heat_map_of_one_joint(transferred):
+    rig = cvp_rs.load_rig(transferred)
+    strong = rig.joints[:, 0][rig.weights[:, 0] > 0.95]
+    name = rig.joint_names[int(np.bincount(strong, minlength=rig.joint_count).argmax())]
+    pv = render_preview(rig, joint=name)
+    j = rig.joint_names.index(name)
+    heat = np.where(rig.joints == j, rig.weights, 0).sum(1)
+    panel = pv.panels[0]
+    tri = panel.vertices[panel.faces]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    # Faces turned to the viewer: in the T-posed front view almost all of them are visible.
+    facing = n[:, 2] > 0.5 * np.linalg.norm(n, axis=1)
+    pix = np.round(panel.pixels(tri.mean(axis=1))).astype(int)
+    fheat = heat[panel.faces]
+    hot_f, cold_f = facing & (fheat > 0.95).all(1), facing & (fheat < 0.01).all(1)
+    hot = pv.image[pix[hot_f, 1], pix[hot_f, 0]].astype(float)
+    cold = pv.image[pix[cold_f, 1], pix[cold_f, 0]].astype(float)
+    assert len(hot) > 10 and len(cold) > 10
+    # inferno: weight 1 is bright yellow, weight 0 nearly black.
+    assert np.median(hot.sum(1)) > np.median(cold.sum(1)) + 150
+
+
+def test_same_input_same_png(transferred):
+    assert render_preview(transferred).png == render_preview(transferred).png
+
+
+def test_cli_preview_and_transfer_preview(transferred, tmp_path, capsys):
+    out = tmp_path / "cli.png"
+    assert main(["preview", str(transferred), "-o", str(out), "--frames", "2", "--quiet"]) == 0
+    with Image.open(out) as im:
+        assert im.size[0] == 720
+    s, t, f = pair_files(PAIR)
+    glb = tmp_path / "t.glb"
+    assert (
+        main(["transfer", str(s), str(t), "--features", str(f), "-o", str(glb), "--preview", "--quiet"]) == 0
+    )
+    with Image.open(glb.with_suffix(".png")) as im:
+        assert im.size[0] == 4 * 360  # four posed frames
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cli.png", "t.glb", "t.png"]
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--joint", "NoSuchJoint"], "joint 'NoSuchJoint' not found"),
+        (["--frames", "2", "--clip", "Dance"], "clip 'Dance' not found"),
+        (["--frames", "99"], "frames: must be an integer from 0 to 24"),
+        (["--panel-width", "5"], "panel_width: must be from 120 to 1200"),
+    ],
+)
+def test_cli_preview_bad_options(transferred, tmp_path, capsys, args, message):
+    out = tmp_path / "bad.png"
+    assert main(["preview", str(transferred), "-o", str(out), *args]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("cvp-rs: error: ") and message in err and "Traceback" not in err
+    assert not out.exists() and not list(tmp_path.iterdir())
+
+
+def test_cli_preview_bad_files(transferred, tmp_path, capsys):
+    _, t, _ = pair_files(PAIR)
+    cases = [
+        ([str(tmp_path / "missing.glb"), "-o", str(tmp_path / "a.png")], "missing.glb"),
+        ([str(transferred), "-o", str(tmp_path / "a.jpg")], "a.jpg: the preview must be a .png file"),
+        ([str(transferred), "-o", str(tmp_path / "no" / "a.png")], "does not exist"),
+        ([str(t), "-o", str(tmp_path / "a.png")], "SMPL_human_man.obj"),
+        (
+            [
+                str(transferred),
+                "-o",
+                str(tmp_path / "a.png"),
+                "--source",
+                str(SOURCES / "Fox.glb"),
+                "--frames",
+                "1",
+            ],
+            "not the source of this rig",
+        ),
+    ]
+    for argv, message in cases:
+        assert main(["preview", *argv]) == 2, argv
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err, err
+    assert not list(tmp_path.iterdir())
