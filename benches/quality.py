@@ -379,12 +379,13 @@ def _variant(tr: cvp_rs.Transfer, joints: np.ndarray, dense: np.ndarray) -> cvp_
 
 
 def _posed_frames(rig: cvp_rs.Rig, n: int) -> list[np.ndarray]:
+    """The first `n` vertices posed at FRAMES_PER_CLIP times of every clip, in world coordinates."""
     out = []
     for clip in rig.clips:
         starts = [float(ch.times[0]) for ch in clip.channels if len(ch.times)]
         t0 = min(starts) if starts else 0.0
         for t in np.linspace(t0, t0 + clip.duration, FRAMES_PER_CLIP):
-            out.append(posed_positions(rig, clip, float(t))[:n])
+            out.append(world(rig, posed_positions(rig, clip, float(t))[:n]))
     return out
 
 

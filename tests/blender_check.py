@@ -1,5 +1,5 @@
 """Run by Blender's Python (bpy==5.0.1, a separate venv): imports a glTF and prints what it
-found as one JSON line. Usage: python blender_check.py FILE.glb"""
+found as one JSON line. Usage: python blender_check.py FILE.glb [ACTION [FRAME,FRAME,...]]"""
 
 import json
 import sys
@@ -29,7 +29,10 @@ if arms and skinned:
     default = {
         pb.name: (pb.location.copy(), pb.rotation_quaternion.copy(), pb.scale.copy()) for pb in arm.pose.bones
     }
-    for action in list(bpy.data.actions)[:3]:
+    # Only the file's first animation: channels a later action does not animate keep values the
+    # importer left from the first one, so the test reorders the file to check other actions.
+    first = bpy.data.actions.get(sys.argv[2]) if len(sys.argv) > 2 else None
+    for action in [first] if first else list(bpy.data.actions)[:1]:
         for pb in arm.pose.bones:
             pb.location, pb.rotation_quaternion, pb.scale = default[pb.name]
         arm.animation_data_create()
@@ -37,7 +40,8 @@ if arms and skinned:
         if hasattr(arm.animation_data, "action_slot") and action.slots:
             arm.animation_data.action_slot = action.slots[0]
         lo, hi = action.frame_range
-        for frame in np.linspace(lo, hi, 3):
+        frames = [float(x) for x in sys.argv[3].split(",")] if len(sys.argv) > 3 else np.linspace(lo, hi, 3)
+        for frame in frames:
             scene.frame_set(int(round(frame)))
             dg = bpy.context.evaluated_depsgraph_get()
             ev = mesh.evaluated_get(dg)

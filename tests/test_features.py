@@ -26,7 +26,9 @@ def test_shared_pairs_snap_onto_vertices(name):
         raw = getattr(pairs, f"{side}_vertex")
         main = getattr(pairs, f"{side}_main")
         np.testing.assert_array_equal(obj.surface().main_vertex_of_raw[raw], main)
-        given = np.array([p[key] for p in data["pairs"]])
+        given = np.array([p[key] for p in data["pairs"]], dtype=np.float64)
+        if isinstance(obj, cvp_rs.Rig):  # feature files give source positions in POSITION space
+            given = given @ obj.mesh_to_skin[:3, :3].T + obj.mesh_to_skin[:3, 3]
         np.testing.assert_allclose(obj.positions[raw], given, atol=1e-6 * obj.surface().bbox_diagonal)
     assert len(set(pairs.source_main.tolist())) == len(pairs)
 

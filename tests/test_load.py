@@ -85,6 +85,55 @@ def test_rest_pose_vs_bind_pose(rigs, name):
         assert dev < 1e-5 * scale
 
 
+_IDENTITY = np.eye(4)
+
+
+def _node_worlds(gl: pygltflib.GLTF2) -> tuple[list[np.ndarray], dict[int, int]]:
+    parent = {c: i for i, n in enumerate(gl.nodes) for c in (n.children or [])}
+
+    def local(n) -> np.ndarray:
+        if n.matrix:
+            return np.array(n.matrix, dtype=np.float64).reshape(4, 4).T
+        t = np.array(n.translation or [0.0, 0, 0])[None]
+        r = np.array(n.rotation or [0.0, 0, 0, 1])[None]
+        s = np.array(n.scale or [1.0, 1, 1])[None]
+        return trs_to_matrix(t, r, s)[0]
+
+    def world(i: int) -> np.ndarray:
+        m = local(gl.nodes[i])
+        while i in parent:
+            i = parent[i]
+            m = local(gl.nodes[i]) @ m
+        return m
+
+    return [world(i) for i in range(len(gl.nodes))], parent
+
+
+def _skin_frame(gl: pygltflib.GLTF2, blob: bytes, mesh_node, ibm: np.ndarray) -> np.ndarray:
+    """The frame the loader must put positions in, decided independently: the root joints'
+    parent frame as stored, unless the mesh node's world frame makes the rest pose reproduce the
+    stored positions clearly better (the IBMs were written against the mesh node)."""
+    worlds, parent = _node_worlds(gl)
+    joints = gl.skins[0].joints
+    roots = [j for j in joints if parent.get(j) not in set(joints)]
+    p_world = worlds[parent[roots[0]]] if roots[0] in parent else np.eye(4)
+    m = np.linalg.inv(p_world) @ worlds[gl.nodes.index(mesh_node)]
+    if np.allclose(m, np.eye(4), atol=1e-9):
+        return _IDENTITY
+    prim = gl.meshes[mesh_node.mesh].primitives[0]
+    pos = _accessor(gl, blob, prim.attributes.POSITION).astype(np.float64)
+    jj = _accessor(gl, blob, prim.attributes.JOINTS_0).astype(np.int64)
+    ww = _accessor(gl, blob, prim.attributes.WEIGHTS_0).astype(np.float64)
+    rest = np.array([np.linalg.inv(p_world) @ worlds[j] for j in joints])  # FK from the parent frame
+    skin = rest @ ibm
+    hom = np.c_[pos, np.ones(len(pos))]
+    posed = sum(ww[:, k : k + 1] * np.einsum("nab,nb->na", skin[jj[:, k]][:, :3], hom) for k in range(4))
+    posed /= ww.sum(1, keepdims=True)
+    as_is = np.median(np.linalg.norm(posed - pos, axis=1))
+    moved = np.median(np.linalg.norm(posed - (pos @ m[:3, :3].T + m[:3, 3]), axis=1))
+    return m if moved < 0.5 * as_is else _IDENTITY
+
+
 def _accessor(gl: pygltflib.GLTF2, blob: bytes, index: int) -> np.ndarray:
     """A plain, independent accessor reader (tightly packed or strided, no sparse)."""
     a = gl.accessors[index]
@@ -110,12 +159,16 @@ def test_agrees_with_pygltflib(rigs, name):
     assert len(rig.parts) == len(prims)
     skin_joints = gl.skins[0].joints
     ibm = _accessor(gl, blob, gl.skins[0].inverseBindMatrices).reshape(-1, 4, 4).transpose(0, 2, 1)
+    frame = _skin_frame(gl, blob, skinned[0], ibm)
+    ibm = ibm @ np.linalg.inv(frame)
     np.testing.assert_allclose(rig.inverse_bind_matrices, ibm, rtol=0, atol=1e-6 * np.abs(ibm).max())
     assert rig.joint_names == [gl.nodes[j].name for j in skin_joints]
     for part, prim in zip(rig.parts, prims):
         sl = slice(part.vertex_start, part.vertex_start + part.vertex_count)
-        pos = _accessor(gl, blob, prim.attributes.POSITION)
-        np.testing.assert_array_equal(rig.positions[sl], pos.astype(np.float64))
+        pos = _accessor(gl, blob, prim.attributes.POSITION).astype(np.float64)
+        pos = pos @ frame[:3, :3].T + frame[:3, 3]
+        tol = 0 if frame is _IDENTITY else 1e-5 * np.abs(pos).max()  # node TRS are float32 in Rust
+        np.testing.assert_allclose(rig.positions[sl], pos, rtol=0, atol=tol)
         j = _accessor(gl, blob, prim.attributes.JOINTS_0)
         w = _accessor(gl, blob, prim.attributes.WEIGHTS_0)
         used = w > 0

@@ -50,13 +50,20 @@ def test_output_reloads_with_source_skeleton_and_target_mesh(outputs, name):
     # The target's own vertices first, in its order; then copies split along UV seams.
     n = len(tr.target.positions)
     np.testing.assert_array_equal(tr.vertex_of_output[:n], np.arange(n))
+    # Skin space is the Armature node's frame (the aligning similarity); in the world the mesh is
+    # the target, in its own coordinates, and the joints are where the volume map put them.
+    diag = tr.target.surface().bbox_diagonal
     np.testing.assert_allclose(
-        out.positions, tr.target.positions[tr.vertex_of_output], atol=1e-6 * tr.target.surface().bbox_diagonal
+        out.skin_to_world, tr.armature, atol=1e-6 * max(1.0, np.abs(tr.armature).max())
+    )
+    np.testing.assert_allclose(out.mesh_to_skin, np.linalg.inv(out.skin_to_world), rtol=1e-9, atol=1e-12)
+    to_world = lambda p: p @ out.skin_to_world[:3, :3].T + out.skin_to_world[:3, 3]  # noqa: E731
+    np.testing.assert_allclose(
+        to_world(out.positions), tr.target.positions[tr.vertex_of_output], atol=1e-6 * diag
     )
     np.testing.assert_array_equal(out.faces, tr.faces)
     np.testing.assert_array_equal(tr.vertex_of_output[tr.faces], tr.target.faces)
-    np.testing.assert_allclose(out.bind_positions, tr.joints, atol=1e-5 * tr.target.surface().bbox_diagonal)
-    np.testing.assert_array_equal(out.skin_to_world, np.eye(4))
+    np.testing.assert_allclose(to_world(out.bind_positions), tr.joints, atol=1e-5 * diag)
     w = out.weights.astype(np.float64)
     assert np.abs(w.sum(1) - 1).max() < 1e-6
     used = out.weights > 0
@@ -120,7 +127,7 @@ def test_posed_output_stays_finite_and_target_sized(outputs, name):
     diag = tr.target.surface().bbox_diagonal
     for clip in out.clips[:3]:
         for t in np.linspace(0, clip.duration, 4):
-            p = posed_positions(out, clip, t)
+            p = out.to_world(posed_positions(out, clip, t))
             assert np.isfinite(p).all()
             ext = np.linalg.norm(p.max(0) - p.min(0))
             assert 0.3 * diag < ext < 3.0 * diag, (clip.name, t, ext / diag)
@@ -255,4 +262,6 @@ def test_uv_seams_are_split():
     assert stretched(split) <= 0.6 * stretched(naive)
     # Copies keep the position of the vertex they copy.
     out = cvp_rs.load_rig(tr.save(Path(tempfile.mkdtemp()) / "c.glb"))
-    np.testing.assert_allclose(out.positions, tr.target.positions[tr.vertex_of_output], atol=1e-6)
+    np.testing.assert_allclose(
+        out.to_world(out.positions), tr.target.positions[tr.vertex_of_output], atol=1e-6
+    )

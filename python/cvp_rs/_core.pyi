@@ -18,7 +18,8 @@ class InternalError(CvpError): ...
 def load_rig(path: str | PathLike[str]) -> dict[str, Any]:
     """Rig arrays: positions (N,3) f64, normals (N,3) f32, uv0/uv1 (N,2) f32, faces (F,3) i64,
     vertex_part (N,) i64, face_part (F,) i64, joints (N,8) u16, weights (N,8) f32, parts, joint_*,
-    rest_*, inverse_bind_matrices (J,4,4) f64 row-major, skin_to_world (4,4), clips."""
+    rest_*, inverse_bind_matrices (J,4,4) f64 row-major, skin_to_world (4,4), mesh_to_skin (4,4),
+    clips."""
 
 def load_gltf_mesh(path: str | PathLike[str]) -> dict[str, Any]:
     """positions (N,3) f64, faces (F,3) i64, vertex_part (N,) i64, part_names list[str]."""

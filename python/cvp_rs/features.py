@@ -76,6 +76,8 @@ def _resolve(
         x = np.array(e, dtype=np.float64)
         if not np.isfinite(x).all():
             raise FeatureError(f"{where}: position {e} is not finite")
+        if isinstance(obj, Rig):  # positions are in the file's POSITION space
+            x = obj.mesh_to_skin[:3, :3] @ x + obj.mesh_to_skin[:3, 3]
         d2 = ((main_pos - x) ** 2).sum(axis=1)
         m = int(np.argmin(d2))
         dist = math.sqrt(float(d2[m]))

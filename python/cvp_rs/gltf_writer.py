@@ -1,10 +1,13 @@
 """Writing a transferred rig as binary glTF 2.0 (pygltflib).
 
-Layout: node 0 is the skinned target mesh (no transform), then one node per joint in the
-source's joint order. The similarity that aligns the source with the target (``Transfer.armature``)
-is folded into the root joints' local transforms and their animation keys, so the skin space is
-the target's own coordinate frame and the root joints have no parent. Everything is written
-deterministically (same inputs → same bytes).
+Layout: node 0 is the skinned target mesh at the scene root (no transform; positions in the
+target's own coordinates), then one node per joint in the source's joint order, then an
+``Armature`` node carrying the similarity that aligns the source with the target
+(``Transfer.armature``) with the root joints as its children, as Blender's exporter lays out a
+rig. Joint TRS and keys stay in the source's armature frame (root translations scaled to the
+target's size); the IBMs are written against the mesh's (world) frame, so glTF skinning puts the
+bind pose exactly on the target. Everything is written deterministically (same inputs → same
+bytes).
 """
 
 from __future__ import annotations
@@ -169,21 +172,6 @@ def _copy_material(doc: gl.GLTF2, blob: _Blob, tr: Transfer) -> int | None:
     return len(doc.materials) - 1
 
 
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product a·b of (x, y, z, w) quaternions (b may be (N, 4))."""
-    ax, ay, az, aw = a
-    bx, by, bz, bw = b[:, 0], b[:, 1], b[:, 2], b[:, 3]
-    return np.stack(
-        [
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ],
-        axis=1,
-    )
-
-
 def _map_values(
     tr: Transfer,
     joint: int,
@@ -196,7 +184,7 @@ def _map_values(
 ) -> np.ndarray:
     """Maps source local values of one joint (keys, or the rest pose as a single key) to the
     output. Non-root translations keep their offset from the bind pose; root translations scale
-    by `rho`; root values then go through the aligning similarity."""
+    by `rho` (the armature node above the roots applies the aligning similarity)."""
     v = v.astype(np.float64)
     root = tr.source.joint_parents[joint] < 0
     if path == "translation":
@@ -205,25 +193,11 @@ def _map_values(
         vals = slice(1, None, 3) if cubic else slice(None)
         out[vals] = local_t[joint] + (v[vals] - src_bind_t[joint]) * factor
         v = out
-    if root:
-        a = tr.armature
-        scale = float(np.cbrt(np.linalg.det(a[:3, :3])))
-        if path == "translation":
-            v = (a[:3, :3] @ v.T).T
-            if cubic:
-                v[1::3] += a[:3, 3]
-            else:
-                v += a[:3, 3]
-        elif path == "rotation":
-            from .geometry import matrix_to_quat
-
-            v = _quat_mul(matrix_to_quat(a[:3, :3] / scale), v)
-        elif path == "scale":
-            v = v * scale
     return v
 
 
 def write_transfer(tr: Transfer) -> bytes:
+    from .geometry import matrix_to_quat
     from .transfer import local_bind_trs
 
     src, tgt = tr.source, tr.target
@@ -296,11 +270,24 @@ def write_transfer(tr: Transfer) -> bytes:
         gl.Skin(
             joints=[first + j for j in range(src.joint_count)],
             inverseBindMatrices=ibm_acc,
+            # Not the Armature node: Blender 5.0's importer mis-poses rigs whose skin.skeleton is a
+            # non-joint ancestor (Husky → koala: up to 3.6× the diagonal off, against < 1e-4 without).
             skeleton=roots[0] if len(roots) == 1 else None,
             name="skin",
         )
     )
-    doc.scenes.append(gl.Scene(nodes=[0, *roots]))
+    a = tr.armature
+    sc = float(np.cbrt(np.linalg.det(a[:3, :3])))
+    doc.nodes.append(
+        gl.Node(
+            name="Armature",
+            translation=a[:3, 3].tolist(),
+            rotation=matrix_to_quat(a[:3, :3] / sc).tolist(),
+            scale=[sc, sc, sc],
+            children=roots,
+        )
+    )
+    doc.scenes.append(gl.Scene(nodes=[0, len(doc.nodes) - 1]))
     doc.scene = 0
 
     skipped = 0
@@ -315,7 +302,14 @@ def write_transfer(tr: Transfer) -> bytes:
             inp = blob.accessor(ch.times.astype(np.float32), gl.SCALAR, minmax=True)
             kind = gl.VEC4 if ch.path == "rotation" else gl.VEC3
             vals = _map_values(
-                tr, ch.joint, ch.path, ch.values, ch.interpolation == "CUBICSPLINE", t_arm, src_t, rho
+                tr,
+                ch.joint,
+                ch.path,
+                ch.values,
+                ch.interpolation == "CUBICSPLINE",
+                t_arm,
+                src_t,
+                rho,
             )
             if ch.path == "rotation" and ch.interpolation != "CUBICSPLINE":
                 vals = vals / np.linalg.norm(vals, axis=1, keepdims=True)

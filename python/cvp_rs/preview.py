@@ -99,8 +99,7 @@ class Preview:
 
 
 def _world(rig: Rig, skin_points: np.ndarray) -> np.ndarray:
-    m = rig.skin_to_world
-    return skin_points @ m[:3, :3].T + m[:3, 3]
+    return rig.to_world(skin_points)
 
 
 def _bind_state(rig: Rig) -> tuple[np.ndarray, np.ndarray]:

@@ -101,6 +101,9 @@ class Rig(_HasSurface):
     rest_scale: np.ndarray
     inverse_bind_matrices: np.ndarray
     skin_to_world: np.ndarray
+    # The file's POSITION space → skin space (identity unless the IBMs were written against the
+    # skinned mesh node's own world frame; feature files give source positions in POSITION space).
+    mesh_to_skin: np.ndarray
     material_names: list[str]
     clips: list[Clip] = field(repr=False)
 
@@ -117,6 +120,11 @@ class Rig(_HasSurface):
     def bind_positions(self) -> np.ndarray:
         """(J, 3) joint positions at bind, in skin space."""
         return self.bind_matrices[:, :3, 3]
+
+    def to_world(self, points: np.ndarray) -> np.ndarray:
+        """(N, 3) skin-space points (positions, bind or posed) in scene world coordinates."""
+        m = self.skin_to_world
+        return np.asarray(points, dtype=np.float64) @ m[:3, :3].T + m[:3, 3]
 
     def bind_local_trs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Local TRS of every joint at the bind pose, derived from the IBMs.

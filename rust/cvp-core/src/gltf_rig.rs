@@ -161,6 +161,10 @@ pub struct Rig {
     pub clips: Vec<Clip>,
     /// Skin space → scene world at rest: the world transform of the root joints' parent node.
     pub skin_to_world: DMat4,
+    /// The file's POSITION space → skin space: identity unless the IBMs were written against the
+    /// skinned mesh node's world frame (see `settle_skin_frame`). Feature files give source
+    /// positions in POSITION space.
+    pub mesh_to_skin: DMat4,
     pub material_names: Vec<String>,
 }
 
@@ -837,6 +841,7 @@ pub fn load_rig(path: &Path) -> Result<Rig> {
         skeleton,
         clips: Vec::new(),
         skin_to_world,
+        mesh_to_skin: DMat4::IDENTITY,
         material_names: doc
             .materials()
             .enumerate()
@@ -1043,8 +1048,114 @@ pub fn load_rig(path: &Path) -> Result<Rig> {
     if rig.faces.is_empty() {
         return Err(file.err("meshes", "the skinned meshes have no faces"));
     }
+    settle_skin_frame(&mut rig, &file);
     rig.clips = read_clips(&file, &joint_of_node)?;
     Ok(rig)
+}
+
+/// Joint transforms of the scene's rest pose (the nodes' stored TRS), by forward kinematics from
+/// the root joints' parent frame.
+fn rest_pose_globals(skeleton: &[Joint]) -> Vec<DMat4> {
+    let mut global: Vec<Option<DMat4>> = vec![None; skeleton.len()];
+    for start in 0..skeleton.len() {
+        let mut chain = vec![start];
+        while let Some(p) = skeleton[*chain.last().expect("non-empty")].parent {
+            if global[p].is_some() {
+                break;
+            }
+            chain.push(p);
+        }
+        for &j in chain.iter().rev() {
+            if global[j].is_none() {
+                let base = skeleton[j]
+                    .parent
+                    .map_or(DMat4::IDENTITY, |p| global[p].expect("parent first"));
+                global[j] = Some(base * skeleton[j].rest.matrix());
+            }
+        }
+    }
+    global.into_iter().map(|g| g.expect("all solved")).collect()
+}
+
+/// Puts positions and IBMs in the frame of the root joints' parent (`skin_to_world`'s frame).
+///
+/// glTF ignores a skinned mesh node's transform and does not say in which frame the IBMs were
+/// written: Blender's exporter writes them against the armature (the root joints' parent), other
+/// writers against the mesh node's world frame (mesh at the scene root, skeleton under a
+/// transformed armature node). Posing comes out the same either way; the rest shape's placement
+/// does not. The candidate frame in which the scene's rest pose reproduces the stored positions
+/// clearly better is taken; files where both frames coincide are untouched.
+fn settle_skin_frame(rig: &mut Rig, file: &GltfFile) {
+    let Some(part) = rig
+        .parts
+        .iter()
+        .find(|p| matches!(p.binding, Binding::Skinned { .. }))
+    else {
+        return;
+    };
+    let mesh_to_parent = rig.skin_to_world.inverse() * file.world[part.node];
+    if mesh_to_parent.abs_diff_eq(DMat4::IDENTITY, 1e-9)
+        || mesh_to_parent.determinant().abs() < 1e-30
+    {
+        return;
+    }
+    // Skinned nodes placed differently cannot all match one set of IBMs: keep the file's frame.
+    if rig.parts.iter().any(|p| {
+        matches!(p.binding, Binding::Skinned { .. })
+            && !file.world[p.node].abs_diff_eq(file.world[part.node], 1e-9)
+    }) {
+        return;
+    }
+    let global = rest_pose_globals(&rig.skeleton);
+    let skin: Vec<DMat4> = global
+        .iter()
+        .zip(&rig.skeleton)
+        .map(|(g, j)| *g * j.inverse_bind)
+        .collect();
+    let range = part.vertex_start..part.vertex_start + part.vertex_count;
+    let step = (part.vertex_count / 4000).max(1);
+    let (mut as_is, mut moved) = (Vec::new(), Vec::new());
+    for v in range.step_by(step) {
+        let p = rig.positions[v];
+        let mut posed = DVec3::ZERO;
+        let mut total = 0.0;
+        for k in 0..8 {
+            let w = f64::from(rig.weights[v][k]);
+            if w > 0.0 {
+                posed += w * skin[rig.joints[v][k] as usize].transform_point3(p);
+                total += w;
+            }
+        }
+        if total <= 0.0 {
+            continue;
+        }
+        posed /= total;
+        as_is.push(posed.distance(p));
+        moved.push(posed.distance(mesh_to_parent.transform_point3(p)));
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(0.0)
+    };
+    let (a, m) = (median(&mut as_is), median(&mut moved));
+    if m >= 0.5 * a {
+        return;
+    }
+    let back = mesh_to_parent.inverse();
+    let normal_m = glam::DMat3::from_mat4(back).transpose();
+    for p in &mut rig.positions {
+        *p = mesh_to_parent.transform_point3(*p);
+    }
+    for n in &mut rig.normals {
+        let v = normal_m * DVec3::from_array(n.map(f64::from));
+        if v.length_squared() > 0.0 {
+            *n = v.normalize().as_vec3().to_array();
+        }
+    }
+    for j in &mut rig.skeleton {
+        j.inverse_bind *= back;
+    }
+    rig.mesh_to_skin = mesh_to_parent;
 }
 
 fn check_count(file: &GltfFile, item: &str, what: &str, got: usize, want: usize) -> Result<()> {

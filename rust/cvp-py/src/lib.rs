@@ -155,6 +155,10 @@ fn load_rig(py: Python<'_>, path: PathBuf) -> PyResult<Py<PyDict>> {
             4,
         )?,
     )?;
+    d.set_item(
+        "mesh_to_skin",
+        arr2(py, rig.mesh_to_skin.transpose().to_cols_array().to_vec(), 4)?,
+    )?;
     d.set_item("material_names", rig.material_names.clone())?;
 
     let clips = PyList::empty(py);
