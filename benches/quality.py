@@ -32,6 +32,7 @@ import csv
 import dataclasses
 import heapq
 import io
+import json
 import os
 import sys
 import tempfile
@@ -540,7 +541,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sources", default=",".join(SINGLE_PART_SOURCES))
     ap.add_argument("--warps", default=",".join(WARPS))
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "quality.md"))
+    ap.add_argument(
+        "--cross-options",
+        default="{}",
+        help="JSON keyword arguments for cross_parameterize, for ablations (e.g. '{\"refine_rounds\": 0}')",
+    )
     args = ap.parse_args(argv)
+    options = json.loads(args.cross_options)
+    if options:
+        import functools
+
+        transfer_module = sys.modules["cvp_rs.transfer"]  # `cvp_rs.transfer` is the function
+        transfer_module.cross_parameterize = functools.partial(cvp_rs.cross_parameterize, **options)
     warps = args.warps.split(",")
     cases = [c for c in all_cases(args.sources.split(",")) if c.warp in warps]
     rows = []

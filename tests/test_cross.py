@@ -144,8 +144,9 @@ def remeshed_copy(v, f, keep, rng, amount=0.15):
 
 
 def test_remeshed_copy_of_cesium_man():
-    """A mesh mapped to a remeshed copy of itself. Measured: mean 0.30 %, max 2.19 % of the bbox
-    diagonal (the issue's goal: ≤ 0.5 % mean, ≤ 2 % max)."""
+    """A mesh mapped to a remeshed copy of itself. Measured: mean 0.24 %, max 1.65 % of the bbox
+    diagonal with the map refinement, 0.30 % / 2.19 % without (the issue's goal: ≤ 0.5 % mean,
+    ≤ 2 % max)."""
     rig = cvp_rs.load_rig(SOURCES / "CesiumMan.glb")
     s, t, f = pair_files("CesiumMan__SMPL_human_man.json")
     pairs = cvp_rs.load_features(f, rig, cvp_rs.load_mesh(t))
@@ -165,10 +166,17 @@ def test_remeshed_copy_of_cesium_man():
         np.zeros(len(raw)),
         np.zeros(len(raw)),
     )
-    cm = cvp_rs.cross_parameterize(src, tgt, fp)
-    err = np.linalg.norm(cm.target_to_source.positions() - nv, axis=1) / surf.bbox_diagonal
-    print(f"remesh: mean {err.mean():.5f} max {err.max():.5f}")
-    assert err.mean() < 0.005 and err.max() < 0.03
+    errors = {}
+    for rounds in (0, 6):
+        cm = cvp_rs.cross_parameterize(src, tgt, fp, refine_rounds=rounds)
+        err = np.linalg.norm(cm.target_to_source.positions() - nv, axis=1) / surf.bbox_diagonal
+        print(f"remesh, refine_rounds={rounds}: mean {err.mean():.5f} max {err.max():.5f}")
+        errors[rounds] = err
+        # Features stay exactly on their partners through the refinement.
+        assert np.abs(cm.target_to_source.positions()[raw] - v[raw]).max() <= 1e-12 * surf.bbox_diagonal
+    assert errors[6].mean() < 0.005 and errors[6].max() < 0.02
+    # The refinement must pay for itself on a case with a known answer.
+    assert errors[6].mean() < 0.9 * errors[0].mean() and errors[6].max() < errors[0].max()
 
 
 DETERMINISM = """

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -98,6 +99,145 @@ class CrossMap:
         return volume_map(cv, cf, ci, points, tv, tf)
 
 
+def _mesh_edges(faces: np.ndarray) -> np.ndarray:
+    """(E, 2) unique undirected edges, lower index first."""
+    e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    n = int(faces.max()) + 1
+    key = np.unique(e[:, 0].astype(np.int64) * n + e[:, 1])
+    return np.stack([key // n, key % n], axis=1)
+
+
+def _smooth(values: np.ndarray, edges: np.ndarray, iterations: int) -> np.ndarray:
+    """`iterations` steps of v ← (v + mean of the neighbours) / 2: a low-pass filter."""
+    n = len(values)
+    a, b = edges[:, 0], edges[:, 1]
+    src, dst = np.concatenate([a, b]), np.concatenate([b, a])
+    inv_deg = 1.0 / np.maximum(np.bincount(src, minlength=n), 1)
+    v = np.array(values, dtype=np.float64)
+    for _ in range(iterations):
+        mean = np.stack([np.bincount(dst, weights=v[src, k], minlength=n) for k in range(v.shape[1])], 1)
+        v = 0.5 * v + 0.5 * mean * inv_deg[:, None]
+    return v
+
+
+def refine_surface_map(
+    smap: SurfaceMap,
+    frm: Rig | Mesh,
+    onto: Rig | Mesh,
+    fixed_raw: np.ndarray,
+    rounds: int,
+    smoothing: int,
+    radius: float,
+) -> tuple[SurfaceMap, dict]:
+    """Re-projects the images of `frm`'s vertices onto `onto`, locally (the map refinement).
+
+    The composed map is consistent but noisy at the scale of the two path networks' edges. The
+    displacement from each vertex to its image, after removing the best affine map, is smoothed
+    over `frm`'s surface (`smoothing` low-pass steps); each vertex displaced by that smooth field
+    is projected onto `onto`, searching only the surface connected to its current image within
+    `radius` × `onto`'s bbox diagonal, so no image jumps to a neighbouring limb. Feature vertices
+    (`fixed_raw`) keep their images exactly. Returns the new map and statistics.
+    """
+    fs, ts = frm.surface(), onto.surface()
+    raw_of_main = fs.raw_of_main_vertex
+    ok_main = smap.face[raw_of_main] >= 0
+    if not ok_main.all() or rounds <= 0:
+        return smap, {"rounds": 0, "moved": 0}
+    x = fs.main_positions
+    fixed = np.zeros(len(x), dtype=bool)
+    fixed[fs.main_vertex_of_raw[np.asarray(fixed_raw)]] = True
+    edges = _mesh_edges(fs.main_faces)
+    face = ts.main_face_of_raw[smap.face[raw_of_main]]
+    bary = smap.bary[raw_of_main].copy()
+    corners = ts.main_positions[ts.main_faces]
+    hom = np.c_[x, np.ones(len(x))]
+    moves = []
+    for _ in range(rounds):
+        p = np.einsum("nk,nkd->nd", bary, corners[face])
+        sol, *_ = np.linalg.lstsq(hom, p, rcond=None)
+        ax = hom @ sol
+        query = ax - _smooth(ax - p, edges, smoothing)
+        nf, nb = _core.local_closest_points(
+            ts.main_positions, ts.main_faces, face, p, query, radius * ts.bbox_diagonal
+        )
+        move = np.linalg.norm(np.einsum("nk,nkd->nd", nb, corners[nf]) - p, axis=1)
+        # Big faces can hold a closest point beyond the search radius: such moves are refused.
+        keep = fixed | (move > radius * ts.bbox_diagonal)
+        nf[keep], nb[keep], move[keep] = face[keep], bary[keep], 0.0
+        moves.append(move)
+        face, bary = nf, nb
+    raw_face = ts.raw_face_of_main_face[face]
+    out_face = smap.face.copy()
+    out_bary = smap.bary.copy()
+    on = fs.main_vertex_of_raw >= 0
+    out_face[on] = raw_face[fs.main_vertex_of_raw[on]]
+    out_bary[on] = bary[fs.main_vertex_of_raw[on]]
+    total = (
+        np.linalg.norm(
+            np.einsum("nk,nkd->nd", bary, corners[face])
+            - np.einsum(
+                "nk,nkd->nd", smap.bary[raw_of_main], corners[ts.main_face_of_raw[smap.face[raw_of_main]]]
+            ),
+            axis=1,
+        )
+        / ts.bbox_diagonal
+    )
+    stats = {
+        "rounds": rounds,
+        "smoothing": smoothing,
+        "radius": radius,
+        "moved_mean": float(total.mean()),
+        "moved_max": float(total.max()),
+        "last_round_move_max": float(moves[-1].max() / ts.bbox_diagonal),
+    }
+    return SurfaceMap(out_face, out_bary, onto.positions, onto.faces), stats
+
+
+def invert_surface_map(
+    fwd: SurfaceMap,
+    old_inverse: SurfaceMap,
+    frm: Rig | Mesh,
+    onto: Rig | Mesh,
+    fixed_raw: np.ndarray,
+    radius: float,
+) -> tuple[SurfaceMap, dict]:
+    """The inverse of `fwd` (frm → onto) as a map onto → frm, so that both directions agree.
+
+    `fwd` lays `frm`'s main surface onto `onto` (its vertices land on `onto`'s faces); each
+    vertex of `onto` is located on that laid-down copy, searching near its previous image
+    (`old_inverse`) within `radius` × the bbox diagonal. Feature vertices keep their images.
+    """
+    fs, ts = frm.surface(), onto.surface()
+    if (fwd.face[fs.raw_of_main_vertex] < 0).any() or (old_inverse.face[ts.raw_of_main_vertex] < 0).any():
+        return old_inverse, {"inverted": 0}
+    laid = fwd.positions()[fs.raw_of_main_vertex]  # frm's main vertices on onto's surface
+    start = fs.main_face_of_raw[old_inverse.face[ts.raw_of_main_vertex]]
+    start_pt = np.einsum("nk,nkd->nd", old_inverse.bary[ts.raw_of_main_vertex], laid[fs.main_faces[start]])
+    face, bary = _core.local_closest_points(
+        laid, fs.main_faces, start, start_pt, ts.main_positions, radius * ts.bbox_diagonal
+    )
+    fixed = np.zeros(len(ts.main_positions), dtype=bool)
+    fixed[ts.main_vertex_of_raw[np.asarray(fixed_raw)]] = True
+    # Where the laid-down copy folds or leaves a gap the closest point can lie far away: keep
+    # the old image there (as for features).
+    gap = np.linalg.norm(np.einsum("nk,nkd->nd", bary, laid[fs.main_faces[face]]) - ts.main_positions, axis=1)
+    fixed |= gap > radius * ts.bbox_diagonal
+    face[fixed] = start[fixed]
+    bary[fixed] = old_inverse.bary[ts.raw_of_main_vertex][fixed]
+    on = ts.main_vertex_of_raw >= 0
+    out_face, out_bary = old_inverse.face.copy(), old_inverse.bary.copy()
+    out_face[on] = fs.raw_face_of_main_face[face[ts.main_vertex_of_raw[on]]]
+    out_bary[on] = bary[ts.main_vertex_of_raw[on]]
+    new = SurfaceMap(out_face, out_bary, frm.positions, frm.faces)
+    moved = np.linalg.norm(new.positions() - old_inverse.positions(), axis=1)[ts.raw_of_main_vertex]
+    return new, {
+        "inverted": int((~fixed).sum()),
+        "kept": int(fixed.sum()),
+        "moved_mean": float(moved.mean() / fs.bbox_diagonal),
+        "moved_max": float(moved.max() / fs.bbox_diagonal),
+    }
+
+
 def cross_parameterize(
     source: str | os.PathLike | Rig | Mesh,
     target: str | os.PathLike | Rig | Mesh,
@@ -107,6 +247,9 @@ def cross_parameterize(
     max_subdivisions: int = 3,
     smoothing_iterations: int = 0,
     base_shape: str = "equilateral",
+    refine_rounds: int = 6,
+    refine_smoothing: int = 5,
+    refine_radius: float = 0.03,
 ) -> CrossMap:
     """Maps two genus-0 characters onto each other through their feature points.
 
@@ -135,6 +278,17 @@ def cross_parameterize(
     )
     t2s = d["target_to_source"]
     s2t = d["source_to_target"]
+    t2s_map = SurfaceMap(t2s["face"], t2s["bary"], src.positions, src.faces)
+    s2t_map = SurfaceMap(s2t["face"], s2t["bary"], tgt.positions, tgt.faces)
+    stats = d["stats"]
+    if refine_rounds:
+        t0 = time.perf_counter()
+        t2s_map, st = refine_surface_map(
+            t2s_map, tgt, src, fp.target_vertex, refine_rounds, refine_smoothing, refine_radius
+        )
+        s2t_map, ss = invert_surface_map(t2s_map, s2t_map, tgt, src, fp.source_vertex, refine_radius)
+        stats["refinement"] = {"target_to_source": st, "source_to_target": ss}
+        stats["times"]["refinement"] = time.perf_counter() - t0
     return CrossMap(
         pairs=fp,
         base_triangles=d["base_triangles"],
@@ -143,9 +297,9 @@ def cross_parameterize(
         target_paths=d["target_paths"],
         source_patch=d["source_patch"],
         target_patch=d["target_patch"],
-        target_to_source=SurfaceMap(t2s["face"], t2s["bary"], src.positions, src.faces),
-        source_to_target=SurfaceMap(s2t["face"], s2t["bary"], tgt.positions, tgt.faces),
-        stats=d["stats"],
+        target_to_source=t2s_map,
+        source_to_target=s2t_map,
+        stats=stats,
         source=src,
         target=tgt,
     )

@@ -7,7 +7,8 @@
 //! [`working_mesh`] (refinable copies that remember their origin), [`path_network`] (matching
 //! networks of paths between features), [`patch_map`] (mean value maps of the patches onto base
 //! triangles), [`surface_map`] (point location and composition) and [`cross_param`] (the whole
-//! stage), and [`mvc`] (3D mean value coordinates and the volume map). Errors are one enum, [`error::CvpError`].
+//! stage), [`refine`] (local closest points for the map refinement) and [`mvc`] (3D mean value
+//! coordinates and the volume map). Errors are one enum, [`error::CvpError`].
 
 pub mod base_domain;
 pub mod cross_param;
@@ -17,6 +18,7 @@ pub mod mesh;
 pub mod mvc;
 pub mod patch_map;
 pub mod path_network;
+pub mod refine;
 pub mod smoothing;
 pub mod surface;
 pub mod surface_map;

@@ -78,7 +78,38 @@ fn volume_map<'py>(
     Ok(d.unbind())
 }
 
+/// Closest points on a mesh searched near known surface points (`cvp_core::refine`):
+/// (face (N,) int64, bary (N, 3) float64).
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+fn local_closest_points<'py>(
+    py: Python<'py>,
+    positions: PyReadonlyArray2<'py, f64>,
+    faces: PyReadonlyArray2<'py, i64>,
+    start_face: numpy::PyReadonlyArray1<'py, i64>,
+    start_point: PyReadonlyArray2<'py, f64>,
+    queries: PyReadonlyArray2<'py, f64>,
+    radius: f64,
+) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+    let v = points_from_numpy("local_closest_points", "positions", &positions)?;
+    let f = faces_from_numpy("local_closest_points", &faces, v.len())?;
+    let sf: Vec<u32> = start_face
+        .as_array()
+        .iter()
+        .map(|&x| if x < 0 { u32::MAX } else { x as u32 })
+        .collect();
+    let sp = points_from_numpy("local_closest_points", "start_point", &start_point)?;
+    let q = points_from_numpy("local_closest_points", "queries", &queries)?;
+    let out = run(py, "local_closest_points", || {
+        cvp_core::refine::local_closest_points(&v, &f, &sf, &sp, &q, radius)
+    })?;
+    let face: Vec<i64> = out.iter().map(|(fi, _)| i64::from(*fi)).collect();
+    let bary: Vec<f64> = out.iter().flat_map(|(_, b)| *b).collect();
+    Ok((arr1(py, face).into_any(), arr2(py, bary, 3)?))
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(local_closest_points, m)?)?;
     m.add_function(wrap_pyfunction!(mvc_weights, m)?)?;
     m.add_function(wrap_pyfunction!(mvc_interpolate, m)?)?;
     m.add_function(wrap_pyfunction!(volume_map, m)?)?;
