@@ -57,8 +57,7 @@ def _run_transfer(source, target, features, out, *, max_influences, clips, repor
         from .preview import render_preview
 
         png = path.with_suffix(".png")
-        clip = tr.clips[0] if tr.clips else None
-        pv = render_preview(path, source=tr.source, frames=4 if clip else 0, clip=clip)
+        pv = render_preview(path, source=tr.source, frames=4 if tr.clips else 0)
         pv.save(png)
         log(f"wrote preview {png} ({pv.image.shape[1]}x{pv.image.shape[0]})")
     outside = tr.report["joints_outside_target"]
@@ -170,7 +169,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--joint", help="draw this joint's weights as a heat map (default: dominant joint colours)"
     )
     p.add_argument("--frames", type=int, default=0, help="add a strip of N posed frames (0-24, default 0)")
-    p.add_argument("--clip", help="clip to pose (default: the first clip)")
+    p.add_argument("--clip", help="clip to pose (default: a walk, else a run, else the first clip)")
     p.add_argument("--panel-width", type=int, default=360, help="pixels per frame panel (120-1200)")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(run=_cmd_preview)

@@ -140,6 +140,11 @@ def _find_clip(rig: Rig, name: str | None) -> Clip:
     if not rig.clips:
         raise ArgumentError(f"{rig.path}: has no animation clips to pose (use frames=0)")
     if name is None:
+        # A walk (or run) shows a rig best; otherwise the first clip.
+        for word in ("walk", "run"):
+            for c in rig.clips:
+                if word in c.name.lower():
+                    return c
         return rig.clips[0]
     for c in rig.clips:
         if c.name == name:
@@ -209,7 +214,11 @@ def _draw_panel(ax, panel: Panel, colours: np.ndarray) -> None:
         linewidths=0.5,
         zorder=6,
     )
-    ax.set_title(panel.title, fontsize=8, loc="left")
+    # About 6.5 px per character at 8 pt: cut long titles so neighbouring panels stay readable.
+    width_px = ax.get_position().width * ax.figure.get_figwidth() * ax.figure.dpi
+    room = max(8, int(width_px / 6.5))
+    title = panel.title if len(panel.title) <= room else panel.title[: room - 1] + "…"
+    ax.set_title(title, fontsize=8, loc="left")
 
 
 def render_preview(
@@ -224,7 +233,8 @@ def render_preview(
     """Renders a preview of `rig` (typically a transfer's output glb).
 
     Top row: the rig in its bind pose, front and side, weights as colours, bones on top. With
-    ``frames=N > 0``: a row of N frames of `clip` (default: the first clip) spread over the clip;
+    ``frames=N > 0``: a row of N frames of `clip` spread over the clip (default: the first clip
+    whose name contains "walk", else "run", else the first);
     with `source`, a second row with the source posed by its own clip of the same name at the same
     times, coloured by the same palette. Each row shares one scale, so motion and size compare.
     """
