@@ -8,11 +8,38 @@
 //! close in space but far along the surface), so it searches the faces reachable from the
 //! current image face through shared vertices, within a radius of the current image point.
 
+use std::cmp::Ordering;
+use std::collections::BinaryHeap;
+
 use glam::DVec3;
 use rayon::prelude::*;
 
 use crate::error::{CvpError, Result};
 use crate::mvc::closest_point_on_triangle;
+
+/// A face waiting in the best-first search, smallest distance bound first (then lowest face).
+#[derive(Clone, Copy, PartialEq)]
+struct Candidate {
+    bound: f64,
+    face: u32,
+}
+
+impl Eq for Candidate {}
+
+impl Ord for Candidate {
+    fn cmp(&self, other: &Self) -> Ordering {
+        other
+            .bound
+            .total_cmp(&self.bound)
+            .then_with(|| other.face.cmp(&self.face))
+    }
+}
+
+impl PartialOrd for Candidate {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
 
 /// Faces around each vertex (CSR), for walking the surface from face to face.
 struct VertexFaces {
@@ -50,10 +77,13 @@ impl VertexFaces {
     }
 }
 
-/// For every query `i`: the closest point to `queries[i]` among the faces of the mesh that are
-/// connected to `start_face[i]` through faces whose bounding sphere comes within `radius` of
-/// `start_point[i]`. Returns (face, barycentrics) per query; ties keep the lower face index, so
-/// the result does not depend on the thread count.
+/// For every query `i`: the closest point to `queries[i]` found by walking the surface from
+/// `start_face[i]`, through faces whose bounding sphere comes within `radius` of
+/// `start_point[i]`, best first: a face is only reached through faces that could still hold a
+/// closer point than the best found, so the walk never crosses a gap that is farther than the
+/// surface it started on (a fold, the next finger). Returns (face, barycentrics) per query; ties keep the lower face index, so
+/// the result does not depend on the thread count. The region is searched best first and the
+/// search stops once no face left can be closer, so a query near its start visits few faces.
 ///
 /// Errors (`CvpError::Argument`) for mismatched lengths, a start face out of range, a non-finite
 /// query, or a radius that is not positive and finite.
@@ -112,23 +142,37 @@ pub fn local_closest_points(
             (centre, r)
         })
         .collect();
+    // Best-first: faces in order of a lower bound of their distance to the query (bounding
+    // sphere), so the search stops as soon as no unvisited face can be closer than the best.
     let out = (0..n)
         .into_par_iter()
         .map_init(
-            || (vec![u32::MAX; faces.len()], Vec::<u32>::new()),
-            |(stamp, queue), i| {
+            || (vec![u32::MAX; faces.len()], BinaryHeap::<Candidate>::new()),
+            |(stamp, heap), i| {
                 let stamp_id = i as u32;
-                queue.clear();
-                queue.push(start_face[i]);
+                let q = queries[i];
+                let bound = |g: u32| {
+                    let (centre, r) = spheres[g as usize];
+                    (centre.distance(q) - r).max(0.0)
+                };
+                heap.clear();
+                heap.push(Candidate {
+                    bound: bound(start_face[i]),
+                    face: start_face[i],
+                });
                 stamp[start_face[i] as usize] = stamp_id;
                 let mut best = (f64::INFINITY, u32::MAX, [0.0; 3]);
-                let mut head = 0;
-                while head < queue.len() {
-                    let fi = queue[head];
-                    head += 1;
+                while let Some(Candidate {
+                    bound: lb,
+                    face: fi,
+                }) = heap.pop()
+                {
+                    if lb * lb > best.0 {
+                        break;
+                    }
                     let [a, b, c] = faces[fi as usize].map(|v| positions[v as usize]);
-                    let (bary, p) = closest_point_on_triangle(queries[i], a, b, c);
-                    let d = p.distance_squared(queries[i]);
+                    let (bary, p) = closest_point_on_triangle(q, a, b, c);
+                    let d = p.distance_squared(q);
                     if d < best.0 || (d == best.0 && fi < best.1) {
                         best = (d, fi, bary);
                     }
@@ -140,7 +184,10 @@ pub fn local_closest_points(
                             stamp[g as usize] = stamp_id;
                             let (centre, r) = spheres[g as usize];
                             if centre.distance(start_point[i]) - r <= radius {
-                                queue.push(g);
+                                heap.push(Candidate {
+                                    bound: bound(g),
+                                    face: g,
+                                });
                             }
                         }
                     }
@@ -179,26 +226,47 @@ mod tests {
         (p, f)
     }
 
+    fn point(p: &[DVec3], f: &[[u32; 3]], (fi, bary): (u32, [f64; 3])) -> DVec3 {
+        let [a, b, c] = f[fi as usize].map(|v| p[v as usize]);
+        a * bary[0] + b * bary[1] + c * bary[2]
+    }
+
     #[test]
     fn stays_on_the_sheet_it_starts_on() {
         let (p, f) = folded();
-        // A query between the sheets, nearer the upper one, started on the lower sheet with a
-        // small radius: the answer stays on the lower sheet; with a large radius it may cross.
+        // Between the sheets, nearer the upper one, started on the lower one: the upper sheet is
+        // only reachable through the far wall, so the answer stays on the lower sheet, even with
+        // a radius that covers everything.
         let q = DVec3::new(0.2, 0.5, 0.06);
-        let near =
-            local_closest_points(&p, &f, &[0], &[DVec3::new(0.2, 0.5, 0.0)], &[q], 0.3).unwrap();
-        assert!(
-            near[0].0 <= 1,
-            "stayed on the lower sheet: face {}",
-            near[0].0
-        );
-        let far =
-            local_closest_points(&p, &f, &[0], &[DVec3::new(0.2, 0.5, 0.0)], &[q], 5.0).unwrap();
-        assert!(far[0].0 >= 4, "reached the upper sheet: face {}", far[0].0);
-        let (fi, bary) = far[0];
-        let [a, b, c] = f[fi as usize].map(|v| p[v as usize]);
-        let x = a * bary[0] + b * bary[1] + c * bary[2];
-        assert!((x - DVec3::new(0.2, 0.5, 0.1)).length() < 1e-12);
+        for radius in [0.3, 5.0] {
+            let r = local_closest_points(&p, &f, &[0], &[DVec3::new(0.2, 0.5, 0.0)], &[q], radius)
+                .unwrap();
+            assert!(
+                r[0].0 <= 1,
+                "radius {radius}: left the lower sheet (face {})",
+                r[0].0
+            );
+            assert!((point(&p, &f, r[0]) - DVec3::new(0.2, 0.5, 0.0)).length() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn walks_to_the_closest_point_across_faces() {
+        let (p, f) = folded();
+        // Started at one corner of the lower sheet, the query sits above the opposite corner.
+        let q = DVec3::new(0.9, 0.9, 0.01);
+        let r =
+            local_closest_points(&p, &f, &[1], &[DVec3::new(0.1, 0.8, 0.0)], &[q], 2.0).unwrap();
+        assert!((point(&p, &f, r[0]) - DVec3::new(0.9, 0.9, 0.0)).length() < 1e-12);
+        // The wall at x = 1 is reached when it is the closest surface.
+        let q = DVec3::new(1.02, 0.5, 0.05);
+        let r =
+            local_closest_points(&p, &f, &[0], &[DVec3::new(0.9, 0.5, 0.0)], &[q], 2.0).unwrap();
+        assert!((point(&p, &f, r[0]) - DVec3::new(1.0, 0.5, 0.05)).length() < 1e-12);
+        // A radius too small to reach the wall keeps the answer on the sheet.
+        let r =
+            local_closest_points(&p, &f, &[0], &[DVec3::new(0.1, 0.5, 0.0)], &[q], 0.05).unwrap();
+        assert!(r[0].0 <= 1);
     }
 
     #[test]
