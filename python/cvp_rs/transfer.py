@@ -212,20 +212,20 @@ def transfer(
 
 def uv_charts(rig: Rig) -> np.ndarray:
     """UV chart of every source face: faces sharing a file vertex are in the same chart (render
-    meshes duplicate vertices along UV seams, so charts are the raw-vertex components)."""
-    parent = np.arange(len(rig.positions))
-
-    def find(x: int) -> int:
-        while parent[x] != x:
-            parent[x] = parent[parent[x]]
-            x = parent[x]
-        return x
-
-    for a, b, c in rig.faces:
-        ra, rb, rc = find(a), find(b), find(c)
-        parent[rb] = ra
-        parent[find(rc)] = ra
-    return np.array([find(int(f[0])) for f in rig.faces])
+    meshes duplicate vertices along UV seams, so charts are the raw-vertex components). The id is
+    the smallest raw vertex index of the chart."""
+    faces = rig.faces
+    label = np.arange(len(rig.positions))
+    while True:
+        # Every corner takes its face's smallest label, then labels jump to their label's label.
+        low = label[faces].min(axis=1)
+        new = label.copy()
+        for k in range(3):
+            np.minimum.at(new, faces[:, k], low)
+        new = new[new]
+        if np.array_equal(new, label):
+            return label[faces[:, 0]]
+        label = new
 
 
 def split_uv_seams(
