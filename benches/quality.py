@@ -45,6 +45,7 @@ from cvp_rs.pose import posed_positions
 from cvp_rs.transfer import top_k_weights
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from mesh_ops import midpoint_subdivide  # noqa: E402
 from shared_data import SOURCES  # noqa: E402
 
 SINGLE_PART_SOURCES = ["CesiumMan.glb", "Fox.glb", "Quaternius_KnightCharacter.glb", "Quaternius_Husky.glb"]
@@ -61,18 +62,6 @@ def world(rig: cvp_rs.Rig, p: np.ndarray) -> np.ndarray:
     return p @ m[:3, :3].T + m[:3, 3]
 
 
-def subdivide(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Midpoint 1→4 subdivision (the surface does not move)."""
-    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    uniq, inv = np.unique(e, axis=0, return_inverse=True)
-    mids = len(v) + inv.reshape(3, -1).T
-    nv = np.vstack([v, (v[uniq[:, 0]] + v[uniq[:, 1]]) / 2])
-    a, b, c = f.T
-    ab, bc, ca = mids.T
-    nf = np.concatenate([np.stack(x, 1) for x in ([a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca])])
-    return nv, nf
-
-
 def remesh(v: np.ndarray, f: np.ndarray, factor: float = 1.3) -> tuple[np.ndarray, np.ndarray]:
     """A real remesh: midpoint subdivision, a small random jitter of the new vertices (2 % of an
     edge per attempt; flat midpoint grids otherwise make the quadric decimator fold), then quadric
@@ -84,7 +73,7 @@ def remesh(v: np.ndarray, f: np.ndarray, factor: float = 1.3) -> tuple[np.ndarra
     for levels in (1, 2):
         sv, sf = v, f
         for _ in range(levels):
-            sv, sf = subdivide(sv, sf)
+            sv, sf = midpoint_subdivide(sv, sf)
         e = np.concatenate([sf[:, [0, 1]], sf[:, [1, 2]], sf[:, [2, 0]]])
         edge = float(np.linalg.norm(sv[e[:, 0]] - sv[e[:, 1]], axis=1).mean())
         for attempt in range(1, 6):

@@ -9,19 +9,8 @@ from __future__ import annotations
 import cvp_rs
 import numpy as np
 import pytest
+from mesh_ops import midpoint_subdivide
 from shared_data import PAIRS, pair_files
-
-
-def subdivide(v, f):
-    """Midpoint 1→4 subdivision (the surface does not move)."""
-    e = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
-    uniq, inv = np.unique(e, axis=0, return_inverse=True)
-    mids = len(v) + inv.reshape(3, -1).T  # (F, 3): midpoints of (01, 12, 20)
-    nv = np.vstack([v, (v[uniq[:, 0]] + v[uniq[:, 1]]) / 2])
-    a, b, c = f.T
-    ab, bc, ca = mids.T
-    nf = np.concatenate([np.stack(x, 1) for x in ([a, ab, ca], [ab, b, bc], [ca, bc, c], [ab, bc, ca])])
-    return nv, nf
 
 
 @pytest.mark.benchmark(group="cross_parameterize: shared pairs")
@@ -42,7 +31,7 @@ def test_cross_parameterize_scaling(benchmark, levels):
     pairs = cvp_rs.load_features(f, src, tgt)
     v, fc = tgt.positions, tgt.faces
     for _ in range(levels):
-        v, fc = subdivide(v, fc)
+        v, fc = midpoint_subdivide(v, fc)
     big = cvp_rs.Mesh(f"smpl_x{4**levels}.obj", v, fc, np.zeros(len(v), int), ["s"])
     # Subdivision keeps the original vertices first, so the feature indices stay valid.
     fp = cvp_rs.FeaturePairs(

@@ -16,6 +16,7 @@ import sys
 import cvp_rs
 import numpy as np
 import pytest
+from mesh_ops import midpoint_subdivide
 from shared_data import TARGETS
 
 SMPL = TARGETS / "SMPL_human_man.obj"
@@ -118,19 +119,6 @@ def test_mvc_numpy_baseline(benchmark):
     benchmark.extra_info["evaluations_per_call"] = len(x) * len(f)
     ref = cvp_rs.mvc_interpolate(p, f, x, p)
     assert np.abs(out - ref).max() <= 1e-6 * np.linalg.norm(p.max(0) - p.min(0))
-
-
-def midpoint_subdivide(p, f):
-    """Splits every triangle into 4 at its edge midpoints (closed, oriented meshes stay so)."""
-    e = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    key = np.sort(e, axis=1)
-    uniq, inv = np.unique(key, axis=0, return_inverse=True)
-    inv = inv.reshape(3, len(f)).T + len(p)
-    q = np.vstack([p, 0.5 * (p[uniq[:, 0]] + p[uniq[:, 1]])])
-    a, b, c = f[:, 0], f[:, 1], f[:, 2]
-    ab, bc, ca = inv[:, 0], inv[:, 1], inv[:, 2]
-    g = np.concatenate([np.c_[a, ab, ca], np.c_[ab, b, bc], np.c_[ca, bc, c], np.c_[ab, bc, ca]])
-    return q, g
 
 
 @pytest.fixture(scope="module")
