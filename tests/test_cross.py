@@ -273,6 +273,23 @@ def test_bad_inputs_are_named_errors():
         cvp_rs.cross_parameterize(fin, sphere, _pairs_on(names, fmain, main))
 
 
+def test_exhausted_refinement_budget_is_a_named_error():
+    """A network that needs local refinement (CesiumMan → SMPL: 5–7 refinements over its paths),
+    given no refinement budget, fails fast with an error naming the mesh and both features."""
+    s, t, f = pair_files("CesiumMan__SMPL_human_man.json")
+    src, tgt = cvp_rs.load_rig(s), cvp_rs.load_mesh(t)
+    pairs = cvp_rs.load_features(f, src, tgt)
+    assert sum(cvp_rs.cross_parameterize(src, tgt, pairs, refine_rounds=0).stats["refinements"]) > 2
+    for rounds in (0,):
+        with pytest.raises(cvp_rs.MeshError) as e:
+            cvp_rs.cross_parameterize(src, tgt, pairs, refinement_rounds=rounds)
+        msg = str(e.value)
+        assert f"refinement budget ({rounds} rounds)" in msg
+        assert "CesiumMan.glb" in msg or "SMPL_human_man.obj" in msg
+        named = [n for n in pairs.names if f"'{n}'" in msg]
+        assert len(named) == 2, msg
+
+
 def test_map_points_reproduces_identity_and_reports_inside():
     s, t, f = pair_files("Fox__Quaternius_Husky_static.json")
     rig = cvp_rs.load_rig(s)

@@ -70,3 +70,34 @@ def volume_map(
     target_faces: npt.NDArray[np.int64],
 ) -> dict[str, Any]:
     """positions (P,3) f64 mapped through the cage, inside (P,) bool, distance (P,) f64 to the target."""
+
+def local_closest_points(
+    positions: npt.NDArray[np.float64],
+    faces: npt.NDArray[np.int64],
+    start_face: npt.NDArray[np.int64],
+    start_point: npt.NDArray[np.float64],
+    queries: npt.NDArray[np.float64],
+    radius: float,
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]:
+    """(face (N,), bary (N,3)): per query, the closest point found by a best-first walk from
+    start_face over faces within `radius` of start_point (see cvp_core::refine)."""
+
+def cross_parameterize(
+    source_name: str,
+    source_positions: npt.NDArray[np.float64],
+    source_faces: npt.NDArray[np.int64],
+    target_name: str,
+    target_positions: npt.NDArray[np.float64],
+    target_faces: npt.NDArray[np.int64],
+    source_features: npt.NDArray[np.int64],
+    target_features: npt.NDArray[np.int64],
+    names: list[str],
+    weld_tolerance: float = ...,
+    min_working_vertices: int = 3000,
+    max_subdivisions: int = 3,
+    smoothing_iterations: int = 0,
+    base_shape: str = "equilateral",
+    refinement_rounds: int = 4,
+) -> dict[str, Any]:
+    """base_triangles, path_ends, source/target paths and patches, target_to_source and
+    source_to_target ({face, bary}), stats."""

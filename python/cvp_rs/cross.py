@@ -247,6 +247,7 @@ def cross_parameterize(
     max_subdivisions: int = 3,
     smoothing_iterations: int = 0,
     base_shape: str = "equilateral",
+    refinement_rounds: int = 4,
     refine_rounds: int = 6,
     refine_smoothing: int = 5,
     refine_radius: float = 0.03,
@@ -254,8 +255,11 @@ def cross_parameterize(
     """Maps two genus-0 characters onto each other through their feature points.
 
     Works on the main welded surfaces (holes capped); results are on the original vertices and
-    faces. Raises :class:`MeshError` for a genus mismatch or a surface that is not a 2-manifold,
-    :class:`ArgumentError` / :class:`FeatureError` for too few or coinciding features.
+    faces. Raises :class:`MeshError` for a genus mismatch, a surface that is not a 2-manifold, or
+    two features no consistent path joins within `refinement_rounds` local refinements (naming
+    them), :class:`ArgumentError` / :class:`FeatureError` for too few or coinciding features.
+    `refine_*` control the map refinement (:func:`refine_surface_map`; ``refine_rounds=0`` is
+    off).
     """
     src = load_any(source, prefer_rig=True)
     tgt = load_any(target, prefer_rig=False)
@@ -275,6 +279,7 @@ def cross_parameterize(
         max_subdivisions,
         smoothing_iterations,
         base_shape,
+        refinement_rounds,
     )
     t2s = d["target_to_source"]
     s2t = d["source_to_target"]

@@ -30,6 +30,9 @@ pub struct CrossParamOptions {
     /// Gauss–Seidel sweeps of smoothing with vertex migration (0, the default, disables it: on
     /// the shared remeshing test it does not yet lower the map error; see `smoothing`).
     pub smoothing_iterations: usize,
+    /// Local refinement rounds allowed per path and mesh before the network gives up with an
+    /// error naming the two features.
+    pub refinement_rounds: usize,
 }
 
 impl Default for CrossParamOptions {
@@ -39,6 +42,7 @@ impl Default for CrossParamOptions {
             max_subdivisions: 3,
             smoothing_iterations: 0,
             base_shape: BaseShape::Equilateral,
+            refinement_rounds: crate::path_network::REFINEMENT_ROUNDS,
         }
     }
 }
@@ -424,6 +428,9 @@ pub fn cross_parameterize(
     times.push(("prepare".to_string(), t0.elapsed().as_secs_f64()));
 
     let t = Instant::now();
+    for n in nets.iter_mut() {
+        n.refinement_rounds = opts.refinement_rounds;
+    }
     let (comb, net_stats) = build_networks(&mut nets, names)?;
     let regions = comb.regions();
     if regions.len() != 2 * u - 4

@@ -33,7 +33,7 @@ use crate::working_mesh::{edge_key, WorkingMesh};
 
 const FREE: u32 = u32::MAX;
 const FEATURE: u32 = 1 << 31;
-/// Refinement rounds allowed for one path on one mesh before giving up.
+/// Refinement rounds allowed by default for one path on one mesh before giving up.
 pub const REFINEMENT_ROUNDS: usize = 4;
 
 /// Shared combinatorics of the two networks.
@@ -177,6 +177,8 @@ pub struct NetworkMesh {
     /// it, so equal paths tie exactly and ties break by vertex index, not by rounding noise: an
     /// affine copy of a mesh, pulled back, gets exactly the same paths.
     pub unit: f64,
+    /// Refinement rounds allowed for one path on this mesh before giving up.
+    pub refinement_rounds: usize,
 }
 
 /// `x` in whole quanta of `unit` (`unit == 0`: unchanged).
@@ -244,6 +246,7 @@ impl NetworkMesh {
             path_edges: HashMap::new(),
             scratch: Scratch::default(),
             unit: 0.0,
+            refinement_rounds: REFINEMENT_ROUNDS,
         }
     }
 
@@ -637,7 +640,8 @@ fn diag(mesh: &WorkingMesh) -> f64 {
 /// Builds matching networks on `meshes[0]` (source) and `meshes[1]` (target).
 ///
 /// `names` label features in error messages. Errors: a feature pair that cannot be joined within
-/// the refinement budget ([`REFINEMENT_ROUNDS`] rounds per path and mesh).
+/// the refinement budget (`NetworkMesh::refinement_rounds` per path and mesh, by default
+/// [`REFINEMENT_ROUNDS`]).
 pub fn build_networks(
     meshes: &mut [NetworkMesh; 2],
     names: &[String],
@@ -980,7 +984,7 @@ fn trace_tree_path(
     } else {
         comb.rot[anchor as usize].iter().map(|&q| Some(q)).collect()
     };
-    for _round in 0..=REFINEMENT_ROUNDS {
+    for _round in 0..=meshes[0].refinement_rounds {
         // Per mesh, per sector: the best (length, path) into that sector.
         let mut options: Vec<Vec<Candidate>> = Vec::new();
         for m in meshes.iter_mut() {
@@ -1028,7 +1032,7 @@ fn trace_fixed(
     names: &[String],
     stats: &mut NetworkStats,
 ) -> Result<Vec<u32>> {
-    for _round in 0..=REFINEMENT_ROUNDS {
+    for _round in 0..=m.refinement_rounds {
         let s = m.search(comb, ca.feature, ca.after, cb.feature, None);
         if let Some((_, path)) = m.best_into(comb, &s, ca.feature, cb.feature, cb.after) {
             return Ok(path);
@@ -1043,7 +1047,8 @@ fn trace_fixed(
             names[ca.feature as usize], names[cb.feature as usize]
         ),
         format!(
-            "no consistent path found within the refinement budget ({REFINEMENT_ROUNDS} rounds)"
+            "no consistent path found within the refinement budget ({} rounds)",
+            m.refinement_rounds
         ),
     ))
 }
@@ -1056,7 +1061,8 @@ fn no_path_error(meshes: &[NetworkMesh; 2], a: u32, b: u32, names: &[String]) ->
             names[a as usize], names[b as usize]
         ),
         format!(
-            "no consistent path found within the refinement budget ({REFINEMENT_ROUNDS} rounds)"
+            "no consistent path found within the refinement budget ({} rounds)",
+            meshes[0].refinement_rounds
         ),
     )
 }

@@ -38,7 +38,8 @@ fn points_dict<'py>(py: Python<'py>, p: &SurfacePoints) -> PyResult<Bound<'py, P
 #[pyfunction]
 #[pyo3(signature = (source_name, source_positions, source_faces, target_name, target_positions, target_faces,
     source_features, target_features, names, weld_tolerance=cvp_core::surface::DEFAULT_WELD_TOLERANCE,
-    min_working_vertices=3000, max_subdivisions=3, smoothing_iterations=0, base_shape="equilateral"))]
+    min_working_vertices=3000, max_subdivisions=3, smoothing_iterations=0, base_shape="equilateral",
+    refinement_rounds=cvp_core::path_network::REFINEMENT_ROUNDS))]
 #[allow(clippy::too_many_arguments)]
 pub fn cross_parameterize<'py>(
     py: Python<'py>,
@@ -56,6 +57,7 @@ pub fn cross_parameterize<'py>(
     max_subdivisions: usize,
     smoothing_iterations: usize,
     base_shape: &str,
+    refinement_rounds: usize,
 ) -> PyResult<Py<PyDict>> {
     let sp = points_from_numpy(&source_name, "positions", &source_positions)?;
     let sf = faces_from_numpy(&source_name, &source_faces, sp.len())?;
@@ -77,6 +79,7 @@ pub fn cross_parameterize<'py>(
         min_working_vertices,
         max_subdivisions,
         smoothing_iterations,
+        refinement_rounds,
     };
     let cm = run(py, "cross_parameterize", || {
         let s = PreparedSurface::new(
