@@ -199,3 +199,24 @@ def test_cli_preview_bad_files(transferred, tmp_path, capsys):
         err = capsys.readouterr().err
         assert message in err and "Traceback" not in err, err
     assert not list(tmp_path.iterdir())
+
+
+def test_network_picture_shows_both_meshes_and_their_paths(tmp_path):
+    from cvp_rs.preview import render_network
+
+    s, t, f = pair_files("Fox__Quaternius_Husky_static.json")
+    cm = cvp_rs.cross_parameterize(s, t, f)
+    pv = render_network(cm)
+    path = pv.save(tmp_path / "net.png")
+    with Image.open(path) as im:
+        img = np.asarray(im.convert("RGB"))
+    assert [p.view for p in pv.panels] == ["front", "back", "front", "back"]
+    for panel in pv.panels:
+        c0, r0, c1, r1 = panel.rect
+        box = img[r0:r1, c0:c1]
+        painted = ~_is_background(box)
+        assert painted.mean() > 0.05
+        # Every traced path is drawn: black pixels (paths, feature dots) cover a real length.
+        assert (box.max(axis=-1) <= 40).sum() > 200
+        # Patch colours: the panel uses many distinct hues (one per visible patch).
+        assert len(np.unique(box[painted][:, :3] // 32, axis=0)) > 10

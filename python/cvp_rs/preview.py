@@ -35,6 +35,7 @@ VIEWS = {
     # name: (screen x axis, screen y axis, towards the viewer), all in world coordinates
     "front": (np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), np.array([0, 0, 1.0])),
     "side": (np.array([0, 0, -1.0]), np.array([0, 1.0, 0]), np.array([1.0, 0, 0])),
+    "back": (np.array([-1.0, 0, 0]), np.array([0, 1.0, 0]), np.array([0, 0, -1.0])),
 }
 
 
@@ -67,6 +68,9 @@ class Panel:
     _offset: np.ndarray = field(default_factory=lambda: np.zeros(2))
     # The panel's drawing area in image pixels: (first column, first row, end column, end row).
     rect: tuple[int, int, int, int] = (0, 0, 0, 0)
+    # Extra polylines drawn on top (the network's paths), and whether colours are per face.
+    lines: list[np.ndarray] = field(default_factory=list)
+    face_colours: bool = False
 
     def screen(self, points: np.ndarray) -> np.ndarray:
         """(P, 2) screen coordinates (world units) of world points in this panel's view."""
@@ -168,7 +172,9 @@ def frame_times(clip: Clip, frames: int) -> list[float]:
     return [float(start + (end - start) * k / (frames - 1)) for k in range(frames)]
 
 
-def _shaded_faces(verts: np.ndarray, faces: np.ndarray, colours: np.ndarray, view: str):
+def _shaded_faces(
+    verts: np.ndarray, faces: np.ndarray, colours: np.ndarray, view: str, per_face: bool = False
+):
     ax_x, ax_y, towards = VIEWS[view]
     tri = verts[faces]  # (F, 3, 3)
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
@@ -177,7 +183,7 @@ def _shaded_faces(verts: np.ndarray, faces: np.ndarray, colours: np.ndarray, vie
     depth = tri.mean(axis=1) @ towards
     order = np.argsort(depth, kind="stable")  # far first
     shade = AMBIENT + (1 - AMBIENT) * facing
-    face_rgb = colours[faces].mean(axis=1) * shade[:, None]
+    face_rgb = (colours if per_face else colours[faces].mean(axis=1)) * shade[:, None]
     poly = np.stack([tri @ ax_x, tri @ ax_y], axis=2)  # (F, 3, 2)
     return poly[order], np.clip(face_rgb[order], 0, 1)
 
@@ -186,11 +192,15 @@ def _draw_panel(ax, panel: Panel, colours: np.ndarray) -> None:
     from matplotlib import patheffects
     from matplotlib.collections import LineCollection, PolyCollection
 
-    poly, rgb = _shaded_faces(panel.vertices, panel.faces, colours, panel.view)
+    poly, rgb = _shaded_faces(panel.vertices, panel.faces, colours, panel.view, panel.face_colours)
     # Edges in the face colour close the hairline cracks Agg leaves between filled triangles.
     ax.add_collection(
         PolyCollection(poly, facecolors=rgb, edgecolors=rgb, linewidths=0.25, antialiased=False)
     )
+    if panel.lines:
+        ax.add_collection(
+            LineCollection([panel.screen(p) for p in panel.lines], colors="black", linewidths=0.8, zorder=5)
+        )
     if panel.bones:
         s = panel.screen(panel.joints)
         segs = np.stack([s[[p for p, _ in panel.bones]], s[[c for _, c in panel.bones]]], axis=1)
@@ -343,3 +353,55 @@ def _compose(rows: list[list[tuple[Panel, np.ndarray]]], panel_width: int) -> Pr
     buf = io.BytesIO()
     Image.fromarray(image).save(buf, format="png", pnginfo=info)
     return Preview(png=buf.getvalue(), image=image, panels=[p for _, p in axes])
+
+
+def render_network(cross_map, panel_width: int = 480) -> Preview:
+    """The two path networks of a cross-parameterization, to see them: each mesh from the front
+    and the back, faces coloured by patch (patch k has the same colour on both meshes, so a
+    mismatch shows as a colour in the wrong place), the traced paths in black, the features as
+    dots. Rigs are drawn in world coordinates, meshes in their own."""
+    rows = []
+    for side, obj, patch, paths, vertex in (
+        (
+            "source",
+            cross_map.source,
+            cross_map.source_patch,
+            cross_map.source_paths,
+            cross_map.pairs.source_vertex,
+        ),
+        (
+            "target",
+            cross_map.target,
+            cross_map.target_patch,
+            cross_map.target_paths,
+            cross_map.pairs.target_vertex,
+        ),
+    ):
+        world = obj.to_world if isinstance(obj, Rig) else (lambda p: np.asarray(p, dtype=np.float64))
+        colours = np.where(
+            (patch >= 0)[:, None], joint_palette(len(cross_map.base_triangles))[np.maximum(patch, 0)], 0.6
+        )
+        verts, lines = world(obj.positions), [world(p) for p in paths]
+        name = os.path.basename(obj.path)
+        rows.append(
+            [
+                (
+                    Panel(
+                        f"{side} {name}: {view}, colour = patch",
+                        obj.path,
+                        None,
+                        None,
+                        view,
+                        verts,
+                        obj.faces,
+                        world(obj.positions[vertex]),
+                        [],
+                        lines=lines,
+                        face_colours=True,
+                    ),
+                    colours,
+                )
+                for view in ("front", "back")
+            ]
+        )
+    return _compose(rows, panel_width)
