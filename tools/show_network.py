@@ -1,7 +1,7 @@
 """Debug picture of a cross-parameterization: both meshes from the front and the back, faces
 coloured by patch (the same colour for corresponding patches), paths in black, features as dots.
 
-python tools/show_network.py SOURCE TARGET FEATURES out.png [--no-refine]
+python tools/show_network.py SOURCE TARGET FEATURES out.png
 """
 
 from __future__ import annotations

@@ -30,6 +30,7 @@ BACKGROUND = (1.0, 1.0, 1.0)
 BONE_COLOUR = (0.0, 0.0, 0.0)
 BONE_OUTLINE = (1.0, 1.0, 1.0)
 BONE_WIDTH_PX = 3.0
+CULL_ABOVE_FACES = 30000  # faces turned away are not drawn for meshes larger than this
 AMBIENT = 0.45  # shading = AMBIENT + (1 − AMBIENT)·|n·view|: dark palette colours stay visible
 VIEWS = {
     # name: (screen x axis, screen y axis, towards the viewer), all in world coordinates
@@ -185,6 +186,12 @@ def _shaded_faces(
     shade = AMBIENT + (1 - AMBIENT) * facing
     face_rgb = (colours if per_face else colours[faces].mean(axis=1)) * shade[:, None]
     poly = np.stack([tri @ ax_x, tri @ ax_y], axis=2)  # (F, 3, 2)
+    if len(faces) > CULL_ABOVE_FACES:
+        # Large meshes: skip faces turned away from the viewer (hidden on a closed surface;
+        # through a hole of an open one they would show), halving the drawing time.
+        # Inward-wound meshes (negative signed volume) face the other way.
+        outward = np.einsum("ij,ij->", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) >= 0
+        order = order[((n[order] @ towards) > 0) == outward]
     return poly[order], np.clip(face_rgb[order], 0, 1)
 
 
