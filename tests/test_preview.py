@@ -220,3 +220,22 @@ def test_network_picture_shows_both_meshes_and_their_paths(tmp_path):
         assert (box.max(axis=-1) <= 40).sum() > 200
         # Patch colours: the panel uses many distinct hues (one per visible patch).
         assert len(np.unique(box[painted][:, :3] // 32, axis=0)) > 10
+
+
+@pytest.mark.parametrize("inward", [False, True])
+def test_culling_draws_the_same_picture(transferred, monkeypatch, inward):
+    """Large meshes skip faces turned away from the viewer. Forced on for the (closed) SMPL body,
+    the picture is the one drawn without culling, whichever way the faces are wound: culling the
+    wrong side would show the inside."""
+    import dataclasses
+
+    import cvp_rs.preview as preview
+
+    rig = cvp_rs.load_rig(transferred)
+    if inward:
+        rig = dataclasses.replace(rig, faces=rig.faces[:, ::-1].copy())
+    full = render_preview(rig).image
+    monkeypatch.setattr(preview, "CULL_ABOVE_FACES", 0)
+    culled = render_preview(rig).image
+    same = (np.abs(full.astype(int) - culled.astype(int)).max(axis=-1) <= 8).mean()
+    assert same >= 0.995, same
