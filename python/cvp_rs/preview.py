@@ -31,6 +31,7 @@ BONE_COLOUR = (0.0, 0.0, 0.0)
 BONE_OUTLINE = (1.0, 1.0, 1.0)
 BONE_WIDTH_PX = 3.0
 CULL_ABOVE_FACES = 30000  # faces turned away are not drawn for meshes larger than this
+NO_EDGES_ABOVE_FACES = 30000  # nor the crack-closing edge strokes
 AMBIENT = 0.45  # shading = AMBIENT + (1 − AMBIENT)·|n·view|: dark palette colours stay visible
 VIEWS = {
     # name: (screen x axis, screen y axis, towards the viewer), all in world coordinates
@@ -200,9 +201,17 @@ def _draw_panel(ax, panel: Panel, colours: np.ndarray) -> None:
     from matplotlib.collections import LineCollection, PolyCollection
 
     poly, rgb = _shaded_faces(panel.vertices, panel.faces, colours, panel.view, panel.face_colours)
-    # Edges in the face colour close the hairline cracks Agg leaves between filled triangles.
+    # Edges in the face colour close the hairline cracks Agg leaves between filled triangles; on
+    # large meshes the triangles are about a pixel and the strokes only cost time.
+    edges = len(panel.faces) <= NO_EDGES_ABOVE_FACES
     ax.add_collection(
-        PolyCollection(poly, facecolors=rgb, edgecolors=rgb, linewidths=0.25, antialiased=False)
+        PolyCollection(
+            poly,
+            facecolors=rgb,
+            edgecolors=rgb if edges else "none",
+            linewidths=0.25 if edges else 0.0,
+            antialiased=False,
+        )
     )
     if panel.lines:
         ax.add_collection(
