@@ -57,11 +57,6 @@ GOALS = {"joint_median": 0.003, "joint_max": 0.01, "weight_l1": 0.03, "posed_rms
 # --- geometry helpers ---------------------------------------------------------------------------
 
 
-def world(rig: cvp_rs.Rig, p: np.ndarray) -> np.ndarray:
-    m = rig.skin_to_world
-    return p @ m[:3, :3].T + m[:3, 3]
-
-
 def remesh(v: np.ndarray, f: np.ndarray, factor: float = 1.3) -> tuple[np.ndarray, np.ndarray]:
     """A real remesh: midpoint subdivision, a small random jitter of the new vertices (2 % of an
     edge per attempt; flat midpoint grids otherwise make the quadric decimator fold), then quadric
@@ -375,14 +370,14 @@ def _posed_frames(rig: cvp_rs.Rig, n: int) -> list[np.ndarray]:
         starts = [float(ch.times[0]) for ch in clip.channels if len(ch.times)]
         t0 = min(starts) if starts else 0.0
         for t in np.linspace(t0, t0 + clip.duration, FRAMES_PER_CLIP):
-            out.append(world(rig, posed_positions(rig, clip, float(t))[:n]))
+            out.append(rig.to_world(posed_positions(rig, clip, float(t))[:n]))
     return out
 
 
 def run_case(case: Case, workdir: Path) -> dict:
     rig = cvp_rs.load_rig(SOURCES / case.source)
     surf = rig.surface()
-    sw = world(rig, surf.main_positions)
+    sw = rig.to_world(surf.main_positions)
     fr = Frame(sw)
     builder, levels = WARPS[case.warp]
     phi = builder(fr, levels[case.strength])
@@ -390,7 +385,7 @@ def run_case(case: Case, workdir: Path) -> dict:
     sim = random_similarity(rng, fr.h)
 
     rv, rf = remesh(sw, surf.main_faces)
-    raw_world = world(rig, rig.positions)
+    raw_world = rig.to_world(rig.positions)
     gt_face, gt_bary, gt_dist = closest_points(rv, raw_world, rig.faces)
     target_pos = apply(sim, phi(rv))
     target = cvp_rs.Mesh(
@@ -412,7 +407,7 @@ def run_case(case: Case, workdir: Path) -> dict:
 
     src_dense = _source_dense(rig)
     gt_dense = np.einsum("nk,nkj->nj", gt_bary, src_dense[rig.faces[gt_face]])
-    gt_joints = apply(sim, phi(world(rig, rig.bind_positions)))
+    gt_joints = apply(sim, phi(rig.to_world(rig.bind_positions)))
 
     t = time.perf_counter()
     tr = cvp_rs.transfer(rig, target, pairs)
@@ -420,12 +415,12 @@ def run_case(case: Case, workdir: Path) -> dict:
 
     # Baseline: affine alignment by the features, joints through it, closest-point weights.
     t = time.perf_counter()
-    fs = world(rig, rig.positions[pairs.source_vertex])
+    fs = rig.to_world(rig.positions[pairs.source_vertex])
     ft = target_pos[pairs.target_vertex]
     sol, *_ = np.linalg.lstsq(np.hstack([fs, np.ones((len(fs), 1))]), ft, rcond=None)
     aff = np.eye(4)
     aff[:3, :] = sol.T
-    b_joints = apply(aff, world(rig, rig.bind_positions))
+    b_joints = apply(aff, rig.to_world(rig.bind_positions))
     b_face, b_bary, _ = closest_points(target_pos, apply(aff, raw_world), rig.faces)
     b_dense = np.einsum("nk,nkj->nj", b_bary, src_dense[rig.faces[b_face]])
     t_base = time.perf_counter() - t

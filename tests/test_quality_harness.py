@@ -20,14 +20,14 @@ quality = pytest.importorskip("quality")
 def fox():
     rig = cvp_rs.load_rig(SOURCES / "Fox.glb")
     surf = rig.surface()
-    return rig, surf, quality.world(rig, surf.main_positions)
+    return rig, surf, rig.to_world(surf.main_positions)
 
 
 @pytest.mark.parametrize("source", quality.SINGLE_PART_SOURCES)
 @pytest.mark.parametrize("name", [n for n in quality.WARPS if n != "identity"])
 def test_warps_are_orientation_preserving_everywhere_near_the_character(source, name):
     rig = cvp_rs.load_rig(SOURCES / source)
-    v = quality.world(rig, rig.surface().main_positions)
+    v = rig.to_world(rig.surface().main_positions)
     fr = quality.Frame(v)
     builder, levels = quality.WARPS[name]
     rng = np.random.default_rng(3)
@@ -48,7 +48,7 @@ def test_remesh_is_a_different_mesh_of_the_same_surface(fox):
     assert s.main.closed and s.main.manifold and s.main.genus == 0
     assert len(rv) != len(v) and len(rf) != len(surf.main_faces)
     diag = np.linalg.norm(v.max(0) - v.min(0))
-    _, _, d = quality.closest_points(rv, quality.world(rig, rig.positions), rig.faces)
+    _, _, d = quality.closest_points(rv, rig.to_world(rig.positions), rig.faces)
     assert d.max() < 0.01 * diag  # the remesh stays on the surface
     # Different connectivity: most remeshed vertices are not at any source vertex.
     nearest = np.sqrt(((rv[:, None] - v[None]) ** 2).sum(2).min(1))
@@ -57,7 +57,7 @@ def test_remesh_is_a_different_mesh_of_the_same_surface(fox):
 
 def test_closest_points_are_exact(fox):
     rig, _, _ = fox
-    v, f = quality.world(rig, rig.positions), rig.faces
+    v, f = rig.to_world(rig.positions), rig.faces
     rng = np.random.default_rng(5)
     pts = v[rng.integers(0, len(v), 200)] + rng.normal(size=(200, 3)) * 2.0
     face, bary, dist = quality.closest_points(pts, v, f)

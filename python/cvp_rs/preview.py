@@ -104,12 +104,8 @@ class Preview:
         return write_atomic(p, self.png)
 
 
-def _world(rig: Rig, skin_points: np.ndarray) -> np.ndarray:
-    return rig.to_world(skin_points)
-
-
 def _bind_state(rig: Rig) -> tuple[np.ndarray, np.ndarray]:
-    return _world(rig, rig.positions), _world(rig, rig.bind_positions)
+    return rig.to_world(rig.positions), rig.to_world(rig.bind_positions)
 
 
 def _bones(rig: Rig) -> list[tuple[int, int]]:
@@ -118,7 +114,7 @@ def _bones(rig: Rig) -> list[tuple[int, int]]:
 
 def _posed_panel(rig: Rig, clip: Clip, t: float, title: str) -> Panel:
     glob = forward_kinematics(trs_to_matrix(*local_pose(rig, clip, t)), rig.joint_parents)
-    verts, joints = _world(rig, posed_positions(rig, clip, t)), _world(rig, glob[:, :3, 3])
+    verts, joints = rig.to_world(posed_positions(rig, clip, t)), rig.to_world(glob[:, :3, 3])
     return Panel(title, rig.path, clip.name, t, "front", verts, rig.faces, joints, _bones(rig))
 
 
