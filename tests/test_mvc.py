@@ -231,6 +231,40 @@ def test_few_and_many_points_give_the_same_bits():
     assert np.array_equal(cvp_rs.mvc_weights(p, f, x)[:2], cvp_rs.mvc_weights(p, f, x[:2]))
 
 
+@pytest.mark.parametrize("cage", ["knight", "smpl"])
+def test_a_kept_cage_gives_the_one_shot_bits(cage):
+    """MvcCage checks once and is then reused: same bits as the functions, call after call."""
+    p, f = CAGES[cage]
+    rng = np.random.default_rng(RNG_SEED + 6)
+    x = _point_sets(p, f, rng)["bbox"][:50]
+    x[0] = p[f[3, 1]]  # on a vertex: the surface value, found by the near faces
+    vals = rng.normal(size=(len(p), 3))
+    kept = cvp_rs.MvcCage(p, f)
+    assert (kept.vertex_count, kept.face_count) == (len(p), len(f))
+    assert repr(kept) == f"MvcCage({len(p)} vertices, {len(f)} faces)"
+    w = kept.weights(x)
+    assert np.array_equal(w, cvp_rs.mvc_weights(p, f, x))
+    assert w[0, f[3, 1]] == 1.0 and w[0].sum() == 1.0
+    for _ in range(2):
+        got = kept.interpolate(x, vals)
+        assert np.array_equal(got, cvp_rs.mvc_interpolate(p, f, x, vals))
+    assert np.array_equal(got[0], vals[f[3, 1]])
+    assert np.array_equal(kept.interpolate(x, vals[:, 1]), got[:, 1])
+
+
+def test_a_kept_cage_rejects_bad_input_by_name():
+    p, f = CAGES["spot"]
+    with pytest.raises(cvp_rs.MeshError, match="not closed"):
+        cvp_rs.MvcCage(p, f[1:])
+    kept = cvp_rs.MvcCage(p, f)
+    with pytest.raises(cvp_rs.ArgumentError, match="points"):
+        kept.weights(np.full((2, 3), np.nan))
+    with pytest.raises(cvp_rs.ArgumentError, match="points"):
+        kept.interpolate(np.zeros((0, 3)), p)
+    with pytest.raises(cvp_rs.ArgumentError, match="values"):
+        kept.interpolate(p[:2], p[:-1])
+
+
 def _octahedron():
     p = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
     f = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]])

@@ -14,7 +14,7 @@ from ._core import __version__
 from .cross import CrossMap, SurfaceMap, cross_parameterize
 from .errors import ArgumentError, CvpError, FeatureError, FileFormatError, InternalError, MeshError
 from .features import FeaturePairs, load_features, parse_features
-from .mvc import VolumeMapResult, mvc_interpolate, mvc_weights, volume_map
+from .mvc import MvcCage, VolumeMapResult, mvc_interpolate, mvc_weights, volume_map
 from .rig import Channel, Clip, Mesh, Part, Rig, load_mesh, load_rig
 from .surface import DEFAULT_WELD_TOLERANCE, Component, Surface
 from .transfer import Transfer, transfer
@@ -45,6 +45,7 @@ __all__ = [
     "load_features",
     "load_mesh",
     "load_rig",
+    "MvcCage",
     "mvc_interpolate",
     "mvc_weights",
     "parse_features",

@@ -61,6 +61,21 @@ def mvc_interpolate(
 ) -> npt.NDArray[np.float64]:
     """(P, D) Σ λ_i(x) values_i for values (V, D), without forming the weight matrix."""
 
+class MvcCage:
+    """A checked closed cage kept across calls (cvp_core::mvc::Cage)."""
+
+    def __init__(self, vertices: npt.NDArray[np.float64], faces: npt.NDArray[np.int64]) -> None: ...
+    @property
+    def vertex_count(self) -> int: ...
+    @property
+    def face_count(self) -> int: ...
+    def weights(self, points: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        """(P, V) mean value coordinates of points (P,3)."""
+    def interpolate(
+        self, points: npt.NDArray[np.float64], values: npt.NDArray[np.float64]
+    ) -> npt.NDArray[np.float64]:
+        """(P, D) Σ λ_i(x) values_i for values (V, D)."""
+
 def volume_map(
     cage_vertices: npt.NDArray[np.float64],
     cage_faces: npt.NDArray[np.int64],

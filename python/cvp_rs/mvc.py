@@ -4,6 +4,8 @@ The work happens in Rust (``cvp_core::mvc``), in parallel with the GIL released;
 only coerce arguments and shape the results::
 
     w = cvp_rs.mvc_weights(cage_positions, cage_faces, points)          # (P, V), rows sum to 1
+    cage = cvp_rs.MvcCage(cage_positions, cage_faces)                   # checked once, reused:
+    cage.weights(points), cage.interpolate(points, uv)                  # same results as above
     f = cvp_rs.mvc_interpolate(cage_positions, cage_faces, points, uv)  # (P, D) or (P,)
     m = cvp_rs.volume_map(src_pos, src_faces, src_images, joints, tgt_pos, tgt_faces)
     m.positions, m.inside, m.distance
@@ -53,15 +55,59 @@ def mvc_interpolate(vertices, faces, points, values) -> np.ndarray:
 
     ``values`` is (V,) or (V, D); the result is (P,) or (P, D) accordingly.
     """
-    vals = np.asarray(values)
-    flat = vals.ndim == 1
+    vals, flat = _values(values)
     out = _core.mvc_interpolate(
         _matrix("vertices", vertices, np.float64),
         _matrix("faces", faces, np.int64),
         _matrix("points", points, np.float64),
-        _matrix("values", vals[:, None] if flat else vals, np.float64, cols=None),
+        vals,
     )
     return out[:, 0] if flat else out
+
+
+def _values(values) -> tuple[np.ndarray, bool]:
+    """(V, D) float64 values and whether the caller gave (V,)."""
+    vals = np.asarray(values)
+    flat = vals.ndim == 1
+    return _matrix("values", vals[:, None] if flat else vals, np.float64, cols=None), flat
+
+
+class MvcCage:
+    """A closed cage checked once and kept for any number of queries.
+
+    ``MvcCage(vertices, faces)`` runs the checks of :func:`mvc_weights` (closed, oriented,
+    connected 2-manifold, finite, no zero-area face) and builds the per-face tables; its
+    :meth:`weights` and :meth:`interpolate` then give exactly the bits of the one-shot functions,
+    without paying for the checks again (about the cost of a few dozen points on a 100k-face cage).
+    """
+
+    __slots__ = ("_cage",)
+
+    def __init__(self, vertices, faces):
+        self._cage = _core.MvcCage(
+            _matrix("vertices", vertices, np.float64), _matrix("faces", faces, np.int64)
+        )
+
+    @property
+    def vertex_count(self) -> int:
+        return self._cage.vertex_count
+
+    @property
+    def face_count(self) -> int:
+        return self._cage.face_count
+
+    def __repr__(self) -> str:
+        return f"MvcCage({self.vertex_count} vertices, {self.face_count} faces)"
+
+    def weights(self, points) -> np.ndarray:
+        """(P, V) mean value coordinates, as :func:`mvc_weights`."""
+        return self._cage.weights(_matrix("points", points, np.float64))
+
+    def interpolate(self, points, values) -> np.ndarray:
+        """Σ_i λ_i(x) values_i, (P,) or (P, D) like ``values``, as :func:`mvc_interpolate`."""
+        vals, flat = _values(values)
+        out = self._cage.interpolate(_matrix("points", points, np.float64), vals)
+        return out[:, 0] if flat else out
 
 
 @dataclass(frozen=True, eq=False)

@@ -8,9 +8,10 @@
 //! networks of paths between features), [`patch_map`] (mean value maps of the patches onto base
 //! triangles), [`surface_map`] (point location and composition) and [`cross_param`] (the whole
 //! stage), [`refine`] (local closest points for the map refinement) and [`mvc`] (3D mean value
-//! coordinates and the volume map). Errors are one enum, [`error::CvpError`].
+//! coordinates and the volume map), with [`bvh`] for exact closest points. Errors are one enum, [`error::CvpError`].
 
 pub mod base_domain;
+pub mod bvh;
 pub mod cross_param;
 pub mod error;
 pub mod gltf_rig;

@@ -42,20 +42,34 @@
 //! loses nothing to cancellation (the closed form's θ_i − c_{i+1}θ_{i−1} − c_{i−1}θ_{i+1} is
 //! O(θ³) from O(θ) terms and 0/0 as det[u] → 0), and it needs no transcendental function. The
 //! rule's relative error is bounded by ~84·(ρ/2R)⁶ (the sixth Taylor term of r⁻⁴ over a face of
-//! radius ρ at distance R): ≤ 1.3e-9 per face at the default ratio 0.05, and the errors are
-//! smooth and largely cancel over a closed cage; measured linear precision on the real meshes is
-//! ≤ 4e-10 × bbox diagonal (see tests/test_mvc.py).
+//! radius ρ at distance R): about 2e-8 of a face's weights at the default ratio 0.05 (measured
+//! ≤ 4.2e-8 against a composite rule, see the unit tests), and these errors are smooth and
+//! largely cancel over a closed cage: measured linear precision on the real meshes is ≤ 4e-10 ×
+//! bbox diagonal (see tests/test_mvc.py).
 //!
-//! Parallelism (rayon) is over points; with fewer than 4 points per thread it is over faces of each
-//! point instead. Either way the faces are summed in fixed chunks of [`FACE_CHUNK`] in index order
-//! and the chunk sums are combined in chunk order, so results are bit-identical for every thread
-//! count.
+//! Speed. The far-field rule runs on four faces at once, from a struct-of-arrays copy of the
+//! nodes built once per [`Cage`], with one division for the seven 1/r⁴ of a face (a product tree,
+//! see `inverses_of_seven`). On x86-64 CPUs with AVX2 it runs as AVX2 intrinsics (chosen at run
+//! time); the portable version performs the same IEEE operations in the same order, without FMA,
+//! so both give the same bits (a unit test compares them). Points on the surface are found by the
+//! near faces themselves (no per-vertex scan).
+//!
+//! Parallelism (rayon) is over face chunks for blocks of points (a chunk's tables are then read
+//! once per block), or over points when the cage has too few chunks to share; weight rows with
+//! few points go over chunks too. Either way the faces are summed in fixed chunks of
+//! [`FACE_CHUNK`] in index order and the chunk sums are combined in chunk order, so results are
+//! bit-identical for every thread count.
+
+// Lane loops index several arrays in lockstep (nodes, coordinates, lanes); iterators would hide
+// the struct-of-arrays layout the vectorization depends on.
+#![allow(clippy::needless_range_loop)]
 
 use std::f64::consts::PI;
 
 use glam::DVec3;
 use rayon::prelude::*;
 
+use crate::bvh::FaceBvh;
 use crate::error::{CvpError, Result};
 use crate::mesh::bounding_box;
 use crate::topology::Topology;
@@ -70,20 +84,32 @@ pub const NEAR_FACE_EPSILON: f64 = 1e-4;
 /// Faces per summation chunk. Fixed (never derived from the thread count) for determinism.
 pub const FACE_CHUNK: usize = 1024;
 
-/// A cage checked for mean value coordinates, with per-face data shared by every point.
+/// Faces per group of the far-field kernel (one f64 lane each, 4 = one AVX2 register).
+const LANES: usize = 4;
+type Lanes = [f64; LANES];
+/// Face groups per summation chunk.
+const CHUNK_QUADS: usize = FACE_CHUNK / LANES;
+
+/// A cage checked for mean value coordinates, with the per-face data every point shares.
+///
+/// Build it once ([`Cage::new`], which does all the checks) and evaluate it for any number of
+/// point sets ([`Cage::weights`], [`Cage::interpolate`]): the checks and tables cost about as much
+/// as evaluating a few dozen points, so a caller with several queries should keep the cage.
 #[derive(Debug, Clone)]
-pub struct Cage<'a> {
-    vertices: &'a [DVec3],
-    faces: &'a [[u32; 3]],
+pub struct Cage {
+    vertices: Vec<DVec3>,
+    faces: Vec<[u32; 3]>,
     /// (p_1 − p_0) × (p_2 − p_0) per face and its unit vector.
     normals: Vec<DVec3>,
     unit_normals: Vec<DVec3>,
-    /// Far-field data per face (centroid, bounding radius, quadrature nodes).
-    far: Vec<FarFace>,
-    /// Opening ratio: faces with radius ≤ τ·|x − centroid| take the quadrature.
+    /// Far-field data, four faces per group (the last group padded).
+    quads: Vec<FarQuad>,
+    /// Opening ratio²: faces with radius ≤ τ·|x − centroid| take the quadrature.
     far_ratio2: f64,
-    /// Vertices used by some face: only those can be snapped to.
-    referenced: Vec<bool>,
+    /// A power of two near 1 / bbox diagonal. The far-field kernel works in coordinates multiplied
+    /// by it (exactly, being a power of two), so that the product of its seven r⁴ stays far from
+    /// overflow and underflow whatever the model's units.
+    scale: f64,
     /// Absolute on-surface tolerance.
     tolerance: f64,
 }
@@ -99,60 +125,253 @@ const WC: f64 = 9.0 / 40.0;
 /// Default opening ratio for the far-field quadrature (face radius / distance to its centroid).
 pub const FAR_RATIO: f64 = 0.05;
 
-/// A face as the far-field quadrature sees it.
-#[derive(Debug, Clone, Copy)]
-struct FarFace {
-    centroid: DVec3,
-    /// Squared distance from the centroid to the farthest vertex.
-    radius2: f64,
-    /// Quadrature nodes: a-nodes (vertex k weighted 1 − 2a), b-nodes, in vertex order.
-    a: [DVec3; 3],
-    b: [DVec3; 3],
-    /// (p_1 − p_0) × (p_2 − p_0) = 2A n̂, so that 2hA = normal·(p_0 − x).
-    normal: DVec3,
-    p0: DVec3,
+/// Products of the seven r⁴ outside this range are inverted node by node instead (see
+/// [`far_quad_weights`]); inside it the one division loses nothing.
+const PRODUCT_RANGE: (f64, f64) = (1e-280, 1e280);
+
+/// Four faces as the far-field quadrature sees them, lane l holding face 4q + l: a struct of
+/// arrays, so that the kernel runs on all four at once.
+#[derive(Debug, Clone)]
+struct FarQuad {
+    /// Quadrature nodes × scale: centroid, a-nodes (vertex k weighted 1 − 2a), b-nodes.
+    nodes: [[Lanes; 3]; 7],
+    /// Squared distance from the centroid to the farthest vertex (× scale²); +∞ in padding
+    /// lanes, which therefore always take the near path (and contribute nothing there).
+    radius2: Lanes,
+    /// (p_1 − p_0) × (p_2 − p_0) × scale³: with nodes × scale, n·(c − x) / r⁴ is then exactly the
+    /// unscaled value (powers of two), the same scale as the closed form.
+    normal: [Lanes; 3],
 }
 
-impl FarFace {
-    fn new(p: [DVec3; 3], normal: DVec3) -> Self {
+impl FarQuad {
+    fn padding() -> Self {
+        FarQuad {
+            nodes: [[[0.0; LANES]; 3]; 7],
+            radius2: [f64::INFINITY; LANES],
+            normal: [[0.0; LANES]; 3],
+        }
+    }
+
+    fn set_lane(&mut self, l: usize, p: [DVec3; 3], normal: DVec3, scale: f64) {
         let centroid = (p[0] + p[1] + p[2]) / 3.0;
         let radius2 = p
             .iter()
             .map(|q| (*q - centroid).length_squared())
             .fold(0.0, f64::max);
         let node = |t: f64, k: usize| {
-            let (j, l) = ((k + 1) % 3, (k + 2) % 3);
-            (1.0 - 2.0 * t) * p[k] + t * p[j] + t * p[l]
+            let (j, m) = ((k + 1) % 3, (k + 2) % 3);
+            (1.0 - 2.0 * t) * p[k] + t * p[j] + t * p[m]
         };
-        FarFace {
-            centroid,
-            radius2,
-            a: [0, 1, 2].map(|k| node(QA, k)),
-            b: [0, 1, 2].map(|k| node(QB, k)),
-            normal,
-            p0: p[0],
+        let mut nodes = [centroid; 7];
+        for k in 0..3 {
+            nodes[1 + k] = node(QA, k);
+            nodes[4 + k] = node(QB, k);
+        }
+        for (slot, q) in self.nodes.iter_mut().zip(nodes) {
+            for (c, v) in q.to_array().into_iter().enumerate() {
+                slot[c][l] = v * scale;
+            }
+        }
+        self.radius2[l] = radius2 * scale * scale;
+        for (c, v) in normal.to_array().into_iter().enumerate() {
+            self.normal[c][l] = v * scale * scale * scale;
         }
     }
+}
 
-    /// w_i = 2h ∫_T λ_i / |p − x|⁴ dA with h = n̂·(p_0 − x), by the 7-point rule: twice the mean
-    /// value weight of the face, ∫ over its spherical image of λ_i / r dΩ (dΩ = h dA / r³), the
-    /// same scale as the closed form.
-    #[inline]
-    fn weights(&self, x: DVec3) -> [f64; 3] {
-        let ha = self.normal.dot(self.p0 - x);
-        let k = |q: DVec3| {
-            let r2 = (q - x).length_squared();
-            let inv = 1.0 / r2;
-            inv * inv
+/// w_i = 2h ∫_T λ_i / |p − x|⁴ dA (h = n̂·(c − x)) for the four faces of `q` at the scaled point
+/// `xs`, by the 7-point rule: twice the mean value weight of each face, ∫ over its spherical image
+/// of λ_i / r dΩ (dΩ = h dA / r³), on the closed form's scale. Also returns which lanes are far
+/// enough for the rule; the others' weights are garbage and must be replaced by the caller.
+///
+/// The seven 1/r⁴ of a lane come from one division (prefix products, then back-substitution):
+/// divisions are the one slow operation here, and the products of nodes at comparable distances
+/// lose only a few ulps.
+#[inline(always)]
+fn far_quad_weights(q: &FarQuad, xs: [f64; 3], ratio2: f64) -> ([Lanes; 3], [bool; LANES]) {
+    let mut r4 = [[0.0; LANES]; 7];
+    let mut ha = [0.0; LANES];
+    let mut far = [false; LANES];
+    for k in 0..7 {
+        for l in 0..LANES {
+            let dx = q.nodes[k][0][l] - xs[0];
+            let dy = q.nodes[k][1][l] - xs[1];
+            let dz = q.nodes[k][2][l] - xs[2];
+            let r2 = dx * dx + dy * dy + dz * dz;
+            if k == 0 {
+                // The centroid lies in the plane: 2hA = normal·(c − x).
+                ha[l] = q.normal[0][l] * dx + q.normal[1][l] * dy + q.normal[2][l] * dz;
+                far[l] = q.radius2[l] <= ratio2 * r2;
+            }
+            r4[k][l] = r2 * r2;
+        }
+    }
+    let mut s = [[0.0; LANES]; 7];
+    let mut total = [0.0; LANES];
+    for l in 0..LANES {
+        let r = [0, 1, 2, 3, 4, 5, 6].map(|k| r4[k][l]);
+        let inv = inverses_of_seven(r, |a, b| a * b, |a| 1.0 / a);
+        for k in 0..7 {
+            s[k][l] = inv.1[k];
+        }
+        total[l] = inv.0;
+    }
+    for l in (0..LANES).filter(|&l| !(total[l] >= PRODUCT_RANGE.0 && total[l] <= PRODUCT_RANGE.1)) {
+        for k in 0..7 {
+            s[k][l] = 1.0 / r4[k][l];
+        }
+    }
+    let mut w = [[0.0; LANES]; 3];
+    for l in 0..LANES {
+        let c = WC / 3.0 * s[0][l];
+        let ta = QA * (s[1][l] + s[2][l] + s[3][l]);
+        let tb = QB * (s[4][l] + s[5][l] + s[6][l]);
+        for i in 0..3 {
+            w[i][l] = ha[l]
+                * (c + WA * (ta + (1.0 - 3.0 * QA) * s[1 + i][l])
+                    + WB * (tb + (1.0 - 3.0 * QB) * s[4 + i][l]));
+        }
+    }
+    (w, far)
+}
+
+/// [`far_quad_weights`] in AVX2 intrinsics: the same IEEE operations in the same order (no FMA),
+/// hence the same bits, on all four lanes at once. The compiler's own vectorization of the
+/// portable version leaves much of it scalar and spills, at about a third of this speed.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn far_quad_weights_avx2(
+    q: &FarQuad,
+    xs: [f64; 3],
+    ratio2: f64,
+) -> ([Lanes; 3], [bool; LANES]) {
+    use std::arch::x86_64::*;
+    macro_rules! ld {
+        ($a:expr) => {
+            _mm256_loadu_pd($a.as_ptr())
         };
-        let c = WC / 3.0 * k(self.centroid);
-        let sa = self.a.map(k);
-        let sb = self.b.map(k);
-        let ta = QA * (sa[0] + sa[1] + sa[2]);
-        let tb = QB * (sb[0] + sb[1] + sb[2]);
-        [0, 1, 2].map(|i| {
-            ha * (c + WA * (ta + (1.0 - 3.0 * QA) * sa[i]) + WB * (tb + (1.0 - 3.0 * QB) * sb[i]))
-        })
+    }
+    let (add, sub, mul) = (_mm256_add_pd, _mm256_sub_pd, _mm256_mul_pd);
+    let x = xs.map(|v| _mm256_set1_pd(v));
+    let mut r4 = [_mm256_setzero_pd(); 7];
+    let mut ha = _mm256_setzero_pd();
+    let mut far = _mm256_setzero_pd();
+    for k in 0..7 {
+        let d = [0, 1, 2].map(|c| sub(ld!(q.nodes[k][c]), x[c]));
+        let r2 = add(add(mul(d[0], d[0]), mul(d[1], d[1])), mul(d[2], d[2]));
+        if k == 0 {
+            let n = [0, 1, 2].map(|c| ld!(q.normal[c]));
+            ha = add(add(mul(n[0], d[0]), mul(n[1], d[1])), mul(n[2], d[2]));
+            far = _mm256_cmp_pd::<_CMP_LE_OQ>(ld!(q.radius2), mul(_mm256_set1_pd(ratio2), r2));
+        }
+        r4[k] = mul(r2, r2);
+    }
+    let (total, mut s) = inverses_of_seven(
+        r4,
+        |a, b| mul(a, b),
+        |a| _mm256_div_pd(_mm256_set1_pd(1.0), a),
+    );
+    let in_range = _mm256_and_pd(
+        _mm256_cmp_pd::<_CMP_GE_OQ>(total, _mm256_set1_pd(PRODUCT_RANGE.0)),
+        _mm256_cmp_pd::<_CMP_LE_OQ>(total, _mm256_set1_pd(PRODUCT_RANGE.1)),
+    );
+    let in_range_mask = _mm256_movemask_pd(in_range);
+    if in_range_mask != 0b1111 {
+        let mut lanes = [[0.0; LANES]; 7];
+        let mut quartic = [[0.0; LANES]; 7];
+        for k in 0..7 {
+            _mm256_storeu_pd(lanes[k].as_mut_ptr(), s[k]);
+            _mm256_storeu_pd(quartic[k].as_mut_ptr(), r4[k]);
+        }
+        for l in (0..LANES).filter(|&l| in_range_mask & (1 << l) == 0) {
+            for k in 0..7 {
+                lanes[k][l] = 1.0 / quartic[k][l];
+            }
+        }
+        for k in 0..7 {
+            s[k] = ld!(lanes[k]);
+        }
+    }
+    let c = mul(_mm256_set1_pd(WC / 3.0), s[0]);
+    let ta = mul(_mm256_set1_pd(QA), add(add(s[1], s[2]), s[3]));
+    let tb = mul(_mm256_set1_pd(QB), add(add(s[4], s[5]), s[6]));
+    let (wa, wb) = (_mm256_set1_pd(WA), _mm256_set1_pd(WB));
+    let (ka, kb) = (
+        _mm256_set1_pd(1.0 - 3.0 * QA),
+        _mm256_set1_pd(1.0 - 3.0 * QB),
+    );
+    let mut w = [[0.0; LANES]; 3];
+    for (i, wi) in w.iter_mut().enumerate() {
+        let a = add(c, mul(wa, add(ta, mul(ka, s[1 + i]))));
+        let v = mul(ha, add(a, mul(wb, add(tb, mul(kb, s[4 + i])))));
+        _mm256_storeu_pd(wi.as_mut_ptr(), v);
+    }
+    let far_mask = _mm256_movemask_pd(far);
+    (w, [0, 1, 2, 3].map(|l| far_mask & (1 << l) != 0))
+}
+
+/// The far-field weights of a run of face groups (a chunk) for one point, AVX2 version.
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn far_chunk_avx2(quads: &[FarQuad], xs: [f64; 3], ratio2: f64, buf: &mut FarBuffer) {
+    for (g, q) in quads.iter().enumerate() {
+        (buf.weights[g], buf.far[g]) = far_quad_weights_avx2(q, xs, ratio2);
+    }
+}
+
+/// 1/r_k for seven numbers with one division: a product tree (depth 3), one inverse, and back
+/// down the tree. Returns the total product (for a range check) and the inverses. Generic over
+/// the number type, so the portable and the AVX2 kernel share the exact sequence of operations.
+#[inline(always)]
+fn inverses_of_seven<T: Copy>(
+    r: [T; 7],
+    mul: impl Fn(T, T) -> T,
+    inv: impl Fn(T) -> T,
+) -> (T, [T; 7]) {
+    let p01 = mul(r[0], r[1]);
+    let p23 = mul(r[2], r[3]);
+    let p45 = mul(r[4], r[5]);
+    let p0123 = mul(p01, p23);
+    let p456 = mul(p45, r[6]);
+    let total = mul(p0123, p456);
+    let i = inv(total);
+    let i0123 = mul(i, p456);
+    let i456 = mul(i, p0123);
+    let i01 = mul(i0123, p23);
+    let i23 = mul(i0123, p01);
+    let i45 = mul(i456, r[6]);
+    let s = [
+        mul(i01, r[1]),
+        mul(i01, r[0]),
+        mul(i23, r[3]),
+        mul(i23, r[2]),
+        mul(i45, r[5]),
+        mul(i45, r[4]),
+        mul(i456, p45),
+    ];
+    (total, s)
+}
+
+/// Per-point scratch for one chunk's far-field weights (reused across points: no allocation in
+/// the inner loop).
+struct FarBuffer {
+    weights: Vec<[Lanes; 3]>,
+    far: Vec<[bool; LANES]>,
+}
+
+impl FarBuffer {
+    fn new() -> Self {
+        FarBuffer {
+            weights: vec![[[0.0; LANES]; 3]; CHUNK_QUADS],
+            far: vec![[false; LANES]; CHUNK_QUADS],
+        }
     }
 }
 
@@ -174,7 +393,7 @@ enum FaceTerm {
     Weights([f64; 3]),
 }
 
-/// The sum over one chunk of faces for `mvc_interpolate`: Σ w f (D values) and Σ w, or the first
+/// The sum over one chunk of faces for interpolation: Σ w f (D values) and Σ w, or the first
 /// face of the chunk on which the point lies.
 #[derive(Debug, Clone)]
 struct Partial {
@@ -183,15 +402,29 @@ struct Partial {
     denominator: f64,
 }
 
-impl<'a> Cage<'a> {
+/// Per chunk, the values of each face's corners laid out like the face groups:
+/// `[(group · 3 + corner) · D + d][lane]`.
+type ValueTable = Vec<Lanes>;
+
+/// The first face a point lies on, with the barycentric coordinates of its closest point there.
+type OnSurface = Option<(usize, [f64; 3])>;
+
+impl Cage {
     /// Checks that `vertices`/`faces` form a closed, consistently oriented, connected 2-manifold
-    /// with finite positions and no zero-area face; the error (`CvpError::Mesh` named `name`) names
-    /// the first offending item.
-    pub fn new(name: &str, vertices: &'a [DVec3], faces: &'a [[u32; 3]]) -> Result<Self> {
+    /// with finite positions and no zero-area face, and builds the per-face tables; the error
+    /// (`CvpError::Mesh` named `name`) names the first offending item.
+    pub fn new(name: &str, vertices: &[DVec3], faces: &[[u32; 3]]) -> Result<Self> {
         check_triangle_mesh(name, vertices, faces)?;
+        let (lo, hi) = bounding_box(vertices);
+        let diagonal = (hi - lo).length();
+        let scale = if diagonal > 0.0 && diagonal.is_finite() {
+            (-diagonal.log2().round()).exp2()
+        } else {
+            1.0
+        };
         let mut normals = Vec::with_capacity(faces.len());
         let mut unit_normals = Vec::with_capacity(faces.len());
-        let mut far = Vec::with_capacity(faces.len());
+        let mut quads = vec![FarQuad::padding(); faces.len().div_ceil(LANES)];
         for (f, face) in faces.iter().enumerate() {
             if let Some(k) = (0..3).find(|&k| face[k] == face[(k + 1) % 3]) {
                 return Err(CvpError::mesh(
@@ -210,27 +443,20 @@ impl<'a> Cage<'a> {
                     "has zero area (its plane is undefined)",
                 ));
             }
-            far.push(FarFace::new([a, b, c], n));
+            quads[f / LANES].set_lane(f % LANES, [a, b, c], n, scale);
             normals.push(n);
             unit_normals.push(n / len);
         }
         require_closed_manifold(name, vertices, faces)?;
-        let mut referenced = vec![false; vertices.len()];
-        for face in faces {
-            for &v in face {
-                referenced[v as usize] = true;
-            }
-        }
-        let (lo, hi) = bounding_box(vertices);
         Ok(Cage {
-            vertices,
-            faces,
+            vertices: vertices.to_vec(),
+            faces: faces.to_vec(),
             normals,
             unit_normals,
-            far,
+            quads,
             far_ratio2: FAR_RATIO * FAR_RATIO,
-            referenced,
-            tolerance: ON_SURFACE_TOLERANCE * (hi - lo).length(),
+            scale,
+            tolerance: ON_SURFACE_TOLERANCE * diagonal,
         })
     }
 
@@ -238,8 +464,17 @@ impl<'a> Cage<'a> {
         self.vertices.len()
     }
 
+    pub fn face_count(&self) -> usize {
+        self.faces.len()
+    }
+
     fn chunk_count(&self) -> usize {
         self.faces.len().div_ceil(FACE_CHUNK)
+    }
+
+    /// The face groups of chunk `c`.
+    fn chunk_quads(&self, c: usize) -> std::ops::Range<usize> {
+        c * CHUNK_QUADS..((c + 1) * CHUNK_QUADS).min(self.quads.len())
     }
 
     fn spoke(&self, x: DVec3, v: usize) -> Spoke {
@@ -251,22 +486,9 @@ impl<'a> Cage<'a> {
         }
     }
 
-    /// The lowest-index used vertex within the tolerance of x, if any (squared distances, no
-    /// square roots: this scan is the only per-vertex work of a point).
-    fn snapped_vertex(&self, x: DVec3) -> Option<usize> {
-        let t2 = self.tolerance * self.tolerance;
-        self.vertices
-            .iter()
-            .zip(&self.referenced)
-            .position(|(p, &r)| r && (*p - x).length_squared() <= t2)
-    }
-
-    /// The contribution of face `f` to point `x` (see the module docs for the formulas).
-    fn face_term(&self, f: usize, x: DVec3) -> FaceTerm {
-        let ff = &self.far[f];
-        if ff.radius2 <= self.far_ratio2 * (x - ff.centroid).length_squared() {
-            return FaceTerm::Weights(ff.weights(x));
-        }
+    /// The contribution of face `f` to point `x` by the closed form (see the module docs), for
+    /// faces too close to x for the quadrature.
+    fn near_face_term(&self, f: usize, x: DVec3) -> FaceTerm {
         let face = self.faces[f];
         let p0 = self.vertices[face[0] as usize];
         let plane_distance = self.unit_normals[f].dot(x - p0);
@@ -327,33 +549,168 @@ impl<'a> Cage<'a> {
         }
     }
 
-    /// Σ w f and Σ w over chunk `c` of the faces, stopping at the first face x lies on.
-    fn chunk_partial(&self, c: usize, x: DVec3, values: &[f64], dims: usize) -> Partial {
-        let mut p = Partial {
-            on_surface: None,
-            numerator: vec![0.0; dims],
-            denominator: 0.0,
-        };
-        let end = ((c + 1) * FACE_CHUNK).min(self.faces.len());
-        for f in c * FACE_CHUNK..end {
-            match self.face_term(f, x) {
-                FaceTerm::Skip => {}
-                FaceTerm::OnSurface(b) => {
-                    p.on_surface = Some((f, b));
-                    return p;
+    /// The far-field weights of every face group of chunk `c` at the scaled point `xs` into
+    /// `buf`, with the AVX2 kernel when the CPU has it (the same bits either way).
+    fn far_chunk(&self, c: usize, xs: [f64; 3], buf: &mut FarBuffer) {
+        let quads = &self.quads[self.chunk_quads(c)];
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            unsafe { far_chunk_avx2(quads, xs, self.far_ratio2, buf) };
+            return;
+        }
+        for (g, q) in quads.iter().enumerate() {
+            (buf.weights[g], buf.far[g]) = far_quad_weights(q, xs, self.far_ratio2);
+        }
+    }
+
+    /// Every face term of chunk `c` at x into `buf.weights`, one `[Lanes; 3]` per face group in
+    /// order (lane l of group g = face 4(first + g) + l; far faces by the quadrature, near ones by
+    /// the closed form, skipped and padding faces as 0). Stops at the first face x lies on and
+    /// returns it (`buf` is then incomplete).
+    fn chunk_terms(&self, c: usize, x: DVec3, buf: &mut FarBuffer) -> OnSurface {
+        self.far_chunk(c, (x * self.scale).to_array(), buf);
+        let quads = self.chunk_quads(c);
+        for (g, qi) in quads.enumerate() {
+            let far = buf.far[g];
+            if far.iter().all(|&b| b) {
+                continue;
+            }
+            let w = &mut buf.weights[g];
+            for l in (0..LANES).filter(|&l| !far[l]) {
+                let f = qi * LANES + l;
+                let term = if f < self.faces.len() {
+                    self.near_face_term(f, x)
+                } else {
+                    FaceTerm::Skip
+                };
+                let v = match term {
+                    FaceTerm::Skip => [0.0; 3],
+                    FaceTerm::OnSurface(b) => return Some((f, b)),
+                    FaceTerm::Weights(v) => v,
+                };
+                for k in 0..3 {
+                    w[k][l] = v[k];
                 }
-                FaceTerm::Weights(w) => {
-                    for (k, &v) in self.faces[f].iter().enumerate() {
-                        let row = &values[v as usize * dims..(v as usize + 1) * dims];
-                        for (n, &fv) in p.numerator.iter_mut().zip(row) {
-                            *n += w[k] * fv;
-                        }
-                        p.denominator += w[k];
+            }
+        }
+        None
+    }
+
+    /// `values` (V × dims) at the corners of chunk `c`'s faces, as a [`ValueTable`].
+    fn value_table(&self, c: usize, values: &[f64], dims: usize) -> ValueTable {
+        let quads = self.chunk_quads(c);
+        let mut table = vec![[0.0; LANES]; quads.len() * 3 * dims];
+        for (g, qi) in quads.enumerate() {
+            for l in 0..LANES {
+                let Some(face) = self.faces.get(qi * LANES + l) else {
+                    break;
+                };
+                for (k, &v) in face.iter().enumerate() {
+                    let row = &values[v as usize * dims..(v as usize + 1) * dims];
+                    for (d, &fv) in row.iter().enumerate() {
+                        table[(g * 3 + k) * dims + d][l] = fv;
                     }
                 }
             }
         }
-        p
+        table
+    }
+
+    /// Σ w f and Σ w over chunk `c` of the faces, or the first face of it x lies on.
+    #[inline(always)]
+    fn chunk_partial_generic(
+        &self,
+        c: usize,
+        x: DVec3,
+        table: &[Lanes],
+        dims: usize,
+        buf: &mut FarBuffer,
+    ) -> Partial {
+        let on_surface = self.chunk_terms(c, x, buf);
+        let n = if on_surface.is_some() {
+            0
+        } else {
+            self.chunk_quads(c).len()
+        };
+        let weights = &buf.weights[..n];
+        let mut den = [0.0; LANES];
+        for w in weights {
+            for l in 0..LANES {
+                den[l] += w[0][l] + w[1][l] + w[2][l];
+            }
+        }
+        // Up to four dimensions per pass, their sums held in registers (a running sum in memory
+        // would wait on store forwarding at every face group).
+        let mut acc = vec![[0.0; LANES]; dims];
+        for d0 in (0..dims).step_by(4) {
+            let width = (dims - d0).min(4);
+            let mut a = [[0.0; LANES]; 4];
+            for (g, w) in weights.iter().enumerate() {
+                let base = g * 3 * dims + d0;
+                for (j, aj) in a.iter_mut().enumerate().take(width) {
+                    let [v0, v1, v2] = [0, 1, 2].map(|k| &table[base + k * dims + j]);
+                    for l in 0..LANES {
+                        aj[l] += w[0][l] * v0[l] + w[1][l] * v1[l] + w[2][l] * v2[l];
+                    }
+                }
+            }
+            acc[d0..d0 + width].copy_from_slice(&a[..width]);
+        }
+        let lanes_sum = |v: &Lanes| (v[0] + v[1]) + (v[2] + v[3]);
+        Partial {
+            on_surface,
+            numerator: acc.iter().map(lanes_sum).collect(),
+            denominator: lanes_sum(&den),
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn chunk_partial_avx2(
+        &self,
+        c: usize,
+        x: DVec3,
+        table: &[Lanes],
+        dims: usize,
+        buf: &mut FarBuffer,
+    ) -> Partial {
+        self.chunk_partial_generic(c, x, table, dims, buf)
+    }
+
+    /// [`Self::chunk_partial_generic`], its accumulation compiled for AVX2 when the CPU has it.
+    /// No FMA is used in either version, so both give the same bits.
+    fn chunk_partial(
+        &self,
+        c: usize,
+        x: DVec3,
+        table: &[Lanes],
+        dims: usize,
+        buf: &mut FarBuffer,
+    ) -> Partial {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            return unsafe { self.chunk_partial_avx2(c, x, table, dims, buf) };
+        }
+        self.chunk_partial_generic(c, x, table, dims, buf)
+    }
+
+    /// The unnormalized weights of chunk `c` at x, one `[Lanes; 3]` per face group in order, or
+    /// the first face of it x lies on.
+    fn chunk_weights(
+        &self,
+        c: usize,
+        x: DVec3,
+        buf: &mut FarBuffer,
+    ) -> (Vec<[Lanes; 3]>, OnSurface) {
+        let on_surface = self.chunk_terms(c, x, buf);
+        let n = if on_surface.is_some() {
+            0
+        } else {
+            self.chunk_quads(c).len()
+        };
+        (buf.weights[..n].to_vec(), on_surface)
     }
 
     /// Linear interpolation of `values` on face `f` with barycentric coordinates `b`.
@@ -368,10 +725,10 @@ impl<'a> Cage<'a> {
     }
 
     /// Combines chunk partials in chunk order into `out` (one point's D values).
-    fn finish_interpolation(
+    fn finish_interpolation<'p>(
         &self,
         point: usize,
-        partials: impl IntoIterator<Item = Partial>,
+        partials: impl IntoIterator<Item = &'p Partial>,
         values: &[f64],
         dims: usize,
         out: &mut [f64],
@@ -395,76 +752,40 @@ impl<'a> Cage<'a> {
         Ok(())
     }
 
-    /// Interpolates `values` (V × `dims`, row-major) at `x` into `out` with sequential face
-    /// chunks (used when parallelizing over points).
-    fn interpolate_point(
+    /// Adds one chunk's face-group weights into a row of V, in face order; false once x is found
+    /// on a face (the row then holds its barycentric coordinates and is final).
+    fn scatter_chunk(
         &self,
-        point: usize,
-        x: DVec3,
-        values: &[f64],
-        dims: usize,
-        out: &mut [f64],
-    ) -> Result<()> {
-        if let Some(v) = self.snapped_vertex(x) {
-            out.copy_from_slice(&values[v * dims..(v + 1) * dims]);
-            return Ok(());
-        }
-        let mut partials = Vec::with_capacity(self.chunk_count());
-        for c in 0..self.chunk_count() {
-            let p = self.chunk_partial(c, x, values, dims);
-            let stop = p.on_surface.is_some();
-            partials.push(p);
-            if stop {
-                break;
-            }
-        }
-        self.finish_interpolation(point, partials, values, dims, out)
-    }
-
-    /// Same as [`Self::interpolate_point`] with the face chunks evaluated in parallel.
-    fn interpolate_point_parallel(
-        &self,
-        point: usize,
-        x: DVec3,
-        values: &[f64],
-        dims: usize,
-        out: &mut [f64],
-    ) -> Result<()> {
-        if let Some(v) = self.snapped_vertex(x) {
-            out.copy_from_slice(&values[v * dims..(v + 1) * dims]);
-            return Ok(());
-        }
-        let partials: Vec<Partial> = (0..self.chunk_count())
-            .into_par_iter()
-            .map(|c| self.chunk_partial(c, x, values, dims))
-            .collect();
-        self.finish_interpolation(point, partials, values, dims, out)
-    }
-
-    /// One point's normalized weights (a row of V) from its face terms, taken in face order.
-    fn finish_weights(
-        &self,
-        point: usize,
-        terms: impl IntoIterator<Item = FaceTerm>,
+        c: usize,
+        terms: &(Vec<[Lanes; 3]>, OnSurface),
         row: &mut [f64],
-    ) -> Result<()> {
-        row.fill(0.0);
-        for (f, t) in terms.into_iter().enumerate() {
-            match t {
-                FaceTerm::Skip => {}
-                FaceTerm::OnSurface(b) => {
-                    row.fill(0.0);
-                    for (k, &v) in self.faces[f].iter().enumerate() {
-                        row[v as usize] += b[k];
-                    }
-                    return Ok(());
-                }
-                FaceTerm::Weights(w) => {
-                    for (k, &v) in self.faces[f].iter().enumerate() {
-                        row[v as usize] += w[k];
-                    }
+    ) -> bool {
+        let (groups, on_surface) = terms;
+        let first = self.chunk_quads(c).start;
+        for (g, w) in groups.iter().enumerate() {
+            for l in 0..LANES {
+                let Some(face) = self.faces.get((first + g) * LANES + l) else {
+                    break;
+                };
+                for (k, &v) in face.iter().enumerate() {
+                    row[v as usize] += w[k][l];
                 }
             }
+        }
+        if let Some((f, b)) = on_surface {
+            row.fill(0.0);
+            for (k, &v) in self.faces[*f].iter().enumerate() {
+                row[v as usize] += b[k];
+            }
+            return false;
+        }
+        true
+    }
+
+    /// Normalizes a row of summed weights (unless it is a surface point's, already final).
+    fn finish_weights(point: usize, row: &mut [f64], on_surface: bool) -> Result<()> {
+        if on_surface {
+            return Ok(());
         }
         let total: f64 = row.iter().sum();
         check_total(point, total)?;
@@ -474,11 +795,96 @@ impl<'a> Cage<'a> {
         Ok(())
     }
 
-    fn snap_row(v: usize, row: &mut [f64]) {
-        row.fill(0.0);
-        row[v] = 1.0;
+    /// Mean value coordinates of `points` (checked: at least one, all finite): a dense row-major
+    /// P × V matrix whose rows sum to 1 and reproduce the points (Σ_i λ_i p_i = x).
+    ///
+    /// Parallel over points, or over the face chunks of each point when there are few points;
+    /// rows are summed in face order either way, so the bits do not depend on the thread count.
+    pub fn weights(&self, points: &[DVec3]) -> Result<Vec<f64>> {
+        check_points("points", points)?;
+        let nv = self.vertex_count();
+        let mut out = vec![0.0; points.len() * nv];
+        let n_chunks = self.chunk_count();
+        if parallel_over_faces(points.len()) {
+            for (p, (x, row)) in points.iter().zip(out.chunks_mut(nv)).enumerate() {
+                let terms: Vec<_> = (0..n_chunks)
+                    .into_par_iter()
+                    .map_init(FarBuffer::new, |buf, c| self.chunk_weights(c, *x, buf))
+                    .collect();
+                let done = !terms
+                    .iter()
+                    .enumerate()
+                    .all(|(c, t)| self.scatter_chunk(c, t, row));
+                Self::finish_weights(p, row, done)?;
+            }
+        } else {
+            out.par_chunks_mut(nv)
+                .enumerate()
+                .try_for_each(|(p, row)| {
+                    let x = points[p];
+                    let mut buf = FarBuffer::new();
+                    let done = !(0..n_chunks)
+                        .all(|c| self.scatter_chunk(c, &self.chunk_weights(c, x, &mut buf), row));
+                    Self::finish_weights(p, row, done)
+                })?;
+        }
+        Ok(out)
+    }
+
+    /// Σ_i λ_i(x) f_i for every point (checked: at least one, all finite), where `values` holds
+    /// one row of `dims` values per cage vertex (row-major V × `dims`); returns P × `dims`,
+    /// row-major. Never forms the weight matrix: each point accumulates Σ w_i f_i and Σ w_i.
+    ///
+    /// Blocks of points are evaluated chunk by chunk in parallel, so a chunk's tables are read once
+    /// for the whole block (cache); with too few chunks to share, parallel over points instead.
+    /// Every point sums its faces chunk by chunk in index order either way: the same bits.
+    pub fn interpolate(&self, points: &[DVec3], values: &[f64], dims: usize) -> Result<Vec<f64>> {
+        check_points("points", points)?;
+        check_values(values, dims, self.vertex_count())?;
+        let mut out = vec![0.0; points.len() * dims];
+        let n_chunks = self.chunk_count();
+        if n_chunks >= 2 * rayon::current_num_threads() {
+            for (b, (block, out_block)) in points
+                .chunks(POINT_BLOCK)
+                .zip(out.chunks_mut(POINT_BLOCK * dims))
+                .enumerate()
+            {
+                let per_chunk: Vec<Vec<Partial>> = (0..n_chunks)
+                    .into_par_iter()
+                    .map(|c| {
+                        let table = self.value_table(c, values, dims);
+                        let mut buf = FarBuffer::new();
+                        block
+                            .iter()
+                            .map(|&x| self.chunk_partial(c, x, &table, dims, &mut buf))
+                            .collect()
+                    })
+                    .collect();
+                for (i, row) in out_block.chunks_mut(dims).enumerate() {
+                    let partials = per_chunk.iter().map(|ps| &ps[i]);
+                    self.finish_interpolation(b * POINT_BLOCK + i, partials, values, dims, row)?;
+                }
+            }
+        } else {
+            let tables: Vec<ValueTable> = (0..n_chunks)
+                .map(|c| self.value_table(c, values, dims))
+                .collect();
+            out.par_chunks_mut(dims)
+                .enumerate()
+                .try_for_each(|(p, row)| {
+                    let mut buf = FarBuffer::new();
+                    let partials: Vec<Partial> = (0..n_chunks)
+                        .map(|c| self.chunk_partial(c, points[p], &tables[c], dims, &mut buf))
+                        .collect();
+                    self.finish_interpolation(p, &partials, values, dims, row)
+                })?;
+        }
+        Ok(out)
     }
 }
+
+/// Points per block of the chunk-parallel interpolation (their partial sums are held per chunk).
+const POINT_BLOCK: usize = 256;
 
 /// Mean value coordinates of `points` with respect to the closed cage `vertices`/`faces`: a dense
 /// row-major P × V matrix whose rows sum to 1 and reproduce the points (Σ_i λ_i p_i = x).
@@ -486,41 +892,12 @@ impl<'a> Cage<'a> {
 /// Errors: `CvpError::Mesh` ("cage") for an unusable cage (see [`Cage::new`]),
 /// `CvpError::Argument` ("points") for no points or a non-finite point.
 pub fn mvc_weights(vertices: &[DVec3], faces: &[[u32; 3]], points: &[DVec3]) -> Result<Vec<f64>> {
-    let cage = Cage::new("cage", vertices, faces)?;
     check_points("points", points)?;
-    let nv = cage.vertex_count();
-    let mut out = vec![0.0; points.len() * nv];
-    if parallel_over_faces(points.len()) {
-        for (p, (x, row)) in points.iter().zip(out.chunks_mut(nv)).enumerate() {
-            if let Some(v) = cage.snapped_vertex(*x) {
-                Cage::snap_row(v, row);
-                continue;
-            }
-            let terms: Vec<FaceTerm> = (0..faces.len())
-                .into_par_iter()
-                .map(|f| cage.face_term(f, *x))
-                .collect();
-            cage.finish_weights(p, terms, row)?;
-        }
-    } else {
-        out.par_chunks_mut(nv)
-            .enumerate()
-            .try_for_each(|(p, row)| {
-                let x = points[p];
-                if let Some(v) = cage.snapped_vertex(x) {
-                    Cage::snap_row(v, row);
-                    return Ok(());
-                }
-                let terms = (0..faces.len()).map(|f| cage.face_term(f, x));
-                cage.finish_weights(p, terms, row)
-            })?;
-    }
-    Ok(out)
+    Cage::new("cage", vertices, faces)?.weights(points)
 }
 
-/// Σ_i λ_i(x) f_i for every point x, where `values` holds one row of `dims` values per cage vertex
-/// (row-major V × `dims`); returns P × `dims`, row-major. Never forms the weight matrix: each
-/// point accumulates Σ w_i f_i and Σ w_i over the faces.
+/// Σ_i λ_i(x) f_i for every point, where `values` holds one row of `dims` values per cage vertex
+/// (row-major V × `dims`); returns P × `dims`, row-major (see [`Cage::interpolate`]).
 ///
 /// Errors as [`mvc_weights`], plus `CvpError::Argument` ("values") for a wrong length, `dims` = 0
 /// or a non-finite value.
@@ -531,65 +908,9 @@ pub fn mvc_interpolate(
     values: &[f64],
     dims: usize,
 ) -> Result<Vec<f64>> {
-    let cage = Cage::new("cage", vertices, faces)?;
     check_points("points", points)?;
     check_values(values, dims, vertices.len())?;
-    cage.interpolate(points, values, dims)
-}
-
-/// Points per block of the face-chunk-parallel path (their partial sums are held per chunk).
-const POINT_BLOCK: usize = 256;
-
-impl Cage<'_> {
-    /// [`mvc_interpolate`] on a checked cage (points and values checked by the caller).
-    ///
-    /// With many face chunks, blocks of points are evaluated chunk by chunk in parallel, so that
-    /// a chunk's face data is read once for the whole block (cache); otherwise parallel over
-    /// points. Every point sums its faces chunk by chunk in index order either way: same bits.
-    pub fn interpolate(&self, points: &[DVec3], values: &[f64], dims: usize) -> Result<Vec<f64>> {
-        let mut out = vec![0.0; points.len() * dims];
-        let n_chunks = self.chunk_count();
-        if n_chunks >= 2 * rayon::current_num_threads() {
-            for (b, (block, out_block)) in points
-                .chunks(POINT_BLOCK)
-                .zip(out.chunks_mut(POINT_BLOCK * dims))
-                .enumerate()
-            {
-                let snapped: Vec<Option<usize>> =
-                    block.par_iter().map(|&x| self.snapped_vertex(x)).collect();
-                let per_chunk: Vec<Vec<Partial>> = (0..n_chunks)
-                    .into_par_iter()
-                    .map(|c| {
-                        block
-                            .iter()
-                            .zip(&snapped)
-                            .filter(|(_, s)| s.is_none())
-                            .map(|(&x, _)| self.chunk_partial(c, x, values, dims))
-                            .collect()
-                    })
-                    .collect();
-                let mut k = 0;
-                for (i, row) in out_block.chunks_mut(dims).enumerate() {
-                    if let Some(v) = snapped[i] {
-                        row.copy_from_slice(&values[v * dims..(v + 1) * dims]);
-                        continue;
-                    }
-                    let partials = per_chunk.iter().map(|ps| ps[k].clone());
-                    self.finish_interpolation(b * POINT_BLOCK + i, partials, values, dims, row)?;
-                    k += 1;
-                }
-            }
-        } else if parallel_over_faces(points.len()) {
-            for (p, (x, row)) in points.iter().zip(out.chunks_mut(dims)).enumerate() {
-                self.interpolate_point_parallel(p, *x, values, dims, row)?;
-            }
-        } else {
-            out.par_chunks_mut(dims)
-                .enumerate()
-                .try_for_each(|(p, row)| self.interpolate_point(p, points[p], values, dims, row))?;
-        }
-        Ok(out)
-    }
+    Cage::new("cage", vertices, faces)?.interpolate(points, values, dims)
 }
 
 /// The volume map of a set of points: their images, and where those lie relative to a target.
@@ -645,10 +966,99 @@ pub fn volume_map(
     })
 }
 
-/// Generalized winding number of each point with respect to the mesh: Σ solid angles / 4π
-/// (Van Oosterom & Strackee's formula per face). 1 inside and 0 outside a closed mesh; the sign is
-/// taken so that the mesh's own orientation does not matter (its signed volume makes it positive
-/// inside).
+/// Opening ratio of the winding number's one-point rule (see [`winding_numbers`]).
+pub const WINDING_FAR_RATIO: f64 = 0.05;
+
+/// Per-face data of the winding number's far-field rule, struct of arrays (vectorizes).
+struct WindingFaces {
+    centroid: [Vec<f64>; 3],
+    /// Half the area-weighted normal: A n̂.
+    area: [Vec<f64>; 3],
+    /// Squared bounding radius about the centroid.
+    radius2: Vec<f64>,
+}
+
+impl WindingFaces {
+    fn new(vertices: &[DVec3], faces: &[[u32; 3]]) -> Self {
+        let mut w = WindingFaces {
+            centroid: [vec![], vec![], vec![]],
+            area: [vec![], vec![], vec![]],
+            radius2: Vec::with_capacity(faces.len()),
+        };
+        for f in faces {
+            let [a, b, c] = f.map(|v| vertices[v as usize]);
+            let centroid = (a + b + c) / 3.0;
+            let area = 0.5 * (b - a).cross(c - a);
+            for k in 0..3 {
+                w.centroid[k].push(centroid[k]);
+                w.area[k].push(area[k]);
+            }
+            let r2 = [a, b, c].map(|q| (q - centroid).length_squared());
+            w.radius2.push(r2[0].max(r2[1]).max(r2[2]));
+        }
+        w
+    }
+
+    /// Far-rule solid angles of faces `range` at x into `out` (0 where the face is near, with
+    /// `near` set), written as one plain loop so that it vectorizes.
+    #[inline(always)]
+    fn far_chunk_generic(
+        &self,
+        range: std::ops::Range<usize>,
+        x: DVec3,
+        out: &mut [f64],
+        near: &mut [bool],
+    ) {
+        let ratio2 = WINDING_FAR_RATIO * WINDING_FAR_RATIO;
+        let [cx, cy, cz] = &self.centroid;
+        let [ax, ay, az] = &self.area;
+        for (i, f) in range.enumerate() {
+            let (dx, dy, dz) = (cx[f] - x.x, cy[f] - x.y, cz[f] - x.z);
+            let r2 = dx * dx + dy * dy + dz * dz;
+            let is_far = self.radius2[f] <= ratio2 * r2;
+            let omega = (ax[f] * dx + ay[f] * dy + az[f] * dz) / (r2 * r2.sqrt());
+            out[i] = if is_far { omega } else { 0.0 };
+            near[i] = !is_far;
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn far_chunk_avx2(
+        &self,
+        range: std::ops::Range<usize>,
+        x: DVec3,
+        out: &mut [f64],
+        near: &mut [bool],
+    ) {
+        self.far_chunk_generic(range, x, out, near)
+    }
+
+    fn far_chunk(
+        &self,
+        range: std::ops::Range<usize>,
+        x: DVec3,
+        out: &mut [f64],
+        near: &mut [bool],
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2 (checked just above).
+            return unsafe { self.far_chunk_avx2(range, x, out, near) };
+        }
+        self.far_chunk_generic(range, x, out, near)
+    }
+}
+
+/// Generalized winding number of each point with respect to the mesh: Σ solid angles / 4π.
+/// 1 inside and 0 outside a closed mesh; the sign is taken so that the mesh's own orientation does
+/// not matter (its signed volume makes it positive inside).
+///
+/// Faces within [`WINDING_FAR_RATIO`]⁻¹ bounding radii of x (by their centroid) take Van
+/// Oosterom & Strackee's exact formula; farther ones the one-point rule A n̂·(c − x) / |c − x|³,
+/// whose relative error is O(τ²) ≈ 2.5e-3 per face. The sum's error is therefore at most ~2.5e-3
+/// × Σ|Ω_f| / 4π (a few thousandths for a character, whose depth complexity is a few), far below
+/// the 1/2 that separates inside from outside, at a tenth of the exact formula's cost.
 pub fn winding_numbers(
     vertices: &[DVec3],
     faces: &[[u32; 3]],
@@ -664,17 +1074,24 @@ pub fn winding_numbers(
         })
         .sum();
     let orientation = if signed_volume < 0.0 { -1.0 } else { 1.0 };
+    let table = WindingFaces::new(vertices, faces);
+    let exact = |x: DVec3, f: usize| -> f64 {
+        let [a, b, c] = faces[f].map(|v| vertices[v as usize] - x);
+        let (la, lb, lc) = (a.length(), b.length(), c.length());
+        let num = a.dot(b.cross(c));
+        let den = la * lb * lc + a.dot(b) * lc + b.dot(c) * la + c.dot(a) * lb;
+        2.0 * num.atan2(den)
+    };
     let solid_angles = |x: DVec3, range: std::ops::Range<usize>| -> f64 {
-        faces[range]
-            .iter()
-            .map(|f| {
-                let [a, b, c] = f.map(|v| vertices[v as usize] - x);
-                let (la, lb, lc) = (a.length(), b.length(), c.length());
-                let num = a.dot(b.cross(c));
-                let den = la * lb * lc + a.dot(b) * lc + b.dot(c) * la + c.dot(a) * lb;
-                2.0 * num.atan2(den)
-            })
-            .sum()
+        let mut omega = [0.0; FACE_CHUNK];
+        let mut near = [false; FACE_CHUNK];
+        let n = range.len();
+        let start = range.start;
+        table.far_chunk(range, x, &mut omega[..n], &mut near[..n]);
+        for i in (0..n).filter(|&i| near[i]) {
+            omega[i] = exact(x, start + i);
+        }
+        omega[..n].iter().sum()
     };
     let total = chunked_face_sums(points, faces.len(), solid_angles, |acc, v| acc + v, 0.0);
     Ok(total
@@ -683,7 +1100,8 @@ pub fn winding_numbers(
         .collect())
 }
 
-/// Unsigned distance from each point to the closest point of the mesh's triangles (brute force).
+/// Unsigned distance from each point to the closest point of the mesh's triangles (exact, by a
+/// [`FaceBvh`] query per point, in parallel).
 pub fn surface_distances(
     vertices: &[DVec3],
     faces: &[[u32; 3]],
@@ -691,17 +1109,11 @@ pub fn surface_distances(
 ) -> Result<Vec<f64>> {
     check_triangle_mesh("target", vertices, faces)?;
     check_points("points", points)?;
-    let nearest = |x: DVec3, range: std::ops::Range<usize>| -> f64 {
-        faces[range]
-            .iter()
-            .map(|f| {
-                let [a, b, c] = f.map(|v| vertices[v as usize]);
-                (closest_point_on_triangle(x, a, b, c).1 - x).length_squared()
-            })
-            .fold(f64::INFINITY, f64::min)
-    };
-    let d2 = chunked_face_sums(points, faces.len(), nearest, f64::min, f64::INFINITY);
-    Ok(d2.into_iter().map(f64::sqrt).collect())
+    let bvh = FaceBvh::new(vertices, faces);
+    Ok(points
+        .par_iter()
+        .map(|&x| bvh.closest_point(x).distance)
+        .collect())
 }
 
 /// For every point, `chunk(x, faces range)` over fixed chunks of [`FACE_CHUNK`] faces combined in
@@ -995,6 +1407,149 @@ mod tests {
             assert!(pos < 1e-9, "linear precision {pos}");
             assert!(sum < 1e-14, "partition of unity {sum}");
         }
+    }
+
+    #[test]
+    fn far_points_keep_linear_precision() {
+        // Every face of these cages takes the quadrature from 20+ diagonals away: this checks the
+        // far-field kernel's sign and scale against the closed form's (used next to the cage).
+        for (p, f) in [cube(), octahedron()] {
+            let mut pts = sample_points(60, -2.0, 3.0);
+            for x in pts.iter_mut() {
+                *x = *x * 40.0 + DVec3::new(90.0, -70.0, 30.0);
+            }
+            let (pos, sum) = reproduce(&p, &f, &pts);
+            assert!(pos < 1e-9 * 150.0, "linear precision {pos}");
+            assert!(sum < 1e-13, "partition of unity {sum}");
+        }
+    }
+
+    /// 2h ∫_T λ_i / r⁴ dA by Radon's rule on each of n² congruent subtriangles (an independent
+    /// composite quadrature, exact to ~(ρ / 2nR)⁶): the reference for the far-field kernel.
+    fn composite_far_weights(p: [DVec3; 3], x: DVec3, n: usize) -> [f64; 3] {
+        let normal = (p[1] - p[0]).cross(p[2] - p[0]);
+        let ha = normal.dot(p[0] - x);
+        let rule = [
+            ([1.0 / 3.0; 3], WC),
+            ([1.0 - 2.0 * QA, QA, QA], WA),
+            ([QA, 1.0 - 2.0 * QA, QA], WA),
+            ([QA, QA, 1.0 - 2.0 * QA], WA),
+            ([1.0 - 2.0 * QB, QB, QB], WB),
+            ([QB, 1.0 - 2.0 * QB, QB], WB),
+            ([QB, QB, 1.0 - 2.0 * QB], WB),
+        ];
+        let mut w = [0.0; 3];
+        let nf = n as f64;
+        // Subtriangles in barycentric lattice coordinates (i, j): up- and down-pointing.
+        let mut subs = Vec::new();
+        for i in 0..n {
+            for j in 0..n - i {
+                let b = |a: f64, c: f64| [1.0 - (a + c) / nf, a / nf, c / nf];
+                let (i, j) = (i as f64, j as f64);
+                subs.push([b(i, j), b(i + 1.0, j), b(i, j + 1.0)]);
+                if i + j + 2.0 <= nf {
+                    subs.push([b(i + 1.0, j), b(i + 1.0, j + 1.0), b(i, j + 1.0)]);
+                }
+            }
+        }
+        for sub in subs {
+            for (node, wn) in rule {
+                let lam: [f64; 3] = [0, 1, 2].map(|k| (0..3).map(|m| node[m] * sub[m][k]).sum());
+                let q = lam[0] * p[0] + lam[1] * p[1] + lam[2] * p[2];
+                let r2 = (q - x).length_squared();
+                for k in 0..3 {
+                    w[k] += ha * wn / (nf * nf) * lam[k] / (r2 * r2);
+                }
+            }
+        }
+        w
+    }
+
+    #[test]
+    fn quadrature_matches_a_composite_rule_beyond_the_opening_ratio() {
+        let (p, f) = octahedron();
+        let cage = Cage::new("cage", &p, &f).unwrap();
+        let mut seed = 11;
+        let mut worst: f64 = 0.0;
+        for _ in 0..200 {
+            let dir = DVec3::new(lcg(&mut seed), lcg(&mut seed), lcg(&mut seed)) - 0.5;
+            // At 1–2× the distance where the octahedron's faces (radius √(2/3)) turn far.
+            let x = dir.normalize() * (0.8165 / FAR_RATIO + 0.6) * (1.0 + lcg(&mut seed));
+            let xs = (x * cage.scale).to_array();
+            for (qi, q) in cage.quads.iter().enumerate() {
+                let (w, far) = far_quad_weights(q, xs, cage.far_ratio2);
+                for l in (0..LANES).filter(|&l| qi * LANES + l < f.len()) {
+                    assert!(far[l], "face {} at {x} should be far", qi * LANES + l);
+                    let face = f[qi * LANES + l].map(|v| p[v as usize]);
+                    let exact = composite_far_weights(face, x, 8);
+                    let scale = exact.iter().map(|v| v.abs()).fold(0.0, f64::max);
+                    for k in 0..3 {
+                        worst = worst.max((w[k][l] - exact[k]).abs() / scale);
+                    }
+                }
+            }
+        }
+        // 84·(ρ/2R)⁶ ≈ 2e-8 at the opening ratio (measured: 4.2e-8 at worst, relative).
+        assert!(
+            worst > 0.0 && worst < 1e-7,
+            "quadrature vs composite rule: {worst}"
+        );
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx2_kernel_gives_the_portable_bits() {
+        if !std::arch::is_x86_feature_detected!("avx2") {
+            return;
+        }
+        let (p, f) = octahedron();
+        let mut seed = 5;
+        for scale in [1e-3, 1.0, 1e4] {
+            let q: Vec<DVec3> = p.iter().map(|v| *v * scale).collect();
+            let cage = Cage::new("cage", &q, &f).unwrap();
+            for _ in 0..100 {
+                let x = (DVec3::new(lcg(&mut seed), lcg(&mut seed), lcg(&mut seed)) - 0.5)
+                    * 100.0
+                    * scale;
+                let xs = (x * cage.scale).to_array();
+                for quad in &cage.quads {
+                    let portable = far_quad_weights(quad, xs, cage.far_ratio2);
+                    // SAFETY: AVX2 checked above.
+                    let simd = unsafe { far_quad_weights_avx2(quad, xs, cage.far_ratio2) };
+                    assert_eq!(portable.1, simd.1);
+                    for k in 0..3 {
+                        for l in 0..LANES {
+                            assert_eq!(portable.0[k][l].to_bits(), simd.0[k][l].to_bits());
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn winding_numbers_match_the_exact_formula_on_every_face() {
+        let (p, f) = crate::test_meshes::bumpy_sphere(40);
+        let pts = sample_points(300, -1.6, 1.6);
+        let got = winding_numbers(&p, &f, &pts).unwrap();
+        let mut worst: f64 = 0.0;
+        for (x, w) in pts.iter().zip(&got) {
+            let exact: f64 = f
+                .iter()
+                .map(|face| {
+                    let [a, b, c] = face.map(|v| p[v as usize] - *x);
+                    let (la, lb, lc) = (a.length(), b.length(), c.length());
+                    let den = la * lb * lc + a.dot(b) * lc + b.dot(c) * la + c.dot(a) * lb;
+                    2.0 * a.dot(b.cross(c)).atan2(den)
+                })
+                .sum::<f64>()
+                / (4.0 * PI);
+            worst = worst.max((w - exact).abs());
+            assert_eq!(*w > 0.5, exact > 0.5, "{x}");
+        }
+        // The one-point rule's bound: ~2.5e-3 × Σ|Ω_f| / 4π (about 1 here).
+        eprintln!("winding worst {worst}");
+        assert!(worst > 0.0 && worst < 2.5e-3, "winding vs exact: {worst}");
     }
 
     #[test]

@@ -5,6 +5,7 @@
 //! well-defined edges.
 
 use glam::DVec3;
+use rayon::slice::ParallelSliceMut;
 
 /// Union-find with path halving; deterministic (the smaller index becomes the root).
 #[derive(Debug, Clone)]
@@ -104,7 +105,7 @@ impl Topology {
                 keyed.push((key, (3 * f + k) as u32));
             }
         }
-        keyed.sort_unstable();
+        keyed.par_sort_unstable();
         let mut edges = Vec::new();
         let mut face_edges = vec![[0u32; 3]; nf];
         let mut edge_face_offsets = vec![0u32];

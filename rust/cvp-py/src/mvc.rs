@@ -43,6 +43,64 @@ fn mvc_interpolate<'py>(
     arr2(py, out, dims)
 }
 
+/// A checked cage kept across calls (`cvp_core::mvc::Cage`): the closed-manifold check and the
+/// per-face tables are built once.
+#[pyclass(name = "MvcCage", module = "cvp_rs._core", frozen)]
+pub struct PyMvcCage {
+    cage: mvc::Cage,
+}
+
+#[pymethods]
+impl PyMvcCage {
+    #[new]
+    fn new(
+        py: Python<'_>,
+        vertices: PyReadonlyArray2<'_, f64>,
+        faces: PyReadonlyArray2<'_, i64>,
+    ) -> PyResult<Self> {
+        let v = points_from_numpy("cage", "vertices", &vertices)?;
+        let f = faces_from_numpy("cage", &faces, v.len())?;
+        let cage = run(py, "MvcCage", || mvc::Cage::new("cage", &v, &f))?;
+        Ok(PyMvcCage { cage })
+    }
+
+    #[getter]
+    fn vertex_count(&self) -> usize {
+        self.cage.vertex_count()
+    }
+
+    #[getter]
+    fn face_count(&self) -> usize {
+        self.cage.face_count()
+    }
+
+    /// (P, V) mean value coordinates of `points`.
+    fn weights<'py>(
+        &self,
+        py: Python<'py>,
+        points: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let x = points_from_numpy("MvcCage.weights", "points", &points)?;
+        let w = run(py, "MvcCage.weights", || self.cage.weights(&x))?;
+        arr2(py, w, self.cage.vertex_count())
+    }
+
+    /// (P, D) Σ λ_i(x) values_i.
+    fn interpolate<'py>(
+        &self,
+        py: Python<'py>,
+        points: PyReadonlyArray2<'py, f64>,
+        values: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let x = points_from_numpy("MvcCage.interpolate", "points", &points)?;
+        let (vals, dims) = matrix_from_numpy("MvcCage.interpolate", "values", &values)?;
+        let out = run(py, "MvcCage.interpolate", || {
+            self.cage.interpolate(&x, &vals, dims)
+        })?;
+        arr2(py, out, dims)
+    }
+}
+
 /// Maps points through the cage (vertex i → cage_images[i]) and locates them on the target:
 /// dict with positions (P, 3), inside (P,) bool, distance (P,) f64.
 #[pyfunction]
@@ -109,6 +167,7 @@ fn local_closest_points<'py>(
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyMvcCage>()?;
     m.add_function(wrap_pyfunction!(local_closest_points, m)?)?;
     m.add_function(wrap_pyfunction!(mvc_weights, m)?)?;
     m.add_function(wrap_pyfunction!(mvc_interpolate, m)?)?;

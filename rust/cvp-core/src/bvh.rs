@@ -1,0 +1,196 @@
+//! A bounding volume hierarchy over a mesh's triangles, for exact closest-point queries.
+//!
+//! Axis-aligned boxes, split at the median centroid along the longest axis of the centroids'
+//! box, leaves of at most [`LEAF_SIZE`] faces. A query descends nearer child first and prunes
+//! every box farther than the best distance found so far, so it returns exactly what a scan of
+//! all faces returns (the same face on ties: the lowest index), in O(log F) for points near the
+//! surface instead of O(F).
+
+use glam::DVec3;
+
+use crate::mvc::closest_point_on_triangle;
+
+/// Faces per leaf.
+pub const LEAF_SIZE: usize = 8;
+
+#[derive(Debug, Clone, Copy)]
+struct Node {
+    lo: DVec3,
+    hi: DVec3,
+    /// Leaf: faces `order[start..start + count]`. Inner node: children `start` and `start + 1`,
+    /// `count` = 0.
+    start: u32,
+    count: u32,
+}
+
+/// The closest point of a mesh to a query point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ClosestPoint {
+    pub face: u32,
+    /// Barycentric coordinates on `face` (summing to 1, all ≥ 0).
+    pub bary: [f64; 3],
+    pub distance: f64,
+}
+
+/// A BVH over `faces` of `vertices` (copied: the tree owns what it needs).
+#[derive(Debug, Clone)]
+pub struct FaceBvh {
+    nodes: Vec<Node>,
+    /// Face indices in leaf order.
+    order: Vec<u32>,
+    /// Triangle corners in leaf order.
+    corners: Vec<[DVec3; 3]>,
+}
+
+impl FaceBvh {
+    /// Builds the tree. Contract: at least one face, indices in range, finite positions (checked
+    /// by the caller).
+    pub fn new(vertices: &[DVec3], faces: &[[u32; 3]]) -> Self {
+        let tri: Vec<[DVec3; 3]> = faces
+            .iter()
+            .map(|f| f.map(|v| vertices[v as usize]))
+            .collect();
+        let centroids: Vec<DVec3> = tri.iter().map(|t| (t[0] + t[1] + t[2]) / 3.0).collect();
+        let mut order: Vec<u32> = (0..faces.len() as u32).collect();
+        let mut nodes = vec![Node {
+            lo: DVec3::ZERO,
+            hi: DVec3::ZERO,
+            start: 0,
+            count: 0,
+        }];
+        // (node, range of `order`) still to build; children are allocated in pairs.
+        let mut todo = vec![(0usize, 0usize, faces.len())];
+        while let Some((n, a, b)) = todo.pop() {
+            let (lo, hi) = bounds(order[a..b].iter().flat_map(|&f| tri[f as usize]));
+            nodes[n].lo = lo;
+            nodes[n].hi = hi;
+            if b - a <= LEAF_SIZE {
+                nodes[n].start = a as u32;
+                nodes[n].count = (b - a) as u32;
+                continue;
+            }
+            let (clo, chi) = bounds(order[a..b].iter().map(|&f| centroids[f as usize]));
+            let axis = (chi - clo).max_position();
+            let mid = a + (b - a) / 2;
+            // Ties broken by face index, so the tree does not depend on the sort's internals.
+            order[a..b].select_nth_unstable_by(mid - a, |&f, &g| {
+                centroids[f as usize][axis]
+                    .total_cmp(&centroids[g as usize][axis])
+                    .then(f.cmp(&g))
+            });
+            let left = nodes.len();
+            nodes.push(nodes[n]);
+            nodes.push(nodes[n]);
+            nodes[n].start = left as u32;
+            nodes[n].count = 0;
+            todo.push((left, a, mid));
+            todo.push((left + 1, mid, b));
+        }
+        let corners = order.iter().map(|&f| tri[f as usize]).collect();
+        FaceBvh {
+            nodes,
+            order,
+            corners,
+        }
+    }
+
+    /// The closest point of the mesh to `x`: the face with the smallest distance, the lowest
+    /// index among equals (as a scan of all faces in order would give).
+    pub fn closest_point(&self, x: DVec3) -> ClosestPoint {
+        let mut best = ClosestPoint {
+            face: u32::MAX,
+            bary: [1.0, 0.0, 0.0],
+            distance: f64::INFINITY,
+        };
+        let mut best2 = f64::INFINITY;
+        let mut stack = vec![0usize];
+        while let Some(n) = stack.pop() {
+            let node = self.nodes[n];
+            if box_distance2(node.lo, node.hi, x) > best2 {
+                continue;
+            }
+            if node.count > 0 {
+                let range = node.start as usize..(node.start + node.count) as usize;
+                for i in range {
+                    let [a, b, c] = self.corners[i];
+                    let (bary, q) = closest_point_on_triangle(x, a, b, c);
+                    let d2 = (q - x).length_squared();
+                    let face = self.order[i];
+                    if d2 < best2 || (d2 == best2 && face < best.face) {
+                        best2 = d2;
+                        best = ClosestPoint {
+                            face,
+                            bary,
+                            distance: 0.0,
+                        };
+                    }
+                }
+                continue;
+            }
+            let (l, r) = (node.start as usize, node.start as usize + 1);
+            let dl = box_distance2(self.nodes[l].lo, self.nodes[l].hi, x);
+            let dr = box_distance2(self.nodes[r].lo, self.nodes[r].hi, x);
+            // Nearer child last, so it is popped first.
+            if dl <= dr {
+                stack.push(r);
+                stack.push(l);
+            } else {
+                stack.push(l);
+                stack.push(r);
+            }
+        }
+        best.distance = best2.sqrt();
+        best
+    }
+}
+
+fn bounds(points: impl Iterator<Item = DVec3>) -> (DVec3, DVec3) {
+    points.fold(
+        (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
+        |(lo, hi), p| (lo.min(p), hi.max(p)),
+    )
+}
+
+/// Squared distance from x to the box [lo, hi] (0 inside).
+fn box_distance2(lo: DVec3, hi: DVec3, x: DVec3) -> f64 {
+    let d = (lo - x).max(x - hi).max(DVec3::ZERO);
+    d.length_squared()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::test_meshes::bumpy_sphere;
+
+    fn lcg(seed: &mut u64) -> f64 {
+        *seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (*seed >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    #[test]
+    fn closest_points_equal_a_scan_of_all_faces() {
+        let (p, f) = bumpy_sphere(24);
+        let bvh = FaceBvh::new(&p, &f);
+        let mut seed = 3;
+        for k in 0..500 {
+            let x = DVec3::new(lcg(&mut seed), lcg(&mut seed), lcg(&mut seed)) * 3.0 - 1.5;
+            // Also points exactly on vertices (ties between all faces around them).
+            let x = if k % 10 == 0 { p[k % p.len()] } else { x };
+            let got = bvh.closest_point(x);
+            let mut want = (f64::INFINITY, u32::MAX, [0.0; 3]);
+            for (i, face) in f.iter().enumerate() {
+                let [a, b, c] = face.map(|v| p[v as usize]);
+                let (bary, q) = closest_point_on_triangle(x, a, b, c);
+                let d2 = (q - x).length_squared();
+                if d2 < want.0 {
+                    want = (d2, i as u32, bary);
+                }
+            }
+            assert_eq!(got.face, want.1, "point {x}");
+            assert_eq!(got.bary, want.2);
+            assert_eq!(got.distance, want.0.sqrt());
+        }
+    }
+}
