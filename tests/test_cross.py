@@ -301,3 +301,8 @@ def test_map_points_reproduces_identity_and_reports_inside():
     assert np.abs(r.positions - rig.bind_positions).max() < 1e-6 * diag
     with pytest.raises(cvp_rs.ArgumentError, match="direction"):
         cm.map_points(rig.bind_positions, direction="sideways")
+    # The checked cage is kept: a second call reuses it and gives the same bits.
+    kept = cm._cages["source_to_target"]
+    again = cm.map_points(rig.bind_positions)
+    assert cm._cages["source_to_target"] is kept
+    assert np.array_equal(again.positions, r.positions)

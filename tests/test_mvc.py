@@ -252,6 +252,20 @@ def test_a_kept_cage_gives_the_one_shot_bits(cage):
     assert np.array_equal(kept.interpolate(x, vals[:, 1]), got[:, 1])
 
 
+def test_a_kept_cage_maps_points_like_volume_map():
+    p, f = CAGES["smpl"]
+    rng = np.random.default_rng(RNG_SEED + 7)
+    x = _point_sets(p, f, rng)["bbox"][:30]
+    images = p * 1.1 + np.sin(p[:, [1, 2, 0]])
+    kept = cvp_rs.MvcCage(p, f)
+    got = kept.map_points(images, x, images, f)
+    want = cvp_rs.volume_map(p, f, images, x, images, f)
+    for name in ("positions", "inside", "distance"):
+        assert np.array_equal(getattr(got, name), getattr(want, name)), name
+    with pytest.raises(cvp_rs.ArgumentError, match="cage_images"):
+        kept.map_points(images[:-1], x, images, f)
+
+
 def test_a_kept_cage_rejects_bad_input_by_name():
     p, f = CAGES["spot"]
     with pytest.raises(cvp_rs.MeshError, match="not closed"):

@@ -75,6 +75,14 @@ class MvcCage:
         self, points: npt.NDArray[np.float64], values: npt.NDArray[np.float64]
     ) -> npt.NDArray[np.float64]:
         """(P, D) Σ λ_i(x) values_i for values (V, D)."""
+    def map_points(
+        self,
+        cage_images: npt.NDArray[np.float64],
+        points: npt.NDArray[np.float64],
+        target_vertices: npt.NDArray[np.float64],
+        target_faces: npt.NDArray[np.int64],
+    ) -> dict[str, Any]:
+        """positions (P,3), inside (P,) bool, distance (P,) through this cage."""
 
 def volume_map(
     cage_vertices: npt.NDArray[np.float64],

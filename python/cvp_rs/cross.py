@@ -11,7 +11,7 @@ import numpy as np
 from . import _core
 from .errors import ArgumentError, MeshError
 from .features import FeaturePairs, load_features
-from .mvc import VolumeMapResult, volume_map
+from .mvc import MvcCage, VolumeMapResult
 from .rig import Mesh, Rig, load_any
 from .surface import DEFAULT_WELD_TOLERANCE
 
@@ -62,6 +62,8 @@ class CrossMap:
     stats: dict
     source: Rig | Mesh = field(repr=False)
     target: Rig | Mesh = field(repr=False)
+    #: Checked cages per direction, built on the first map_points call and kept.
+    _cages: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def _cage(self, direction: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(cage vertices, cage faces, cage images, other closed vertices, other closed faces)."""
@@ -96,7 +98,10 @@ class CrossMap:
         inside the other mesh and its distance to that surface.
         """
         cv, cf, ci, tv, tf = self._cage(direction)
-        return volume_map(cv, cf, ci, points, tv, tf)
+        cage = self._cages.get(direction)
+        if cage is None:
+            cage = self._cages[direction] = MvcCage(cv, cf)
+        return cage.map_points(ci, points, tv, tf)
 
 
 def _mesh_edges(faces: np.ndarray) -> np.ndarray:

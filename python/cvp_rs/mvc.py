@@ -109,6 +109,16 @@ class MvcCage:
         out = self._cage.interpolate(_matrix("points", points, np.float64), vals)
         return out[:, 0] if flat else out
 
+    def map_points(self, cage_images, points, target_vertices, target_faces) -> VolumeMapResult:
+        """:func:`volume_map` through this cage (the same bits, without re-checking the cage)."""
+        d = self._cage.map_points(
+            _matrix("cage_images", cage_images, np.float64),
+            _matrix("points", points, np.float64),
+            _matrix("target_vertices", target_vertices, np.float64),
+            _matrix("target_faces", target_faces, np.int64),
+        )
+        return VolumeMapResult(**d)
+
 
 @dataclass(frozen=True, eq=False)
 class VolumeMapResult:

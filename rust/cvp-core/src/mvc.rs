@@ -938,32 +938,58 @@ pub fn volume_map(
     target_vertices: &[DVec3],
     target_faces: &[[u32; 3]],
 ) -> Result<VolumeMap> {
-    if cage_images.len() != cage_vertices.len() {
+    check_images(cage_images, cage_vertices.len())?;
+    check_points("points", points)?;
+    check_triangle_mesh("target", target_vertices, target_faces)?;
+    Cage::new("cage", cage_vertices, cage_faces)?.map_points(
+        cage_images,
+        points,
+        target_vertices,
+        target_faces,
+    )
+}
+
+/// One finite image per cage vertex (`CvpError::Argument` "cage_images").
+fn check_images(cage_images: &[DVec3], n_vertices: usize) -> Result<()> {
+    if cage_images.len() != n_vertices {
         return Err(CvpError::argument(
             "cage_images",
             format!(
-                "{} images for {} cage vertices (one image per vertex is needed)",
+                "{} images for {n_vertices} cage vertices (one image per vertex is needed)",
                 cage_images.len(),
-                cage_vertices.len()
             ),
         ));
     }
-    check_points("cage_images", cage_images)?;
-    check_triangle_mesh("target", target_vertices, target_faces)?;
-    let values: Vec<f64> = cage_images.iter().flat_map(|p| p.to_array()).collect();
-    let mapped = mvc_interpolate(cage_vertices, cage_faces, points, &values, 3)?;
-    let positions: Vec<DVec3> = mapped
-        .chunks_exact(3)
-        .map(|r| DVec3::new(r[0], r[1], r[2]))
-        .collect();
-    let winding = winding_numbers(target_vertices, target_faces, &positions)?;
-    let inside = winding.iter().map(|&w| w > 0.5).collect();
-    let distance = surface_distances(target_vertices, target_faces, &positions)?;
-    Ok(VolumeMap {
-        positions,
-        inside,
-        distance,
-    })
+    check_points("cage_images", cage_images)
+}
+
+impl Cage {
+    /// [`volume_map`] on this cage: maps `points` (vertex i going to `cage_images[i]`) and
+    /// locates the images relative to the target mesh. Errors as [`volume_map`].
+    pub fn map_points(
+        &self,
+        cage_images: &[DVec3],
+        points: &[DVec3],
+        target_vertices: &[DVec3],
+        target_faces: &[[u32; 3]],
+    ) -> Result<VolumeMap> {
+        check_images(cage_images, self.vertex_count())?;
+        check_triangle_mesh("target", target_vertices, target_faces)?;
+        let values: Vec<f64> = cage_images.iter().flat_map(|p| p.to_array()).collect();
+        let mapped = self.interpolate(points, &values, 3)?;
+        let positions: Vec<DVec3> = mapped
+            .chunks_exact(3)
+            .map(|r| DVec3::new(r[0], r[1], r[2]))
+            .collect();
+        let winding = winding_numbers(target_vertices, target_faces, &positions)?;
+        let inside = winding.iter().map(|&w| w > 0.5).collect();
+        let distance = surface_distances(target_vertices, target_faces, &positions)?;
+        Ok(VolumeMap {
+            positions,
+            inside,
+            distance,
+        })
+    }
 }
 
 /// Opening ratio of the winding number's one-point rule (see [`winding_numbers`]).

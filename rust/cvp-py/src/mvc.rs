@@ -99,6 +99,41 @@ impl PyMvcCage {
         })?;
         arr2(py, out, dims)
     }
+
+    /// The volume map through this cage: dict with positions (P, 3), inside (P,), distance (P,).
+    fn map_points<'py>(
+        &self,
+        py: Python<'py>,
+        cage_images: PyReadonlyArray2<'py, f64>,
+        points: PyReadonlyArray2<'py, f64>,
+        target_vertices: PyReadonlyArray2<'py, f64>,
+        target_faces: PyReadonlyArray2<'py, i64>,
+    ) -> PyResult<Py<PyDict>> {
+        let ci = points_from_numpy("MvcCage.map_points", "cage_images", &cage_images)?;
+        let x = points_from_numpy("MvcCage.map_points", "points", &points)?;
+        let tv = points_from_numpy("target", "vertices", &target_vertices)?;
+        let tf = faces_from_numpy("target", &target_faces, tv.len())?;
+        let m = run(py, "MvcCage.map_points", || {
+            self.cage.map_points(&ci, &x, &tv, &tf)
+        })?;
+        volume_map_dict(py, m)
+    }
+}
+
+/// The volume map's result as a dict (positions, inside, distance).
+fn volume_map_dict(py: Python<'_>, m: mvc::VolumeMap) -> PyResult<Py<PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item(
+        "positions",
+        arr2(
+            py,
+            m.positions.iter().flat_map(|p| p.to_array()).collect(),
+            3,
+        )?,
+    )?;
+    d.set_item("inside", arr1(py, m.inside))?;
+    d.set_item("distance", arr1(py, m.distance))?;
+    Ok(d.unbind())
 }
 
 /// Maps points through the cage (vertex i → cage_images[i]) and locates them on the target:
@@ -122,18 +157,7 @@ fn volume_map<'py>(
     let m = run(py, "volume_map", || {
         mvc::volume_map(&cv, &cf, &ci, &x, &tv, &tf)
     })?;
-    let d = PyDict::new(py);
-    d.set_item(
-        "positions",
-        arr2(
-            py,
-            m.positions.iter().flat_map(|p| p.to_array()).collect(),
-            3,
-        )?,
-    )?;
-    d.set_item("inside", arr1(py, m.inside))?;
-    d.set_item("distance", arr1(py, m.distance))?;
-    Ok(d.unbind())
+    volume_map_dict(py, m)
 }
 
 /// Closest points on a mesh searched near known surface points (`cvp_core::refine`):
