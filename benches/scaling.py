@@ -310,6 +310,14 @@ def measure_mvc(rig, eval_budget: int) -> dict:
         t = time.perf_counter()
         ref = cvp_rs.mvc_interpolate(cv, cf, x, cv)
         rust.append(time.perf_counter() - t)
+    builds, kept = [], []
+    for _ in range(3):
+        t = time.perf_counter()
+        cage = cvp_rs.MvcCage(cv, cf)
+        builds.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        cage.interpolate(x, cv)
+        kept.append(time.perf_counter() - t)
     k = int(min(len(x), max(1, math.ceil(eval_budget / len(cf)))))
     t = time.perf_counter()
     out = numpy_mvc_interpolate(cv, cf, x[:k], cv)
@@ -320,6 +328,8 @@ def measure_mvc(rig, eval_budget: int) -> dict:
         "points": len(x),
         "rust_s": min(rust),
         "rust_evals_per_s": len(x) * len(cf) / min(rust),
+        "cage_build_s": min(builds),
+        "kept_s": min(kept),
         "numpy_points": k,
         "numpy_s": t_np,
         "numpy_evals_per_s": k * len(cf) / t_np,
@@ -567,16 +577,19 @@ def render(meta: dict, series: dict, pairs: dict, smoothing_iterations: int) -> 
         "Same cage (the source's closed main surface, as `map_points` uses it) and points (the joints' "
         "bind positions), same run. One evaluation = one point against one triangle. *stage* = the "
         "pipeline's volume-map time (includes the cage check, inside test and distance); "
-        "*mvc_interpolate* = best of 3 calls; numpy = `numpy_mvc_interpolate` of "
+        "*mvc_interpolate* = best of 3 calls (cage checked in each); *MvcCage* = building the kept cage "
+        "once, *kept interpolate* = its `interpolate` (best of 3); numpy = `numpy_mvc_interpolate` of "
         "benches/test_bench_mvc.py (closed form vectorized over faces, one point at a time) on the "
         "first k joints. *diff* = max |Rust − numpy| / bbox diagonal on those k points."
     )
     L.append("")
     L.append(
         "| pair | N | cage faces | joints | stage | stage evals/s | mvc_interpolate | evals/s | "
-        "numpy (k points) | numpy evals/s | ratio stage / numpy | ratio mvc_interpolate / numpy | diff |"
+        "MvcCage | kept interpolate | kept evals/s | "
+        "numpy (k points) | numpy evals/s | ratio stage / numpy | ratio mvc_interpolate / numpy | "
+        "ratio kept / numpy | diff |"
     )
-    L.append("|" + "---|" * 13)
+    L.append("|" + "---|" * 17)
     mvc_rows = [(short(p), f"{n // 1000}k", r) for p, rows in series.items() for n, r in rows]
     mvc_rows += [(short(p), "orig.", r) for p, r in pairs.items()]
     for name, n, r in mvc_rows:
@@ -584,12 +597,15 @@ def render(meta: dict, series: dict, pairs: dict, smoothing_iterations: int) -> 
             continue
         m = r["mvc"]
         stage_eps = m["points"] * m["cage_faces"] / r["stages"]["volume_map"]
+        kept_eps = m["points"] * m["cage_faces"] / m["kept_s"]
         L.append(
             f"| {name} | {n} | {m['cage_faces']} | {m['points']} | {fmt_s(r['stages']['volume_map'])} | "
             f"{stage_eps / 1e6:.1f} M | {fmt_s(m['rust_s'])} | {m['rust_evals_per_s'] / 1e6:.1f} M | "
+            f"{fmt_s(m['cage_build_s'])} | {fmt_s(m['kept_s'])} | {kept_eps / 1e6:.1f} M | "
             f"{fmt_s(m['numpy_s'])} ({m['numpy_points']}) | {m['numpy_evals_per_s'] / 1e6:.2f} M | "
             f"{stage_eps / m['numpy_evals_per_s']:.1f}× | "
-            f"{m['rust_evals_per_s'] / m['numpy_evals_per_s']:.1f}× | {m['max_diff_rel_bbox']:.1e} |"
+            f"{m['rust_evals_per_s'] / m['numpy_evals_per_s']:.1f}× | "
+            f"{kept_eps / m['numpy_evals_per_s']:.1f}× | {m['max_diff_rel_bbox']:.1e} |"
         )
     # Smoothing.
     if smoothing_iterations:

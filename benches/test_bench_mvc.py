@@ -17,7 +17,7 @@ import cvp_rs
 import numpy as np
 import pytest
 from mesh_ops import midpoint_subdivide
-from shared_data import TARGETS
+from shared_data import SOURCES, TARGETS
 
 SMPL = TARGETS / "SMPL_human_man.obj"
 
@@ -147,3 +147,46 @@ def test_mvc_joints_on_dense_mesh(benchmark, dense, size, joints):
     out = benchmark.pedantic(cvp_rs.mvc_interpolate, (p, f, x, p), rounds=5, iterations=1)
     benchmark.extra_info["faces"] = len(f)
     assert np.abs(out - x).max() <= 1e-6 * np.linalg.norm(p.max(0) - p.min(0))
+
+
+@pytest.fixture(scope="module")
+def rig_cages():
+    """Real joints inside real cages of about 100k faces: CesiumMan's closed main surface
+    subdivided twice (74,752 faces, 19 joints) and the Husky's three times (122,880 faces, 49
+    joints). Midpoint subdivision leaves the surface where it is, so the joints stay inside."""
+    out = {}
+    for name, levels in (("CesiumMan.glb", 2), ("Quaternius_Husky.glb", 3)):
+        rig = cvp_rs.load_rig(SOURCES / name)
+        s = rig.surface()
+        p, f = s.closed_positions, s.closed_faces
+        for _ in range(levels):
+            p, f = midpoint_subdivide(p, f)
+        out[name] = (p, f, rig.bind_positions)
+    return out
+
+
+@pytest.mark.parametrize("name", ["CesiumMan.glb", "Quaternius_Husky.glb"])
+@pytest.mark.parametrize("mode", ["kept cage", "one-shot"])
+def test_mvc_rig_joints_on_100k_cage(benchmark, rig_cages, name, mode):
+    """The issue's case: 20–60 joints against a ~100k-face cage. *kept cage* = MvcCage built once
+    (outside the timing), `interpolate` timed; *one-shot* = `mvc_interpolate`, which checks the
+    cage on every call (the baseline)."""
+    p, f, x = rig_cages[name]
+    benchmark.group = "MVC: rig joints against a ~100k-face cage"
+    if mode == "kept cage":
+        cage = cvp_rs.MvcCage(p, f)
+        out = benchmark.pedantic(cage.interpolate, (x, p), rounds=10, iterations=1)
+    else:
+        out = benchmark.pedantic(cvp_rs.mvc_interpolate, (p, f, x, p), rounds=5, iterations=1)
+    benchmark.extra_info.update(faces=len(f), joints=len(x), evaluations=len(x) * len(f))
+    assert np.abs(out - x).max() <= 1e-9 * np.linalg.norm(p.max(0) - p.min(0))
+
+
+@pytest.mark.parametrize("name", ["CesiumMan.glb", "Quaternius_Husky.glb"])
+def test_mvc_cage_build_100k(benchmark, rig_cages, name):
+    """What a kept cage saves per call: the checks and tables of MvcCage(...)."""
+    p, f, _ = rig_cages[name]
+    benchmark.group = "MVC: rig joints against a ~100k-face cage"
+    cage = benchmark.pedantic(cvp_rs.MvcCage, (p, f), rounds=5, iterations=1)
+    benchmark.extra_info["faces"] = len(f)
+    assert cage.face_count == len(f)
