@@ -833,28 +833,86 @@ type Candidate = Option<(f64, Vec<u32>)>;
 pub struct Guide {
     points: Vec<DVec3>,
     scale: f64,
+    /// Bounding ball (centre, radius) of each run of [`GUIDE_RUN`] segments, for pruning.
+    runs: Vec<(DVec3, f64)>,
+    /// The run that held the closest segment at the previous query: searched first, since the
+    /// search asks about neighbouring vertices one after another.
+    hint: std::cell::Cell<usize>,
 }
 
 /// Extra cost per unit of distance from the guide, in units of `Guide::scale`.
 const GUIDE_WEIGHT: f64 = 4.0;
 const GUIDE_CAP: f64 = 8.0;
+/// Segments per bounding ball of the guide.
+const GUIDE_RUN: usize = 8;
 
 impl Guide {
+    fn new(points: Vec<DVec3>, scale: f64) -> Self {
+        let segments = points.len().saturating_sub(1);
+        let runs = (0..segments.div_ceil(GUIDE_RUN))
+            .map(|r| {
+                let run = &points[r * GUIDE_RUN..((r + 1) * GUIDE_RUN + 1).min(points.len())];
+                let (lo, hi) = crate::mesh::bounding_box(run);
+                let centre = 0.5 * (lo + hi);
+                let radius = run.iter().map(|q| q.distance(centre)).fold(0.0, f64::max);
+                (centre, radius)
+            })
+            .collect();
+        Guide {
+            points,
+            scale,
+            runs,
+            hint: std::cell::Cell::new(0),
+        }
+    }
+
+    /// 1 + GUIDE_WEIGHT · min(distance to the guide polyline / scale, GUIDE_CAP).
+    ///
+    /// The same value as a scan of every segment: runs of segments whose bounding ball lies
+    /// farther than the best distance so far (or than the cap, with a 1 % margin, beyond which
+    /// every distance gives the same penalty) are skipped. The margin of 1e-9 × scale keeps the
+    /// ball test a true lower bound under rounding.
     fn penalty(&self, p: DVec3) -> f64 {
-        let mut best = f64::INFINITY;
-        for w in self.points.windows(2) {
-            let (a, b) = (w[0], w[1]);
-            let ab = b - a;
-            let t = if ab.length_squared() > 0.0 {
-                ((p - a).dot(ab) / ab.length_squared()).clamp(0.0, 1.0)
-            } else {
-                0.0
-            };
-            best = best.min(p.distance(a + t * ab));
+        let mut best = if self.points.len() == 1 {
+            p.distance(self.points[0])
+        } else {
+            1.01 * GUIDE_CAP * self.scale
+        };
+        let margin = 1e-9 * self.scale;
+        let run_distance = |r: usize| -> f64 {
+            let end = ((r + 1) * GUIDE_RUN + 1).min(self.points.len());
+            let mut d = f64::INFINITY;
+            for w in self.points[r * GUIDE_RUN..end].windows(2) {
+                let (a, b) = (w[0], w[1]);
+                let ab = b - a;
+                let t = if ab.length_squared() > 0.0 {
+                    ((p - a).dot(ab) / ab.length_squared()).clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
+                d = d.min(p.distance(a + t * ab));
+            }
+            d
+        };
+        let hint = self.hint.get().min(self.runs.len().saturating_sub(1));
+        let mut best_run = hint;
+        if !self.runs.is_empty() {
+            let d = run_distance(hint);
+            if d < best {
+                best = d;
+            }
         }
-        if self.points.len() == 1 {
-            best = p.distance(self.points[0]);
+        for (r, &(centre, radius)) in self.runs.iter().enumerate() {
+            if r == hint || p.distance(centre) - radius - margin >= best {
+                continue;
+            }
+            let d = run_distance(r);
+            if d < best {
+                best = d;
+                best_run = r;
+            }
         }
+        self.hint.set(best_run);
         1.0 + GUIDE_WEIGHT * (best / self.scale).min(GUIDE_CAP)
     }
 }
@@ -889,10 +947,7 @@ fn guide_from(meshes: &[NetworkMesh; 2], align: &glam::DAffine3, path: &[u32]) -
         .iter()
         .map(|&v| align.transform_point3(meshes[0].mesh.positions[v as usize]))
         .collect();
-    Guide {
-        points,
-        scale: 0.02 * diag(&meshes[1].mesh),
-    }
+    Guide::new(points, 0.02 * diag(&meshes[1].mesh))
 }
 
 /// How many of the closest candidates are traced before one is chosen.
