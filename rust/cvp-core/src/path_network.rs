@@ -23,6 +23,7 @@
 //! The combinatorial structure ([`Combinatorics`]) is shared; each mesh has its own
 //! [`NetworkMesh`] with the geometric realisation.
 
+use rayon::prelude::*;
 use std::cmp::Ordering;
 use std::collections::{BinaryHeap, HashMap};
 
@@ -274,8 +275,22 @@ impl NetworkMesh {
 
     /// Ring neighbours of feature `f` inside the sector after path `after` (CCW order).
     pub fn sector_slots(&mut self, comb: &Combinatorics, f: u32, after: Option<u32>) -> Vec<u32> {
+        self.mesh.warm_ring(self.feature_vertex[f as usize]);
+        self.sector_slots_warm(comb, f, after)
+    }
+
+    /// Fills every vertex's ring cache, so that searches can run on a shared borrow (and so in
+    /// parallel). Cheap when the cache is already full: one check per vertex.
+    fn warm_all_rings(&mut self) {
+        for v in 0..self.mesh.vertex_count() as u32 {
+            self.mesh.warm_ring(v);
+        }
+    }
+
+    /// [`Self::sector_slots`] on a warm ring cache.
+    fn sector_slots_warm(&self, comb: &Combinatorics, f: u32, after: Option<u32>) -> Vec<u32> {
         let v = self.feature_vertex[f as usize];
-        let ring = self.mesh.ring(v).to_vec();
+        let ring = self.mesh.cached_ring(v).to_vec();
         let Some(q) = after else { return ring };
         let d = ring.len();
         let pos = |x: u32| {
@@ -301,8 +316,12 @@ impl NetworkMesh {
     /// vertices only, ending at any free ring neighbour of `b` (reported per end slot). With a
     /// guide, edges far from it cost more. Scratch arrays are reused between searches (stamped),
     /// so a search costs what it visits, not the mesh size.
+    ///
+    /// Contract: every ring is warm ([`Self::warm_all_rings`]). `sc` holds the search's state;
+    /// give the same scratch to [`Self::best_into`] before it serves another search.
     fn search(
-        &mut self,
+        &self,
+        sc: &mut Scratch,
         comb: &Combinatorics,
         a: u32,
         start: Option<u32>,
@@ -310,7 +329,6 @@ impl NetworkMesh {
         guide: Option<&Guide>,
     ) -> Search {
         let n = self.mesh.vertex_count();
-        let sc = &mut self.scratch;
         if sc.stamp.len() < n {
             sc.stamp.resize(n, 0);
             sc.settled.resize(n, 0);
@@ -329,8 +347,8 @@ impl NetworkMesh {
         let epoch = sc.epoch;
         let va = self.feature_vertex[a as usize];
         let vb = self.feature_vertex[b as usize];
-        let start_slots = self.sector_slots(comb, a, start);
-        let end_slots = self.mesh.ring(vb).to_vec();
+        let start_slots = self.sector_slots_warm(comb, a, start);
+        let end_slots = self.mesh.cached_ring(vb).to_vec();
         let direct = (start_slots.contains(&vb) && !self.is_path_edge(va, vb)).then(|| {
             quantize(
                 self.mesh.positions[va as usize].distance(self.mesh.positions[vb as usize]),
@@ -343,9 +361,8 @@ impl NetworkMesh {
             .filter(|&v| self.is_free(v))
             .collect();
         let mut remaining = end_free.len();
-        let mesh = &mut self.mesh;
+        let mesh = &self.mesh;
         let owner = &self.owner;
-        let sc = &mut self.scratch;
         let free = |v: u32| owner.get(v as usize).copied().unwrap_or(FREE) == FREE;
         let pen = |sc: &mut Scratch, p: glam::DVec3, v: u32| -> f64 {
             match guide {
@@ -404,7 +421,6 @@ impl NetworkMesh {
                 }
             }
             let pu = mesh.positions[u as usize];
-            mesh.warm_ring(u);
             for &w in mesh.cached_ring(u) {
                 if !free(w) || sc.settled[w as usize] == epoch {
                     continue;
@@ -437,9 +453,9 @@ impl NetworkMesh {
         }
     }
 
-    fn rebuild(&self, s: &Search, a: u32, b: u32, end: Option<u32>) -> Vec<u32> {
+    fn rebuild(&self, sc: &Scratch, s: &Search, a: u32, b: u32, end: Option<u32>) -> Vec<u32> {
         assert_eq!(
-            s.epoch, self.scratch.epoch,
+            s.epoch, sc.epoch,
             "a search is rebuilt before the next one starts"
         );
         let (va, vb) = (
@@ -450,7 +466,7 @@ impl NetworkMesh {
         let mut rev = vec![vb, m];
         let mut cur = m;
         while cur != va {
-            let p = self.scratch.pred[cur as usize];
+            let p = sc.pred[cur as usize];
             rev.push(p);
             cur = p;
         }
@@ -461,7 +477,8 @@ impl NetworkMesh {
     /// Best path into sector `target` of `b` (any sector when `None` and `b` has no path).
     /// Returns (length, vertex sequence).
     fn best_into(
-        &mut self,
+        &self,
+        sc: &Scratch,
         comb: &Combinatorics,
         s: &Search,
         a: u32,
@@ -470,7 +487,7 @@ impl NetworkMesh {
     ) -> Option<(f64, Vec<u32>)> {
         let allowed: Vec<u32> = match target {
             None => s.end_slots.clone(),
-            Some(q) => self.sector_slots(comb, b, Some(q)),
+            Some(q) => self.sector_slots_warm(comb, b, Some(q)),
         };
         let va = self.feature_vertex[a as usize];
         let mut best: Option<(f64, Option<u32>)> = None;
@@ -485,7 +502,7 @@ impl NetworkMesh {
                 best = Some((t, Some(m)));
             }
         }
-        best.map(|(t, end)| (t, self.rebuild(s, a, b, end)))
+        best.map(|(t, end)| (t, self.rebuild(sc, s, a, b, end)))
     }
 
     fn commit(&mut self, p: u32, verts: Vec<u32>) {
@@ -685,6 +702,9 @@ pub fn build_networks(
         &feature_positions(&meshes[1]),
     );
 
+    // Scratch for the candidates traced side by side (one pair per candidate).
+    let mut pool: Vec<[Scratch; 2]> = (0..CANDIDATES).map(|_| Default::default()).collect();
+
     // Tree phase: Prim on the combined distances, but among the closest few candidates the one
     // whose consistent paths are actually shortest wins (a candidate that must detour on one
     // mesh to enter the right sector loses).
@@ -711,11 +731,20 @@ pub fn build_networks(
                 .total_cmp(&dist[c as usize][d as usize])
                 .then((a, b).cmp(&(c, d)))
         });
-        // (score, leaf, anchor, sector at the anchor, paths)
+        // (score, leaf, anchor, sector at the anchor, paths). The candidates are traced in
+        // parallel (each with its own scratch) and compared in candidate order: the same choice
+        // as one after the other.
+        warm_both(meshes);
+        let shared = &*meshes;
+        let traced: Vec<_> = cands
+            .par_iter()
+            .take(CANDIDATES)
+            .zip(pool.par_iter_mut())
+            .map(|(&(leaf, anchor), sc)| try_tree_path(shared, sc, &comb, &align, leaf, anchor))
+            .collect();
         let mut chosen: Option<TreeChoice> = None;
-        for &(leaf, anchor) in cands.iter().take(CANDIDATES) {
-            if let Some((score, sector, paths)) = try_tree_path(meshes, &comb, &align, leaf, anchor)
-            {
+        for (&(leaf, anchor), t) in cands.iter().zip(traced) {
+            if let Some((score, sector, paths)) = t {
                 stats.candidates_evaluated += 1;
                 if chosen.as_ref().is_none_or(|c| score < c.0) {
                     chosen = Some((score, leaf, anchor, sector, paths));
@@ -786,12 +815,22 @@ pub fn build_networks(
                 .unwrap_or(Ordering::Equal)
         });
         let joined_best = cands[0].0;
+        let tried: Vec<(Corner, Corner)> = cands
+            .iter()
+            .take(CANDIDATES)
+            .take_while(|c| c.0 == joined_best)
+            .map(|&(_, _, ca, cb)| (ca, cb))
+            .collect();
+        warm_both(meshes);
+        let shared = &*meshes;
+        let traced: Vec<_> = tried
+            .par_iter()
+            .zip(pool.par_iter_mut())
+            .map(|(&(ca, cb), sc)| try_diagonal(shared, sc, &comb, &align, ca, cb))
+            .collect();
         let mut chosen: Option<(f64, Corner, Corner, [Vec<u32>; 2])> = None;
-        for &(joined, _, ca, cb) in cands.iter().take(CANDIDATES) {
-            if joined != joined_best {
-                break;
-            }
-            if let Some((score, paths)) = try_diagonal(meshes, &comb, &align, ca, cb) {
+        for (&(ca, cb), t) in tried.iter().zip(traced) {
+            if let Some((score, paths)) = t {
                 stats.candidates_evaluated += 1;
                 if chosen.as_ref().is_none_or(|c| score < c.0) {
                     chosen = Some((score, ca, cb, paths));
@@ -819,6 +858,12 @@ pub fn build_networks(
     }
     check_rotations(meshes, &comb)?;
     Ok((comb, stats))
+}
+
+fn warm_both(meshes: &mut [NetworkMesh; 2]) {
+    for m in meshes.iter_mut() {
+        m.warm_all_rings();
+    }
 }
 
 /// A tree path candidate: (score, leaf, anchor, sector at the anchor, paths on both meshes).
@@ -975,7 +1020,8 @@ fn path_length(m: &NetworkMesh, path: &[u32]) -> f64 {
 /// Traces tree path leaf → anchor without refining: the source first, in each sector of the
 /// anchor, then the target guided by it; the common sector with the shortest pair wins.
 fn try_tree_path(
-    meshes: &mut [NetworkMesh; 2],
+    meshes: &[NetworkMesh; 2],
+    sc: &mut [Scratch; 2],
     comb: &Combinatorics,
     align: &glam::DAffine3,
     leaf: u32,
@@ -986,10 +1032,11 @@ fn try_tree_path(
     } else {
         comb.rot[anchor as usize].iter().map(|&q| Some(q)).collect()
     };
-    let s0 = meshes[0].search(comb, leaf, None, anchor, None);
+    let [sc0, sc1] = sc;
+    let s0 = meshes[0].search(sc0, comb, leaf, None, anchor, None);
     let mut firsts: Vec<(f64, usize, Vec<u32>)> = Vec::new();
     for (k, &q) in sectors.iter().enumerate() {
-        if let Some((l0, p0)) = meshes[0].best_into(comb, &s0, leaf, anchor, q) {
+        if let Some((l0, p0)) = meshes[0].best_into(sc0, comb, &s0, leaf, anchor, q) {
             firsts.push((l0, k, p0));
         }
     }
@@ -997,8 +1044,8 @@ fn try_tree_path(
     let mut best: Option<(f64, usize, [Vec<u32>; 2])> = None;
     for (l0, k, p0) in firsts.into_iter().take(3) {
         let guide = guide_from(meshes, align, &p0);
-        let s1 = meshes[1].search(comb, leaf, None, anchor, Some(&guide));
-        if let Some((_, p1)) = meshes[1].best_into(comb, &s1, leaf, anchor, sectors[k]) {
+        let s1 = meshes[1].search(sc1, comb, leaf, None, anchor, Some(&guide));
+        if let Some((_, p1)) = meshes[1].best_into(sc1, comb, &s1, leaf, anchor, sectors[k]) {
             let score = scale_free(meshes, l0, path_length(&meshes[1], &p1));
             if best.as_ref().is_none_or(|b| score < b.0) {
                 best = Some((score, k, [p0, p1]));
@@ -1011,17 +1058,19 @@ fn try_tree_path(
 
 /// Traces diagonal ca → cb without refining: the source first, the target guided by it.
 fn try_diagonal(
-    meshes: &mut [NetworkMesh; 2],
+    meshes: &[NetworkMesh; 2],
+    sc: &mut [Scratch; 2],
     comb: &Combinatorics,
     align: &glam::DAffine3,
     ca: Corner,
     cb: Corner,
 ) -> Option<(f64, [Vec<u32>; 2])> {
-    let s0 = meshes[0].search(comb, ca.feature, ca.after, cb.feature, None);
-    let (l0, p0) = meshes[0].best_into(comb, &s0, ca.feature, cb.feature, cb.after)?;
+    let [sc0, sc1] = sc;
+    let s0 = meshes[0].search(sc0, comb, ca.feature, ca.after, cb.feature, None);
+    let (l0, p0) = meshes[0].best_into(sc0, comb, &s0, ca.feature, cb.feature, cb.after)?;
     let guide = guide_from(meshes, align, &p0);
-    let s1 = meshes[1].search(comb, ca.feature, ca.after, cb.feature, Some(&guide));
-    let (_, p1) = meshes[1].best_into(comb, &s1, ca.feature, cb.feature, cb.after)?;
+    let s1 = meshes[1].search(sc1, comb, ca.feature, ca.after, cb.feature, Some(&guide));
+    let (_, p1) = meshes[1].best_into(sc1, comb, &s1, ca.feature, cb.feature, cb.after)?;
     let l1 = path_length(&meshes[1], &p1);
     Some((scale_free(meshes, l0, l1), [p0, p1]))
 }
@@ -1043,13 +1092,16 @@ fn trace_tree_path(
         // Per mesh, per sector: the best (length, path) into that sector.
         let mut options: Vec<Vec<Candidate>> = Vec::new();
         for m in meshes.iter_mut() {
-            let s = m.search(comb, leaf, None, anchor, None);
+            m.warm_all_rings();
+            let mut sc = std::mem::take(&mut m.scratch);
+            let s = m.search(&mut sc, comb, leaf, None, anchor, None);
             options.push(
                 sectors
                     .iter()
-                    .map(|&q| m.best_into(comb, &s, leaf, anchor, q))
+                    .map(|&q| m.best_into(&sc, comb, &s, leaf, anchor, q))
                     .collect(),
             );
+            m.scratch = sc;
         }
         let mut best: Option<(f64, usize)> = None;
         for (k, _) in sectors.iter().enumerate() {
@@ -1088,8 +1140,12 @@ fn trace_fixed(
     stats: &mut NetworkStats,
 ) -> Result<Vec<u32>> {
     for _round in 0..=m.refinement_rounds {
-        let s = m.search(comb, ca.feature, ca.after, cb.feature, None);
-        if let Some((_, path)) = m.best_into(comb, &s, ca.feature, cb.feature, cb.after) {
+        m.warm_all_rings();
+        let mut sc = std::mem::take(&mut m.scratch);
+        let s = m.search(&mut sc, comb, ca.feature, ca.after, cb.feature, None);
+        let found = m.best_into(&sc, comb, &s, ca.feature, cb.feature, cb.after);
+        m.scratch = sc;
+        if let Some((_, path)) = found {
             return Ok(path);
         }
         m.refine_for(comb, ca.feature, ca.after, cb.feature, cb.after);
