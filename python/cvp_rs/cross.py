@@ -119,9 +119,12 @@ def _smooth(values: np.ndarray, edges: np.ndarray, iterations: int) -> np.ndarra
     src, dst = np.concatenate([a, b]), np.concatenate([b, a])
     inv_deg = 1.0 / np.maximum(np.bincount(src, minlength=n), 1)
     v = np.array(values, dtype=np.float64)
+    d = v.shape[1]
+    # All columns in one bincount: bin dst·d + k collects column k of vertex dst.
+    bins = (dst[:, None] * d + np.arange(d)).ravel()
     for _ in range(iterations):
-        mean = np.stack([np.bincount(dst, weights=v[src, k], minlength=n) for k in range(v.shape[1])], 1)
-        v = 0.5 * v + 0.5 * mean * inv_deg[:, None]
+        total = np.bincount(bins, weights=v[src].ravel(), minlength=n * d).reshape(n, d)
+        v = 0.5 * v + 0.5 * total * inv_deg[:, None]
     return v
 
 
