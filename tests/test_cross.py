@@ -10,7 +10,7 @@ import sys
 import cvp_rs
 import numpy as np
 import pytest
-from shared_data import PAIRS, ROOT, SOURCES, pair_files
+from shared_data import PAIRS, ROOT, SOURCES, TARGETS, pair_files
 
 
 @pytest.fixture(scope="module", params=PAIRS)
@@ -306,3 +306,19 @@ def test_map_points_reproduces_identity_and_reports_inside():
     again = cm.map_points(rig.bind_positions)
     assert cm._cages["source_to_target"] is kept
     assert np.array_equal(again.positions, r.positions)
+
+
+def test_refinement_smoothing_in_rust_gives_the_numpy_bits():
+    from cvp_rs.cross import _mesh_edges, _smooth, _smooth_numpy
+
+    s = cvp_rs.load_mesh(TARGETS / "SMPL_human_man.obj").surface()
+    edges = _mesh_edges(s.main_faces)
+    rng = np.random.default_rng(11)
+    values = rng.normal(size=(len(s.main_positions), 3))
+    got = _smooth(values, edges, 5)
+    assert np.array_equal(got, _smooth_numpy(values, edges, 5))
+    assert np.abs(got).max() < np.abs(values).max()  # it does smooth
+    with pytest.raises(cvp_rs.ArgumentError, match="out of range"):
+        _smooth(values[:10], edges, 1)
+    with pytest.raises(cvp_rs.ArgumentError, match=r"\(E, 2\)"):
+        _smooth(values, edges[:, :1], 1)

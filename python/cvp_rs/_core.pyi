@@ -94,6 +94,11 @@ def volume_map(
 ) -> dict[str, Any]:
     """positions (P,3) f64 mapped through the cage, inside (P,) bool, distance (P,) f64 to the target."""
 
+def smooth_over_edges(
+    values: npt.NDArray[np.float64], edges: npt.NDArray[np.int64], iterations: int
+) -> npt.NDArray[np.float64]:
+    """(N, D) values after `iterations` low-pass steps over the undirected edges (E, 2)."""
+
 def local_closest_points(
     positions: npt.NDArray[np.float64],
     faces: npt.NDArray[np.int64],

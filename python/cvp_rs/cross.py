@@ -113,7 +113,14 @@ def _mesh_edges(faces: np.ndarray) -> np.ndarray:
 
 
 def _smooth(values: np.ndarray, edges: np.ndarray, iterations: int) -> np.ndarray:
-    """`iterations` steps of v ← (v + mean of the neighbours) / 2: a low-pass filter."""
+    """`iterations` steps of v ← (v + mean of the neighbours) / 2: a low-pass filter (in Rust,
+    the same bits as :func:`_smooth_numpy`)."""
+    v = np.ascontiguousarray(values, dtype=np.float64)
+    return _core.smooth_over_edges(v, np.ascontiguousarray(edges, dtype=np.int64), iterations)
+
+
+def _smooth_numpy(values: np.ndarray, edges: np.ndarray, iterations: int) -> np.ndarray:
+    """The numpy formulation of :func:`_smooth` (kept as its reference in the tests)."""
     n = len(values)
     a, b = edges[:, 0], edges[:, 1]
     src, dst = np.concatenate([a, b]), np.concatenate([b, a])

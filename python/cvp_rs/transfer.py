@@ -239,33 +239,31 @@ def split_uv_seams(
     vertex, UVs, number of copies). The first N output vertices are the target's own, in order.
     """
     chart = uv_charts(rig)
-    img_face = t2s.face
     pos = t2s.positions()
     out_faces = faces.copy()
     n = len(uv)
-    copies: dict[tuple[int, int], int] = {}
-    jobs: list[tuple[int, int]] = []  # (target vertex, source face to extrapolate from)
-    fs_all = img_face[faces]
+    fs_all = t2s.face[faces]
+    ch_all = chart[np.maximum(fs_all, 0)]
     straddle = np.flatnonzero(
-        (fs_all >= 0).all(1)
-        & ~((chart[fs_all[:, 0]] == chart[fs_all[:, 1]]) & (chart[fs_all[:, 1]] == chart[fs_all[:, 2]]))
+        (fs_all >= 0).all(1) & ~((ch_all[:, 0] == ch_all[:, 1]) & (ch_all[:, 1] == ch_all[:, 2]))
     )
-    for fi in straddle:
-        fs = fs_all[fi]
-        ch = chart[fs]
-        vals, counts = np.unique(ch, return_counts=True)
-        best = int(vals[np.argmax(counts)]) if counts.max() > 1 else int(ch[0])
-        g = int(fs[int(np.flatnonzero(ch == best)[0])])
-        for k in range(3):
-            if ch[k] == best:
-                continue
-            key = (int(faces[fi, k]), best)
-            if key not in copies:
-                copies[key] = n + len(jobs)
-                jobs.append((key[0], g))
-            out_faces[fi, k] = copies[key]
-    if not jobs:
+    if not len(straddle):
         return out_faces, np.arange(n), uv, 0
+    fs, ch = fs_all[straddle], ch_all[straddle]
+    # The chart two corners share, else corner 0's; g = the first corner's image face in it.
+    best = np.where((ch[:, 1] == ch[:, 2]) & (ch[:, 0] != ch[:, 1]), ch[:, 1], ch[:, 0])
+    g_face = fs[np.arange(len(fs)), np.argmax(ch == best[:, None], axis=1)]
+    # Corners in another chart, face by face and corner by corner: one copy per (vertex, chart),
+    # numbered in order of first appearance.
+    rows, ks = np.nonzero(ch != best[:, None])
+    verts_all = faces[straddle[rows], ks].astype(np.int64)
+    keys = verts_all * (len(rig.positions) + 1) + best[rows]
+    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    by_first = np.argsort(first, kind="stable")
+    copy_id = np.empty(len(first), dtype=np.int64)
+    copy_id[by_first] = n + np.arange(len(first))
+    out_faces[straddle[rows], ks] = copy_id[inverse.ravel()]
+    jobs = list(zip(verts_all[first[by_first]].tolist(), g_face[rows[first[by_first]]].tolist()))
     verts = np.array([v for v, _ in jobs])
     tri = rig.positions[rig.faces[np.array([g for _, g in jobs])]]  # (m, 3, 3)
     a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]

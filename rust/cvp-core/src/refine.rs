@@ -279,3 +279,90 @@ mod tests {
         assert!(local_closest_points(&p, &f, &[0, 0], &s, &s, 1.0).is_err());
     }
 }
+
+/// `iterations` steps of v ← v/2 + (mean of the neighbours)/2 for a field of `dims` values per
+/// vertex (row-major, `n` rows), neighbours given by undirected `edges`: a low-pass filter.
+///
+/// Each vertex sums its neighbours in the order they appear in the directed list
+/// [a → b for every edge, then b → a], starting from 0, exactly as `numpy.bincount` does over
+/// that list; so this gives the bits of the numpy formulation (`cvp_rs.cross._smooth_numpy`),
+/// in parallel over vertices and whatever the thread count.
+///
+/// Errors (`CvpError::Argument`) for a values length that is not `n · dims` or an edge end out
+/// of range.
+pub fn smooth_over_edges(
+    values: &[f64],
+    dims: usize,
+    edges: &[[u32; 2]],
+    iterations: usize,
+) -> Result<Vec<f64>> {
+    if dims == 0 || values.len() % dims != 0 {
+        return Err(CvpError::argument(
+            "smooth_over_edges",
+            format!("{} values do not form rows of {dims}", values.len()),
+        ));
+    }
+    let n = values.len() / dims;
+    if let Some(e) = edges.iter().find(|e| e[0] as usize >= n || e[1] as usize >= n) {
+        return Err(CvpError::argument(
+            "smooth_over_edges",
+            format!("edge ({}, {}) is out of range ({n} vertices)", e[0], e[1]),
+        ));
+    }
+    // Directed list: a→b for all edges, then b→a; grouped by destination, stably.
+    let directed = || {
+        edges
+            .iter()
+            .map(|e| (e[0], e[1]))
+            .chain(edges.iter().map(|e| (e[1], e[0])))
+    };
+    let mut start = vec![0usize; n + 1];
+    for (_, dst) in directed() {
+        start[dst as usize + 1] += 1;
+    }
+    for v in 0..n {
+        start[v + 1] += start[v];
+    }
+    let mut fill = start.clone();
+    let mut sources = vec![0u32; start[n]];
+    for (src, dst) in directed() {
+        sources[fill[dst as usize]] = src;
+        fill[dst as usize] += 1;
+    }
+    // Degrees counted by source, as bincount(src) does (the same counts: the list is symmetric).
+    let inv_deg: Vec<f64> = (0..n)
+        .map(|v| 1.0 / ((start[v + 1] - start[v]).max(1) as f64))
+        .collect();
+    let mut v = values.to_vec();
+    let mut next = vec![0.0; v.len()];
+    for _ in 0..iterations {
+        next.par_chunks_mut(dims).enumerate().for_each(|(i, row)| {
+            for (k, out) in row.iter_mut().enumerate() {
+                let mut total = 0.0;
+                for &s in &sources[start[i]..start[i + 1]] {
+                    total += v[s as usize * dims + k];
+                }
+                *out = 0.5 * v[i * dims + k] + 0.5 * total * inv_deg[i];
+            }
+        });
+        std::mem::swap(&mut v, &mut next);
+    }
+    Ok(v)
+}
+
+#[cfg(test)]
+mod smoothing_tests {
+    use super::*;
+
+    #[test]
+    fn smoothing_keeps_constants_and_damps_a_spike() {
+        // A path 0-1-2-3-4 with a spike in the middle.
+        let edges = [[0, 1], [1, 2], [2, 3], [3, 4]];
+        let flat = smooth_over_edges(&[2.0; 5], 1, &edges, 3).unwrap();
+        assert!(flat.iter().all(|&x| x == 2.0), "{flat:?}");
+        let spike = smooth_over_edges(&[0.0, 0.0, 1.0, 0.0, 0.0], 1, &edges, 1).unwrap();
+        assert_eq!(spike, vec![0.0, 0.25, 0.5, 0.25, 0.0]);
+        assert!(smooth_over_edges(&[0.0; 5], 2, &edges, 1).is_err());
+        assert!(smooth_over_edges(&[0.0; 4], 1, &edges, 1).is_err());
+    }
+}

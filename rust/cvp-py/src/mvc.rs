@@ -190,7 +190,37 @@ fn local_closest_points<'py>(
     Ok((arr1(py, face).into_any(), arr2(py, bary, 3)?))
 }
 
+/// `iterations` low-pass steps of a per-vertex field over undirected edges
+/// (`cvp_core::refine::smooth_over_edges`): (N, D) float64.
+#[pyfunction]
+fn smooth_over_edges<'py>(
+    py: Python<'py>,
+    values: PyReadonlyArray2<'py, f64>,
+    edges: PyReadonlyArray2<'py, i64>,
+    iterations: usize,
+) -> PyResult<Bound<'py, PyAny>> {
+    let (vals, dims) = matrix_from_numpy("smooth_over_edges", "values", &values)?;
+    let e = edges.as_array();
+    if e.ncols() != 2 {
+        return Err(crate::errors::to_py(cvp_core::CvpError::argument(
+            "smooth_over_edges",
+            format!("edges must be (E, 2), got {:?}", e.shape()),
+        )));
+    }
+    // Negative indices become u32::MAX, which the core rejects as out of range.
+    let pairs: Vec<[u32; 2]> = e
+        .rows()
+        .into_iter()
+        .map(|r| [r[0], r[1]].map(|x| u32::try_from(x).unwrap_or(u32::MAX)))
+        .collect();
+    let out = run(py, "smooth_over_edges", || {
+        cvp_core::refine::smooth_over_edges(&vals, dims, &pairs, iterations)
+    })?;
+    arr2(py, out, dims)
+}
+
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(smooth_over_edges, m)?)?;
     m.add_class::<PyMvcCage>()?;
     m.add_function(wrap_pyfunction!(local_closest_points, m)?)?;
     m.add_function(wrap_pyfunction!(mvc_weights, m)?)?;
