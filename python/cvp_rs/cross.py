@@ -165,12 +165,16 @@ def refine_surface_map(
     face = ts.main_face_of_raw[smap.face[raw_of_main]]
     bary = smap.bary[raw_of_main].copy()
     corners = ts.main_positions[ts.main_faces]
-    hom = np.c_[x, np.ones(len(x))]
+    # The best affine map by centred normal equations with einsum: no BLAS call, whose worker
+    # threads would keep spinning and compete with the Rust threads that run right after.
+    xc = x - x.mean(axis=0)
+    hom = np.c_[xc, np.ones(len(x))]
+    gram = np.einsum("ni,nj->ij", hom, hom)
     moves = []
     for _ in range(rounds):
         p = np.einsum("nk,nkd->nd", bary, corners[face])
-        sol, *_ = np.linalg.lstsq(hom, p, rcond=None)
-        ax = hom @ sol
+        sol = np.linalg.solve(gram, np.einsum("ni,nd->id", hom, p))
+        ax = np.einsum("ni,id->nd", hom, sol)
         query = ax - _smooth(ax - p, edges, smoothing)
         nf, nb = _core.local_closest_points(
             ts.main_positions, ts.main_faces, face, p, query, radius * ts.bbox_diagonal
