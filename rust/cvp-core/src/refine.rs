@@ -303,7 +303,10 @@ pub fn smooth_over_edges(
         ));
     }
     let n = values.len() / dims;
-    if let Some(e) = edges.iter().find(|e| e[0] as usize >= n || e[1] as usize >= n) {
+    if let Some(e) = edges
+        .iter()
+        .find(|e| e[0] as usize >= n || e[1] as usize >= n)
+    {
         return Err(CvpError::argument(
             "smooth_over_edges",
             format!("edge ({}, {}) is out of range ({n} vertices)", e[0], e[1]),
