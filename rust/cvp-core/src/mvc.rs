@@ -25,8 +25,8 @@
 //!   (p_0 − x)·((p_1 − p_0) × (p_2 − p_0)) / (d_0 d_1 d_2), accurate to the distance from the plane.
 //! - "x lies on t" (the paper's π − h < ε) is decided by distance instead: x within
 //!   [`ON_SURFACE_TOLERANCE`] × bbox diagonal of the closed triangle gets the barycentric
-//!   interpolation of its closest point on the triangle, and within that distance of a vertex the
-//!   vertex's value. The angle test with a representable ε would snap points as far as ~1e-7 of an
+//!   interpolation of its closest point on the first such triangle (in face order; exactly on a
+//!   vertex that is the vertex's value, weight row e_v). The angle test with a representable ε would snap points as far as ~1e-7 of an
 //!   edge length off the face, which costs more linear precision than the formula itself loses.
 //! - Near-coplanar faces (∃ i: |s_i| ≤ [`COPLANAR_EPSILON`]) are skipped as in the paper, but only
 //!   when x is not next to the triangle (π − h ≥ [`NEAR_FACE_EPSILON`]): the paper's test also
