@@ -892,6 +892,8 @@ const POINT_BLOCK: usize = 256;
 /// Errors: `CvpError::Mesh` ("cage") for an unusable cage (see [`Cage::new`]),
 /// `CvpError::Argument` ("points") for no points or a non-finite point.
 pub fn mvc_weights(vertices: &[DVec3], faces: &[[u32; 3]], points: &[DVec3]) -> Result<Vec<f64>> {
+    // The argument checks come before the cage is built (up to ~0.1 s at 200k faces) so a bad
+    // point fails at once; the `Cage` methods repeat these O(P) scans because they are public.
     check_points("points", points)?;
     Cage::new("cage", vertices, faces)?.weights(points)
 }
@@ -908,6 +910,7 @@ pub fn mvc_interpolate(
     values: &[f64],
     dims: usize,
 ) -> Result<Vec<f64>> {
+    // Cheap argument checks before the costly cage (see `mvc_weights`).
     check_points("points", points)?;
     check_values(values, dims, vertices.len())?;
     Cage::new("cage", vertices, faces)?.interpolate(points, values, dims)
@@ -938,6 +941,7 @@ pub fn volume_map(
     target_vertices: &[DVec3],
     target_faces: &[[u32; 3]],
 ) -> Result<VolumeMap> {
+    // Cheap argument checks before the costly cage (see `mvc_weights`).
     check_images(cage_images, cage_vertices.len())?;
     check_points("points", points)?;
     check_triangle_mesh("target", target_vertices, target_faces)?;
