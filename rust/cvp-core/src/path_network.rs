@@ -13,6 +13,24 @@
 //!    corner occurrences, traced strictly inside the corresponding region on each mesh and entering
 //!    each endpoint in the corresponding sector, until every region is a triangle.
 //!
+//! Which candidate is traced next (the same rules in both phases):
+//!
+//! - **Geodesic Delaunay first.** Each mesh's geodesic Voronoi cells of the features give its
+//!   Delaunay graph. Pairs adjacent on both meshes come before pairs adjacent on one, before the
+//!   rest; within a class, by combined geodesic distance. A Delaunay pair's path does not pass by
+//!   a third feature, so it cannot end up on different sides of one on the two meshes.
+//! - **Stay in the two cells.** A search pays [`CELL_PENALTY`] times the length of every vertex
+//!   outside the Voronoi cells of the path's two features: the path runs where the Delaunay edge
+//!   does, on both meshes, whatever their poses.
+//! - **Straight, not merely short.** Candidates are traced in batches of [`CANDIDATES`]; the
+//!   first (in order) whose paths are at most [`STRAIGHT`] times the features' geodesic distance
+//!   on both meshes is taken. A path that must detour to stay consistent is a sign that the pair
+//!   sits differently on the two meshes; it is taken only when no straight one is found within
+//!   [`MAX_BATCHES`] batches, and then the least detouring one.
+//! - **The target follows the source.** The target's search is guided by the source's path,
+//!   carried over by an affine map fitted to the feature pairs near that path (see
+//!   [`Frames::local_align`]).
+//!
 //! Paths run along mesh edges; they own their interior vertices, so two paths never cross or
 //! touch, and no path passes through a feature. When a trace finds no way through, the mesh is
 //! refined locally (a face split where a feature's sector has no edge, spoke splits where the
@@ -180,6 +198,9 @@ pub struct NetworkMesh {
     pub unit: f64,
     /// Refinement rounds allowed for one path on this mesh before giving up.
     pub refinement_rounds: usize,
+    /// Geodesic Voronoi cell (nearest feature) of every vertex present when the network started;
+    /// vertices added by refinement have none. Empty until [`build_networks`] fills it.
+    cell: Vec<u32>,
 }
 
 /// `x` in whole quanta of `unit` (`unit == 0`: unchanged).
@@ -248,6 +269,7 @@ impl NetworkMesh {
             scratch: Scratch::default(),
             unit: 0.0,
             refinement_rounds: REFINEMENT_ROUNDS,
+            cell: Vec::new(),
         }
     }
 
@@ -364,13 +386,22 @@ impl NetworkMesh {
         let mesh = &self.mesh;
         let owner = &self.owner;
         let free = |v: u32| owner.get(v as usize).copied().unwrap_or(FREE) == FREE;
+        let cell = &self.cell;
+        // Leaving the two features' Voronoi cells costs more: the path then runs where the
+        // geodesic Delaunay edge a–b does, the same place on both meshes whatever their poses.
+        let cell_factor = |v: u32| -> f64 {
+            match cell.get(v as usize) {
+                Some(&c) if c != a && c != b => CELL_PENALTY,
+                _ => 1.0,
+            }
+        };
         let pen = |sc: &mut Scratch, p: glam::DVec3, v: u32| -> f64 {
             match guide {
-                None => 1.0,
+                None => cell_factor(v),
                 Some(g) => {
                     if sc.pen_stamp[v as usize] != epoch {
                         sc.pen_stamp[v as usize] = epoch;
-                        sc.pen[v as usize] = g.penalty(p);
+                        sc.pen[v as usize] = g.penalty(p) * cell_factor(v);
                     }
                     sc.pen[v as usize]
                 }
@@ -605,6 +636,66 @@ pub struct NetworkStats {
     pub final_chords_split: [usize; 2],
 }
 
+/// Cost factor of a path vertex outside the Voronoi cells of the path's two features.
+const CELL_PENALTY: f64 = 3.0;
+
+/// Geodesic Voronoi cells of the features: the nearest feature of every vertex (edge-graph
+/// distances in quanta of `unit`; ties go to the lower feature index, so the labels do not
+/// depend on the heap's order).
+fn voronoi_cells(mesh: &WorkingMesh, features: &[u32], unit: f64) -> Vec<u32> {
+    let n = mesh.vertex_count();
+    let mut dist = vec![f64::INFINITY; n];
+    let mut cell = vec![u32::MAX; n];
+    let mut heap = BinaryHeap::new();
+    for (i, &v) in features.iter().enumerate() {
+        dist[v as usize] = 0.0;
+        cell[v as usize] = i as u32;
+        heap.push(HeapItem(0.0, v));
+    }
+    let mut done = vec![false; n];
+    while let Some(HeapItem(d, u)) = heap.pop() {
+        if done[u as usize] {
+            continue;
+        }
+        done[u as usize] = true;
+        let pu = mesh.positions[u as usize];
+        let cu = cell[u as usize];
+        for &w in mesh.cached_ring(u) {
+            if done[w as usize] {
+                continue;
+            }
+            let nd = d + quantize(pu.distance(mesh.positions[w as usize]), unit);
+            let wi = w as usize;
+            if nd < dist[wi] || (nd == dist[wi] && cu < cell[wi]) {
+                dist[wi] = nd;
+                cell[wi] = cu;
+                heap.push(HeapItem(nd, w));
+            }
+        }
+    }
+    cell
+}
+
+/// Number of mesh edges between the Voronoi cells of each pair of features (symmetric): the
+/// geodesic Delaunay graph of the features, with the length of each shared border.
+fn cell_adjacency(mesh: &WorkingMesh, cell: &[u32], u: usize) -> Vec<Vec<u32>> {
+    let mut adj = vec![vec![0u32; u]; u];
+    for t in &mesh.faces {
+        for k in 0..3 {
+            let (x, y) = (t[k] as usize, t[(k + 1) % 3] as usize);
+            // Each edge is seen from its two faces: count it once.
+            if x < y {
+                let (cx, cy) = (cell[x], cell[y]);
+                if cx != cy && cx != u32::MAX && cy != u32::MAX {
+                    adj[cx as usize][cy as usize] += 1;
+                    adj[cy as usize][cx as usize] += 1;
+                }
+            }
+        }
+    }
+    adj
+}
+
 /// Geodesic (edge-graph) distances between all features on one mesh.
 fn feature_distances(mesh: &mut WorkingMesh, features: &[u32], unit: f64) -> Vec<Vec<f64>> {
     use rayon::prelude::*;
@@ -675,9 +766,26 @@ pub fn build_networks(
     // Combined geodesic distances order the candidates.
     let d0 = feature_distances(&mut meshes[0].mesh, &meshes[0].feature_vertex.clone(), unit);
     let d1 = feature_distances(&mut meshes[1].mesh, &meshes[1].feature_vertex.clone(), unit);
+    let geodesic = [d0.clone(), d1.clone()];
     let dist: Vec<Vec<f64>> = (0..u)
         .map(|i| (0..u).map(|j| d0[i][j] + d1[i][j]).collect())
         .collect();
+    // Geodesic Delaunay edges: a pair whose Voronoi cells touch on both meshes is tried before
+    // one whose cells touch on one mesh, before one whose cells touch on neither. Paths along
+    // Delaunay edges do not pass by other features, so both networks stay close to the features'
+    // own triangulation instead of detouring around early paths.
+    let mut delaunay = vec![vec![0u8; u]; u];
+    for m in meshes.iter_mut() {
+        let cell = voronoi_cells(&m.mesh, &m.feature_vertex, unit);
+        let adj = cell_adjacency(&m.mesh, &cell, u);
+        for i in 0..u {
+            for j in 0..u {
+                delaunay[i][j] += u8::from(adj[i][j] > 0);
+            }
+        }
+        m.cell = cell;
+    }
+    let tier = |i: u32, j: u32| 2 - delaunay[i as usize][j as usize];
     if let Some((i, j)) = (0..u)
         .flat_map(|i| (0..u).map(move |j| (i, j)))
         .find(|&(i, j)| !dist[i][j].is_finite())
@@ -697,10 +805,11 @@ pub fn build_networks(
             .map(|&v| m.mesh.positions[v as usize])
             .collect()
     };
-    let align = affine_fit(
-        &feature_positions(&meshes[0]),
-        &feature_positions(&meshes[1]),
-    );
+    let frames = Frames {
+        source: feature_positions(&meshes[0]),
+        target: feature_positions(&meshes[1]),
+        dist: dist.clone(),
+    };
 
     // Scratch for the candidates traced side by side (one pair per candidate).
     let mut pool: Vec<[Scratch; 2]> = (0..CANDIDATES).map(|_| Default::default()).collect();
@@ -726,29 +835,44 @@ pub fn build_networks(
                     .map(move |w| (x as u32, w as u32))
             })
             .collect();
-        cands.sort_by(|&(a, b), &(c, d)| {
-            dist[a as usize][b as usize]
-                .total_cmp(&dist[c as usize][d as usize])
-                .then((a, b).cmp(&(c, d)))
+        let key = |&(a, b): &(u32, u32)| tier(a, b);
+        cands.sort_by(|x, y| {
+            key(x)
+                .cmp(&key(y))
+                .then(dist[x.0 as usize][x.1 as usize].total_cmp(&dist[y.0 as usize][y.1 as usize]))
+                .then(x.cmp(y))
         });
-        // (score, leaf, anchor, sector at the anchor, paths). The candidates are traced in
-        // parallel (each with its own scratch) and compared in candidate order: the same choice
-        // as one after the other.
-        warm_both(meshes);
-        let shared = &*meshes;
-        let traced: Vec<_> = cands
-            .par_iter()
-            .take(CANDIDATES)
-            .zip(pool.par_iter_mut())
-            .map(|(&(leaf, anchor), sc)| try_tree_path(shared, sc, &comb, &align, leaf, anchor))
-            .collect();
+        // Candidates are traced in batches, in parallel (each with its own scratch), and judged
+        // in candidate order: the same choice as one after the other. The first whose paths run
+        // nearly straight on both meshes wins; a path that must detour to keep the networks
+        // consistent is taken only when no straight one is found (the straightest, then).
         let mut chosen: Option<TreeChoice> = None;
-        for (&(leaf, anchor), t) in cands.iter().zip(traced) {
-            if let Some((score, sector, paths)) = t {
-                stats.candidates_evaluated += 1;
-                if chosen.as_ref().is_none_or(|c| score < c.0) {
-                    chosen = Some((score, leaf, anchor, sector, paths));
+        warm_both(meshes);
+        for batch in cands.chunks(CANDIDATES).take(MAX_BATCHES) {
+            let shared = &*meshes;
+            let traced: Vec<_> = batch
+                .par_iter()
+                .zip(pool.par_iter_mut())
+                .map(|(&(leaf, anchor), sc)| {
+                    try_tree_path(shared, sc, &comb, &frames, leaf, anchor)
+                })
+                .collect();
+            let mut straight = false;
+            for (&(leaf, anchor), t) in batch.iter().zip(traced) {
+                if let Some((sector, paths)) = t {
+                    stats.candidates_evaluated += 1;
+                    let detour = detour_ratio(meshes, &geodesic, leaf, anchor, &paths);
+                    if chosen.as_ref().is_none_or(|c| detour < c.0) {
+                        chosen = Some((detour, leaf, anchor, sector, paths));
+                    }
+                    if detour <= STRAIGHT {
+                        straight = true;
+                        break;
+                    }
                 }
+            }
+            if straight {
+                break;
             }
         }
         let (leaf, anchor, sector, paths) = match chosen {
@@ -773,7 +897,7 @@ pub fn build_networks(
     let max_paths = 3 * u - 6;
     while comb.ends.len() < max_paths {
         let regions = comb.regions();
-        let mut cands: Vec<(bool, f64, Corner, Corner)> = Vec::new();
+        let mut cands: Vec<(bool, u8, f64, Corner, Corner)> = Vec::new();
         for reg in &regions {
             let k = reg.corners.len();
             if k <= 3 {
@@ -795,6 +919,7 @@ pub fn build_networks(
                     }
                     cands.push((
                         joined,
+                        tier(ca.feature, cb.feature),
                         dist[ca.feature as usize][cb.feature as usize],
                         ca,
                         cb,
@@ -810,37 +935,45 @@ pub fn build_networks(
         }
         // Stable sort keeps region/corner order for ties: deterministic.
         cands.sort_by(|a, b| {
-            (a.0, a.1)
-                .partial_cmp(&(b.0, b.1))
+            (a.0, a.1, a.2)
+                .partial_cmp(&(b.0, b.1, b.2))
                 .unwrap_or(Ordering::Equal)
         });
+        // A second path between two joined features only when nothing else is left.
         let joined_best = cands[0].0;
-        let tried: Vec<(Corner, Corner)> = cands
-            .iter()
-            .take(CANDIDATES)
-            .take_while(|c| c.0 == joined_best)
-            .map(|&(_, _, ca, cb)| (ca, cb))
-            .collect();
-        warm_both(meshes);
-        let shared = &*meshes;
-        let traced: Vec<_> = tried
-            .par_iter()
-            .zip(pool.par_iter_mut())
-            .map(|(&(ca, cb), sc)| try_diagonal(shared, sc, &comb, &align, ca, cb))
-            .collect();
+        let n_class = cands.iter().take_while(|c| c.0 == joined_best).count();
         let mut chosen: Option<(f64, Corner, Corner, [Vec<u32>; 2])> = None;
-        for (&(ca, cb), t) in tried.iter().zip(traced) {
-            if let Some((score, paths)) = t {
-                stats.candidates_evaluated += 1;
-                if chosen.as_ref().is_none_or(|c| score < c.0) {
-                    chosen = Some((score, ca, cb, paths));
+        for batch in cands[..n_class].chunks(CANDIDATES).take(MAX_BATCHES) {
+            let tried: Vec<(Corner, Corner)> =
+                batch.iter().map(|&(_, _, _, ca, cb)| (ca, cb)).collect();
+            let shared = &*meshes;
+            let traced: Vec<_> = tried
+                .par_iter()
+                .zip(pool.par_iter_mut())
+                .map(|(&(ca, cb), sc)| try_diagonal(shared, sc, &comb, &frames, ca, cb))
+                .collect();
+            let mut straight = false;
+            for (&(ca, cb), t) in tried.iter().zip(traced) {
+                if let Some(paths) = t {
+                    stats.candidates_evaluated += 1;
+                    let detour = detour_ratio(meshes, &geodesic, ca.feature, cb.feature, &paths);
+                    if chosen.as_ref().is_none_or(|c| detour < c.0) {
+                        chosen = Some((detour, ca, cb, paths));
+                    }
+                    if detour <= STRAIGHT {
+                        straight = true;
+                        break;
+                    }
                 }
+            }
+            if straight {
+                break;
             }
         }
         let (ca, cb, paths) = match chosen {
             Some((_, ca, cb, p)) => (ca, cb, p),
             None => {
-                let (_, _, ca, cb) = cands[0];
+                let (_, _, _, ca, cb) = cands[0];
                 let p0 = trace_fixed(&mut meshes[0], 0, &comb, ca, cb, names, &mut stats)?;
                 let p1 = trace_fixed(&mut meshes[1], 1, &comb, ca, cb, names, &mut stats)?;
                 (ca, cb, [p0, p1])
@@ -964,13 +1097,18 @@ impl Guide {
 
 /// Least-squares affine map `x ↦ M·x + t` taking `from` onto `to` (identity when degenerate).
 pub fn affine_fit(from: &[DVec3], to: &[DVec3]) -> glam::DAffine3 {
+    affine_fit_weighted(from, to, &vec![1.0; from.len()])
+}
+
+/// Weighted least-squares affine map taking `from` onto `to` (identity when degenerate).
+pub fn affine_fit_weighted(from: &[DVec3], to: &[DVec3], weight: &[f64]) -> glam::DAffine3 {
     let mut xtx = glam::DMat4::ZERO;
     let mut xty = [DVec3::ZERO; 4];
-    for (f, t) in from.iter().zip(to) {
+    for ((f, t), &wt) in from.iter().zip(to).zip(weight) {
         let x = glam::DVec4::new(f.x, f.y, f.z, 1.0);
         for (r, xr) in x.to_array().iter().enumerate() {
-            *xtx.col_mut(r) += x * *xr;
-            xty[r] += *t * *xr;
+            *xtx.col_mut(r) += x * (*xr * wt);
+            xty[r] += *t * (*xr * wt);
         }
     }
     if xtx.determinant().abs() < 1e-300 {
@@ -987,7 +1125,37 @@ pub fn affine_fit(from: &[DVec3], to: &[DVec3]) -> glam::DAffine3 {
     glam::DAffine3::from_mat3_translation(glam::DMat3::from_cols(w[0], w[1], w[2]), w[3])
 }
 
-fn guide_from(meshes: &[NetworkMesh; 2], align: &glam::DAffine3, path: &[u32]) -> Guide {
+/// Feature positions on both meshes and their combined geodesic distances: what a guide needs
+/// to carry a source path into the target's space.
+pub struct Frames {
+    source: Vec<DVec3>,
+    target: Vec<DVec3>,
+    dist: Vec<Vec<f64>>,
+}
+
+impl Frames {
+    /// The affine map of the feature pairs near path `a`–`b`: each pair weighs
+    /// exp(−(its geodesic distance to the nearer end / the path's)²), floored so that the fit
+    /// stays well posed. A global fit cannot follow a limb posed differently on the two meshes
+    /// (arms down on one, out on the other); a fit around the path can.
+    fn local_align(&self, a: u32, b: u32) -> glam::DAffine3 {
+        let (a, b) = (a as usize, b as usize);
+        let sigma = self.dist[a][b].max(f64::MIN_POSITIVE);
+        let weight: Vec<f64> = (0..self.source.len())
+            .map(|i| {
+                let m = self.dist[a][i].min(self.dist[b][i]) / sigma;
+                (-m * m).exp().max(LOCAL_FIT_FLOOR)
+            })
+            .collect();
+        affine_fit_weighted(&self.source, &self.target, &weight)
+    }
+}
+
+/// Smallest weight of a feature pair in a path's local fit.
+const LOCAL_FIT_FLOOR: f64 = 1e-2;
+
+fn guide_from(meshes: &[NetworkMesh; 2], frames: &Frames, a: u32, b: u32, path: &[u32]) -> Guide {
+    let align = frames.local_align(a, b);
     let points = path
         .iter()
         .map(|&v| align.transform_point3(meshes[0].mesh.positions[v as usize]))
@@ -995,8 +1163,26 @@ fn guide_from(meshes: &[NetworkMesh; 2], align: &glam::DAffine3, path: &[u32]) -
     Guide::new(points, 0.02 * diag(&meshes[1].mesh))
 }
 
-/// How many of the closest candidates are traced before one is chosen.
+/// How many candidates are traced side by side.
 const CANDIDATES: usize = 3;
+/// Batches of candidates traced before the straightest so far is taken.
+const MAX_BATCHES: usize = 4;
+/// A candidate whose paths are at most this much longer than the features' geodesic distance,
+/// on both meshes, is taken without looking further.
+const STRAIGHT: f64 = 1.25;
+
+/// The larger over both meshes of (path length / geodesic distance between its features).
+fn detour_ratio(
+    meshes: &[NetworkMesh; 2],
+    geodesic: &[Vec<Vec<f64>>; 2],
+    a: u32,
+    b: u32,
+    paths: &[Vec<u32>; 2],
+) -> f64 {
+    (0..2)
+        .map(|k| path_length(&meshes[k], &paths[k]) / geodesic[k][a as usize][b as usize].max(1.0))
+        .fold(0.0, f64::max)
+}
 
 /// Combined length of a pair of paths. Both meshes share one quantum and (the target pulled
 /// back onto the source) one scale, so the lengths add up directly and ties stay exact.
@@ -1023,10 +1209,10 @@ fn try_tree_path(
     meshes: &[NetworkMesh; 2],
     sc: &mut [Scratch; 2],
     comb: &Combinatorics,
-    align: &glam::DAffine3,
+    frames: &Frames,
     leaf: u32,
     anchor: u32,
-) -> Option<(f64, Option<u32>, [Vec<u32>; 2])> {
+) -> Option<(Option<u32>, [Vec<u32>; 2])> {
     let sectors: Vec<Option<u32>> = if comb.rot[anchor as usize].is_empty() {
         vec![None]
     } else {
@@ -1043,7 +1229,7 @@ fn try_tree_path(
     firsts.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     let mut best: Option<(f64, usize, [Vec<u32>; 2])> = None;
     for (l0, k, p0) in firsts.into_iter().take(3) {
-        let guide = guide_from(meshes, align, &p0);
+        let guide = guide_from(meshes, frames, leaf, anchor, &p0);
         let s1 = meshes[1].search(sc1, comb, leaf, None, anchor, Some(&guide));
         if let Some((_, p1)) = meshes[1].best_into(sc1, comb, &s1, leaf, anchor, sectors[k]) {
             let score = scale_free(meshes, l0, path_length(&meshes[1], &p1));
@@ -1052,8 +1238,8 @@ fn try_tree_path(
             }
         }
     }
-    let (score, k, paths) = best?;
-    Some((score, sectors[k], paths))
+    let (_, k, paths) = best?;
+    Some((sectors[k], paths))
 }
 
 /// Traces diagonal ca → cb without refining: the source first, the target guided by it.
@@ -1061,18 +1247,17 @@ fn try_diagonal(
     meshes: &[NetworkMesh; 2],
     sc: &mut [Scratch; 2],
     comb: &Combinatorics,
-    align: &glam::DAffine3,
+    frames: &Frames,
     ca: Corner,
     cb: Corner,
-) -> Option<(f64, [Vec<u32>; 2])> {
+) -> Option<[Vec<u32>; 2]> {
     let [sc0, sc1] = sc;
     let s0 = meshes[0].search(sc0, comb, ca.feature, ca.after, cb.feature, None);
-    let (l0, p0) = meshes[0].best_into(sc0, comb, &s0, ca.feature, cb.feature, cb.after)?;
-    let guide = guide_from(meshes, align, &p0);
+    let (_, p0) = meshes[0].best_into(sc0, comb, &s0, ca.feature, cb.feature, cb.after)?;
+    let guide = guide_from(meshes, frames, ca.feature, cb.feature, &p0);
     let s1 = meshes[1].search(sc1, comb, ca.feature, ca.after, cb.feature, Some(&guide));
     let (_, p1) = meshes[1].best_into(sc1, comb, &s1, ca.feature, cb.feature, cb.after)?;
-    let l1 = path_length(&meshes[1], &p1);
-    Some((scale_free(meshes, l0, l1), [p0, p1]))
+    Some([p0, p1])
 }
 
 fn trace_tree_path(
@@ -1222,4 +1407,82 @@ pub fn path_polyline(m: &NetworkMesh, p: u32) -> Vec<DVec3> {
         .iter()
         .map(|&v| m.mesh.positions[v as usize])
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn octahedron_mesh() -> WorkingMesh {
+        let (p, f) = crate::test_meshes::octahedron();
+        let n = f.len();
+        let mut m = WorkingMesh::new(p, f, (0..n as u32).collect());
+        for v in 0..m.vertex_count() as u32 {
+            m.warm_ring(v);
+        }
+        m
+    }
+
+    #[test]
+    fn voronoi_cells_of_the_octahedron_vertices_give_its_edges() {
+        let m = octahedron_mesh();
+        let features: Vec<u32> = (0..6).collect();
+        let cell = voronoi_cells(&m, &features, 0.0);
+        assert_eq!(cell, features, "every feature is in its own cell");
+        let adj = cell_adjacency(&m, &cell, 6);
+        for i in 0..6 {
+            for j in 0..6 {
+                // Vertices 2k and 2k + 1 are opposite (±X, ±Y, ±Z): the only non-edges.
+                let expected = u32::from(i != j && i / 2 != j / 2);
+                assert_eq!(adj[i][j], expected, "cells {i} and {j}");
+            }
+        }
+    }
+
+    #[test]
+    fn voronoi_ties_go_to_the_lower_feature() {
+        let m = octahedron_mesh();
+        // +Z (4) is one edge from both +X (0) and +Y (2): the lower index wins, whatever the
+        // order in which the features are listed.
+        let cell = voronoi_cells(&m, &[2, 0], 0.0);
+        assert_eq!(cell[4], 0, "feature 0 is vertex 2, listed first");
+        let cell = voronoi_cells(&m, &[0, 2], 0.0);
+        assert_eq!(cell[4], 0, "feature 0 is vertex 0, listed first");
+    }
+
+    #[test]
+    fn weighted_affine_fit_recovers_an_exact_map_for_any_weights() {
+        let map = glam::DAffine3::from_mat3_translation(
+            glam::DMat3::from_cols(
+                DVec3::new(1.2, 0.1, -0.3),
+                DVec3::new(0.2, 0.8, 0.1),
+                DVec3::new(-0.1, 0.4, 1.5),
+            ),
+            DVec3::new(0.5, -2.0, 3.0),
+        );
+        let from: Vec<DVec3> = (0..9)
+            .map(|i| {
+                let t = i as f64;
+                DVec3::new(t.sin(), (1.7 * t).cos(), 0.3 * t - 1.0)
+            })
+            .collect();
+        let to: Vec<DVec3> = from.iter().map(|&p| map.transform_point3(p)).collect();
+        for weight in [vec![1.0; 9], (0..9).map(|i| 1e-2 + i as f64).collect()] {
+            let fit = affine_fit_weighted(&from, &to, &weight);
+            for &p in &from {
+                let e = fit.transform_point3(p) - map.transform_point3(p);
+                assert!(e.length() < 1e-12, "error {e}");
+            }
+        }
+        // A path's local fit is one of these: exact too.
+        let frames = Frames {
+            source: from.clone(),
+            target: to.clone(),
+            dist: (0..9)
+                .map(|i| (0..9).map(|j| (i as f64 - j as f64).abs()).collect())
+                .collect(),
+        };
+        let fit = frames.local_align(2, 3);
+        assert!((fit.transform_point3(from[7]) - to[7]).length() < 1e-12);
+    }
 }
