@@ -19,17 +19,17 @@
 //!   Delaunay graph. Pairs adjacent on both meshes come before pairs adjacent on one, before the
 //!   rest; within a class, by combined geodesic distance. A Delaunay pair's path does not pass by
 //!   a third feature, so it cannot end up on different sides of one on the two meshes.
-//! - **Stay in the two cells.** A search pays [`CELL_PENALTY`] times the length of every vertex
+//! - **Stay in the two cells.** A search pays `CELL_PENALTY` (3) times the length of every vertex
 //!   outside the Voronoi cells of the path's two features: the path runs where the Delaunay edge
 //!   does, on both meshes, whatever their poses.
-//! - **Straight, not merely short.** Candidates are traced in batches of [`CANDIDATES`]; the
-//!   first (in order) whose paths are at most [`STRAIGHT`] times the features' geodesic distance
+//! - **Straight, not merely short.** Candidates are traced in batches of `CANDIDATES` (3); the
+//!   first (in order) whose paths are at most `STRAIGHT` (1.25) times the features' geodesic distance
 //!   on both meshes is taken. A path that must detour to stay consistent is a sign that the pair
 //!   sits differently on the two meshes; it is taken only when no straight one is found within
-//!   [`MAX_BATCHES`] batches, and then the least detouring one.
+//!   `MAX_BATCHES` (4) batches, and then the least detouring one.
 //! - **The target follows the source.** The target's search is guided by the source's path,
 //!   carried over by an affine map fitted to the feature pairs near that path (see
-//!   [`Frames::local_align`]).
+//!   `Frames::local_align`).
 //!
 //! Paths run along mesh edges; they own their interior vertices, so two paths never cross or
 //! touch, and no path passes through a feature. When a trace finds no way through, the mesh is
