@@ -1430,11 +1430,11 @@ mod tests {
         let cell = voronoi_cells(&m, &features, 0.0);
         assert_eq!(cell, features, "every feature is in its own cell");
         let adj = cell_adjacency(&m, &cell, 6);
-        for i in 0..6 {
-            for j in 0..6 {
+        for (i, row) in adj.iter().enumerate() {
+            for (j, &count) in row.iter().enumerate() {
                 // Vertices 2k and 2k + 1 are opposite (±X, ±Y, ±Z): the only non-edges.
                 let expected = u32::from(i != j && i / 2 != j / 2);
-                assert_eq!(adj[i][j], expected, "cells {i} and {j}");
+                assert_eq!(count, expected, "cells {i} and {j}");
             }
         }
     }
