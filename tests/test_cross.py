@@ -87,17 +87,27 @@ def test_images_lie_on_the_other_surface(pair):
         assert (b >= 0).all() and np.abs(b.sum(axis=1) - 1).max() < 1e-12
 
 
+# Measured round-trip means (the output is deterministic) with about 25 % margin: CesiumMan → SMPL
+# 0.93 %, Fox → Husky 1.33 %, Husky → koala 0.65 %, Knight → SMPL 2.97 %.
+ROUND_TRIP_MEAN_BOUND = {
+    "CesiumMan__SMPL_human_man.json": 0.012,
+    "Fox__Quaternius_Husky_static.json": 0.017,
+    "Quaternius_Husky__koala_low_resolution.json": 0.0085,
+    "Quaternius_KnightCharacter__SMPL_human_man.json": 0.035,
+}
+
+
 def test_round_trip(pair):
     """target → source → target: measured on the real pairs (different characters).
 
-    The issue's goal is ≤ 0.5 % mean; the current implementation reaches 1.2–2.8 % mean on these
-    pairs of different characters; this bound guards against regressions.
+    The issue's goal is ≤ 0.5 % mean; the implementation reaches 0.65–3.0 % mean on these pairs
+    of different characters; the per-pair bounds guard against regressions.
     """
     name, src, tgt, cm = pair
     back = cm.target_to_source.interpolate(cm.source_to_target.positions())
     err = np.linalg.norm(back - tgt.positions, axis=1) / tgt.surface().bbox_diagonal
     print(f"{name}: round trip mean {err.mean():.4f} max {err.max():.4f}")
-    assert err.mean() < 0.035
+    assert err.mean() < ROUND_TRIP_MEAN_BOUND[name]
 
 
 @pytest.mark.parametrize("name", ["CesiumMan.glb", "Fox.glb", "Quaternius_KnightCharacter.glb"])
@@ -174,6 +184,7 @@ def test_remeshed_copy_of_cesium_man():
         errors[rounds] = err
         # Features stay exactly on their partners through the refinement.
         assert np.abs(cm.target_to_source.positions()[raw] - v[raw]).max() <= 1e-12 * surf.bbox_diagonal
+    # Issue goal: mean ≤ 0.5 %, max ≤ 2 %; measured 0.19 % / 0.92 %.
     assert errors[6].mean() < 0.005 and errors[6].max() < 0.02
     # The refinement must pay for itself on a case with a known answer.
     assert errors[6].mean() < 0.9 * errors[0].mean() and errors[6].max() < errors[0].max()
