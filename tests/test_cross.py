@@ -333,3 +333,17 @@ def test_refinement_smoothing_in_rust_gives_the_numpy_bits():
         _smooth(values[:10], edges, 1)
     with pytest.raises(cvp_rs.ArgumentError, match=r"\(E, 2\)"):
         _smooth(values, edges[:, :1], 1)
+
+
+def test_patch_area_shares_cover_each_surface_once(pair):
+    _, src, tgt, cm = pair
+    shares = [np.asarray(x) for x in cm.stats["patch_area_share"]]
+    for s in shares:
+        assert s.shape == (len(cm.base_triangles),) and (s > 0).all()
+        assert abs(s.sum() - 1) < 1e-12
+    loose = cm.patch_area_mismatch(min_ratio=2.0, min_share=0.0)
+    ratios = [m["ratio"] for m in loose]
+    assert ratios == sorted(ratios, reverse=True) and all(r >= 2.0 for r in ratios)
+    for m in loose:
+        big, small = max(m["source_share"], m["target_share"]), min(m["source_share"], m["target_share"])
+        assert m["ratio"] == pytest.approx(big / small)

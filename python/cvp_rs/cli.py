@@ -63,6 +63,15 @@ def _run_transfer(source, target, features, out, *, max_influences, clips, repor
     outside = tr.report["joints_outside_target"]
     if outside:
         log(f"note: {len(outside)} joint(s) landed outside the target: {', '.join(outside)}")
+    loose = tr.report["patch_area_mismatch"]
+    for m in loose[:3]:
+        log(
+            f"note: base triangle ({', '.join(m['features'])}) covers {100 * m['source_share']:.1f} % of the "
+            f"source and {100 * m['target_share']:.1f} % of the target: the correspondence is loose there; "
+            "a feature pair inside it would pin it"
+        )
+    if len(loose) > 3:
+        log(f"note: {len(loose) - 3} more such base triangle(s) in the report (patch_area_mismatch)")
     return 0
 
 

@@ -90,6 +90,33 @@ class CrossMap:
             images[c] = images[rim].mean(axis=0)
         return fs.closed_positions, fs.closed_faces, images, ts.closed_positions, ts.closed_faces
 
+    def patch_area_mismatch(self, min_ratio: float = 3.0, min_share: float = 0.01) -> list[dict]:
+        """Base triangles whose patch is much larger on one mesh than on the other, worst first.
+
+        Each patch is mapped onto its base triangle on both meshes, so a patch that covers 2 % of
+        one surface and 9 % of the other squeezes much of the one into little of the other: that
+        is where the correspondence is least pinned down (typically a limb joining the body with
+        no feature at the junction), and where one more feature pair helps most. Reported:
+        ``features`` (the triangle's three names), ``source_share``, ``target_share`` (fractions
+        of the surface area) and ``ratio`` (larger share / smaller), for patches with ``ratio ≥
+        min_ratio`` and a share of at least ``min_share`` on one mesh.
+        """
+        s0, s1 = (np.asarray(x, dtype=float) for x in self.stats["patch_area_share"])
+        lo = np.maximum(np.minimum(s0, s1), 1e-12)
+        ratio = np.maximum(s0, s1) / lo
+        keep = np.flatnonzero((ratio >= min_ratio) & (np.maximum(s0, s1) >= min_share))
+        order = keep[np.argsort(-ratio[keep], kind="stable")]
+        names = self.pairs.names
+        return [
+            {
+                "features": tuple(names[int(j)] for j in self.base_triangles[i]),
+                "source_share": float(s0[i]),
+                "target_share": float(s1[i]),
+                "ratio": float(ratio[i]),
+            }
+            for i in order
+        ]
+
     def map_points(self, points: np.ndarray, direction: str = "source_to_target") -> VolumeMapResult:
         """The volume map (METHOD.md §5): x ↦ Σ_i λ_i(x; cage) · image_i.
 

@@ -98,6 +98,11 @@ def _dense_source_weights(rig: Rig) -> np.ndarray:
     return dense / np.where(s > 0, s, 1)
 
 
+#: A base triangle whose patch share of the surface differs by this factor between the two meshes
+#: is reported (the report's ``patch_area_mismatch``, a CLI note).
+LOOSE_PATCH_RATIO = 5.0
+
+
 def transfer(
     source: str | os.PathLike | Rig,
     target: str | os.PathLike | Mesh,
@@ -183,6 +188,8 @@ def transfer(
         "joints": src.joint_count,
         "joints_outside_target": [src.joint_names[j] for j in np.flatnonzero(~vm.inside)],
         "joint_distance_to_surface_max": float(vm.distance.max()),
+        # Where the correspondence is least pinned down: see CrossMap.patch_area_mismatch.
+        "patch_area_mismatch": cm.patch_area_mismatch(min_ratio=LOOSE_PATCH_RATIO),
         "vertices_off_main_surface": int((~on).sum()),
         "uv_seam_vertices_split": seams,
         "max_influences": max_influences,

@@ -126,6 +126,10 @@ pub struct CrossStats {
     /// Per mesh: smoothing was undone because it left flipped triangles (the patch maps are used).
     pub smoothing_reverted: [bool; 2],
     pub distortion: [Distortion; 2],
+    /// Per mesh, per base triangle: its patch's share of the surface area (capped holes left
+    /// out). A patch much larger on one mesh than on the other is where the correspondence is
+    /// least pinned down: a feature pair inside it would help most.
+    pub patch_area_share: [Vec<f64>; 2],
     /// (stage, seconds) in pipeline order.
     pub times: Vec<(String, f64)>,
 }
@@ -204,6 +208,25 @@ fn working_copy(surf: &PreparedSurface, opts: &CrossParamOptions) -> Result<(Wor
         )
     })?;
     Ok((mesh, levels))
+}
+
+/// Share of the (uncapped) surface area in each patch, in patch order.
+fn patch_area_share(mesh: &WorkingMesh, layout: &PatchLayout) -> Vec<f64> {
+    let mut area = vec![0.0; layout.patches.len()];
+    for (f, t) in mesh.faces.iter().enumerate() {
+        if mesh.face_origin[f] == CAP_FACE {
+            continue;
+        }
+        let [a, b, c] = t.map(|v| mesh.positions[v as usize]);
+        area[layout.face_patch[f] as usize] += 0.5 * (b - a).cross(c - a).length();
+    }
+    let total: f64 = area.iter().sum();
+    if total > 0.0 {
+        for x in &mut area {
+            *x /= total;
+        }
+    }
+    area
 }
 
 fn distortion(mesh: &WorkingMesh, layout: &PatchLayout) -> Distortion {
@@ -532,6 +555,10 @@ pub fn cross_parameterize(
         distortion: [
             distortion(&nets[0].mesh, &layouts[0]),
             distortion(&nets[1].mesh, &layouts[1]),
+        ],
+        patch_area_share: [
+            patch_area_share(&nets[0].mesh, &layouts[0]),
+            patch_area_share(&nets[1].mesh, &layouts[1]),
         ],
         times,
     };

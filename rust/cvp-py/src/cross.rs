@@ -159,6 +159,13 @@ pub fn cross_parameterize<'py>(
         dist.append(dd)?;
     }
     s.set_item("distortion", dist)?;
+    s.set_item(
+        "patch_area_share",
+        [
+            st.patch_area_share[0].clone(),
+            st.patch_area_share[1].clone(),
+        ],
+    )?;
     let times = PyDict::new(py);
     for (k, v) in &st.times {
         times.set_item(k, v)?;
