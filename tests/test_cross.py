@@ -347,3 +347,16 @@ def test_patch_area_shares_cover_each_surface_once(pair):
     for m in loose:
         big, small = max(m["source_share"], m["target_share"]), min(m["source_share"], m["target_share"])
         assert m["ratio"] == pytest.approx(big / small)
+
+
+def test_paths_run_nearly_straight(pair):
+    """Paths are taken straight first (path_network's STRAIGHT rule): length over the straight
+    distance between the two features, per path. Measured medians 1.18–1.43 and 90th
+    percentiles 1.43–3.93 over the four pairs and both meshes (Knight's source the worst)."""
+    name, _, _, cm = pair
+    for side, paths in (("source", cm.source_paths), ("target", cm.target_paths)):
+        ratio = np.array(
+            [np.linalg.norm(np.diff(p, axis=0), axis=1).sum() / np.linalg.norm(p[-1] - p[0]) for p in paths]
+        )
+        print(f"{name} {side}: detour median {np.median(ratio):.2f} p90 {np.quantile(ratio, 0.9):.2f}")
+        assert np.median(ratio) < 1.55 and np.quantile(ratio, 0.9) < 4.5
