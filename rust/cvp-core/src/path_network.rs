@@ -624,7 +624,7 @@ pub struct NetworkStats {
     pub paths_traced: usize,
     pub tree_paths: usize,
     pub split_paths: usize,
-    /// Candidate paths traced on both meshes to choose among the closest few.
+    /// Candidate paths traced on both meshes before one was chosen.
     pub candidates_evaluated: usize,
     /// Diagonal candidates skipped because their features were already joined.
     pub rejected_already_joined: usize,
@@ -814,9 +814,9 @@ pub fn build_networks(
     // Scratch for the candidates traced side by side (one pair per candidate).
     let mut pool: Vec<[Scratch; 2]> = (0..CANDIDATES).map(|_| Default::default()).collect();
 
-    // Tree phase: Prim on the combined distances, but among the closest few candidates the one
-    // whose consistent paths are actually shortest wins (a candidate that must detour on one
-    // mesh to enter the right sector loses).
+    // Tree phase: Prim over the candidate order (Delaunay class, then combined distance); the
+    // first candidate whose consistent paths run straight on both meshes wins (one that must
+    // detour on a mesh to enter the right sector is passed over).
     let mut in_tree = vec![false; u];
     let root = (0..u)
         .min_by(|&a, &b| {
@@ -893,7 +893,7 @@ pub fn build_networks(
     }
 
     // Split phase: diagonals of regions with more than three corners, unjoined feature pairs
-    // first; among the closest few, the one with the shortest consistent paths.
+    // first, then the same order and straightness rule as the tree phase.
     let max_paths = 3 * u - 6;
     while comb.ends.len() < max_paths {
         let regions = comb.regions();
@@ -999,7 +999,7 @@ fn warm_both(meshes: &mut [NetworkMesh; 2]) {
     }
 }
 
-/// A tree path candidate: (score, leaf, anchor, sector at the anchor, paths on both meshes).
+/// A tree path candidate: (detour ratio, leaf, anchor, sector at the anchor, paths on both meshes).
 type TreeChoice = (f64, u32, u32, Option<u32>, [Vec<u32>; 2]);
 
 /// A traced path and its length.
