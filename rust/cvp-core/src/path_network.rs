@@ -333,14 +333,20 @@ impl NetworkMesh {
     }
 
     /// Shortest edge path from feature `a` (leaving into `start`) to feature `b`, through free
-    /// vertices only, ending at any free ring neighbour of `b` (reported per end slot).
-    /// Shortest edge path from feature `a` (leaving into `start`) to feature `b`, through free
     /// vertices only, ending at any free ring neighbour of `b` (reported per end slot). With a
     /// guide, edges far from it cost more. Scratch arrays are reused between searches (stamped),
     /// so a search costs what it visits, not the mesh size.
     ///
+    /// `sectors` are the sectors of `b` the caller will ask [`Self::best_into`] about (`None`:
+    /// any). The search stops once the best end slot of each is settled and nothing left in the
+    /// heap can beat them; slots it did not settle report ∞. This is exact: every settled slot has
+    /// its full-search distance and predecessor, and an unsettled one could only be longer than
+    /// its sector's best, so `best_into` on those sectors returns what a full search would. It
+    /// matters where a slot is walled off by earlier paths: the full search floods the region.
+    ///
     /// Contract: every ring is warm ([`Self::warm_all_rings`]). `sc` holds the search's state;
     /// give the same scratch to [`Self::best_into`] before it serves another search.
+    #[allow(clippy::too_many_arguments)]
     fn search(
         &self,
         sc: &mut Scratch,
@@ -349,6 +355,7 @@ impl NetworkMesh {
         start: Option<u32>,
         b: u32,
         guide: Option<&Guide>,
+        sectors: &[Option<u32>],
     ) -> Search {
         let n = self.mesh.vertex_count();
         if sc.stamp.len() < n {
@@ -383,6 +390,22 @@ impl NetworkMesh {
             .filter(|&v| self.is_free(v))
             .collect();
         let mut remaining = end_free.len();
+        // Per wanted sector, its free end slots (indices into `end_free`) and the best total
+        // settled so far; sectors without a free slot can never be served and do not count.
+        let groups: Vec<Vec<usize>> = sectors
+            .iter()
+            .map(|&q| {
+                let allowed = match q {
+                    None => end_slots.clone(),
+                    Some(q) => self.sector_slots_warm(comb, b, Some(q)),
+                };
+                (0..end_free.len())
+                    .filter(|&k| allowed.contains(&end_free[k]))
+                    .collect::<Vec<usize>>()
+            })
+            .filter(|g| !g.is_empty())
+            .collect();
+        let mut group_best = vec![f64::INFINITY; groups.len()];
         let mesh = &self.mesh;
         let owner = &self.owner;
         let free = |v: u32| owner.get(v as usize).copied().unwrap_or(FREE) == FREE;
@@ -439,16 +462,32 @@ impl NetworkMesh {
                 }
             }
         }
-        while let Some(HeapItem(_, u)) = heap.pop() {
+        // The largest of the sectors' best totals, once every sector has one.
+        let mut bound = f64::INFINITY;
+        while let Some(HeapItem(key, u)) = heap.pop() {
             if sc.settled[u as usize] == epoch {
                 continue;
             }
+            // Keys never decrease (consistent heuristic) and lower-bound every later slot's
+            // total, so once one exceeds each sector's best no sector's answer can change.
+            if key > bound {
+                break;
+            }
             sc.settled[u as usize] = epoch;
             let d = sc.dist[u as usize];
-            if end_free.contains(&u) {
+            if let Some(k) = end_free.iter().position(|&m| m == u) {
                 remaining -= 1;
                 if remaining == 0 {
                     break;
+                }
+                let t = d + quantize(mesh.positions[u as usize].distance(pb), unit);
+                for (g, best) in groups.iter().zip(group_best.iter_mut()) {
+                    if g.contains(&k) && t < *best {
+                        *best = t;
+                    }
+                }
+                if !group_best.is_empty() && group_best.iter().all(|x| x.is_finite()) {
+                    bound = group_best.iter().copied().fold(0.0, f64::max);
                 }
             }
             let pu = mesh.positions[u as usize];
@@ -1219,7 +1258,7 @@ fn try_tree_path(
         comb.rot[anchor as usize].iter().map(|&q| Some(q)).collect()
     };
     let [sc0, sc1] = sc;
-    let s0 = meshes[0].search(sc0, comb, leaf, None, anchor, None);
+    let s0 = meshes[0].search(sc0, comb, leaf, None, anchor, None, &sectors);
     let mut firsts: Vec<(f64, usize, Vec<u32>)> = Vec::new();
     for (k, &q) in sectors.iter().enumerate() {
         if let Some((l0, p0)) = meshes[0].best_into(sc0, comb, &s0, leaf, anchor, q) {
@@ -1230,7 +1269,7 @@ fn try_tree_path(
     let mut best: Option<(f64, usize, [Vec<u32>; 2])> = None;
     for (l0, k, p0) in firsts.into_iter().take(3) {
         let guide = guide_from(meshes, frames, leaf, anchor, &p0);
-        let s1 = meshes[1].search(sc1, comb, leaf, None, anchor, Some(&guide));
+        let s1 = meshes[1].search(sc1, comb, leaf, None, anchor, Some(&guide), &sectors[k..=k]);
         if let Some((_, p1)) = meshes[1].best_into(sc1, comb, &s1, leaf, anchor, sectors[k]) {
             let score = scale_free(meshes, l0, path_length(&meshes[1], &p1));
             if best.as_ref().is_none_or(|b| score < b.0) {
@@ -1252,10 +1291,26 @@ fn try_diagonal(
     cb: Corner,
 ) -> Option<[Vec<u32>; 2]> {
     let [sc0, sc1] = sc;
-    let s0 = meshes[0].search(sc0, comb, ca.feature, ca.after, cb.feature, None);
+    let s0 = meshes[0].search(
+        sc0,
+        comb,
+        ca.feature,
+        ca.after,
+        cb.feature,
+        None,
+        &[cb.after],
+    );
     let (_, p0) = meshes[0].best_into(sc0, comb, &s0, ca.feature, cb.feature, cb.after)?;
     let guide = guide_from(meshes, frames, ca.feature, cb.feature, &p0);
-    let s1 = meshes[1].search(sc1, comb, ca.feature, ca.after, cb.feature, Some(&guide));
+    let s1 = meshes[1].search(
+        sc1,
+        comb,
+        ca.feature,
+        ca.after,
+        cb.feature,
+        Some(&guide),
+        &[cb.after],
+    );
     let (_, p1) = meshes[1].best_into(sc1, comb, &s1, ca.feature, cb.feature, cb.after)?;
     Some([p0, p1])
 }
@@ -1279,7 +1334,7 @@ fn trace_tree_path(
         for m in meshes.iter_mut() {
             m.warm_all_rings();
             let mut sc = std::mem::take(&mut m.scratch);
-            let s = m.search(&mut sc, comb, leaf, None, anchor, None);
+            let s = m.search(&mut sc, comb, leaf, None, anchor, None, &sectors);
             options.push(
                 sectors
                     .iter()
@@ -1327,7 +1382,15 @@ fn trace_fixed(
     for _round in 0..=m.refinement_rounds {
         m.warm_all_rings();
         let mut sc = std::mem::take(&mut m.scratch);
-        let s = m.search(&mut sc, comb, ca.feature, ca.after, cb.feature, None);
+        let s = m.search(
+            &mut sc,
+            comb,
+            ca.feature,
+            ca.after,
+            cb.feature,
+            None,
+            &[cb.after],
+        );
         let found = m.best_into(&sc, comb, &s, ca.feature, cb.feature, cb.after);
         m.scratch = sc;
         if let Some((_, path)) = found {
