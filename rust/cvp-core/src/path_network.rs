@@ -66,7 +66,7 @@ pub struct Combinatorics {
 
 /// A corner of a region: a feature and the sector after path `after` (CCW); `None` when the
 /// feature has no path yet.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct Corner {
     pub feature: u32,
     pub after: Option<u32>,
@@ -744,25 +744,31 @@ fn feature_distances(mesh: &mut WorkingMesh, features: &[u32], unit: f64) -> Vec
     }
     let mesh = &*mesh;
     let index: HashMap<u32, usize> = features.iter().enumerate().map(|(i, &v)| (v, i)).collect();
-    // One independent Dijkstra per feature: parallel, and identical for any thread count.
-    features
+    // One independent Dijkstra per feature: parallel, and identical for any thread count. The
+    // distances are symmetric to the bit (whole quanta summed along the same edges), so the run
+    // from feature i stops once it has reached every feature after i; the rest is mirrored.
+    let nf = features.len();
+    let mut rows: Vec<Vec<f64>> = features
         .par_iter()
-        .map(|&src| {
+        .enumerate()
+        .map(|(me, &src)| {
             let mut dist = vec![f64::INFINITY; n];
-            let mut row = vec![f64::INFINITY; features.len()];
+            let mut row = vec![f64::INFINITY; nf];
             let mut heap = BinaryHeap::new();
             dist[src as usize] = 0.0;
             heap.push(HeapItem(0.0, src));
-            let mut found = 0;
+            let mut missing = nf - me;
             while let Some(HeapItem(d, u)) = heap.pop() {
                 if d > dist[u as usize] {
                     continue;
                 }
                 if let Some(&i) = index.get(&u) {
-                    row[i] = d;
-                    found += 1;
-                    if found == features.len() {
-                        break;
+                    if i >= me {
+                        row[i] = d;
+                        missing -= 1;
+                        if missing == 0 {
+                            break;
+                        }
                     }
                 }
                 let pu = mesh.positions[u as usize];
@@ -776,7 +782,13 @@ fn feature_distances(mesh: &mut WorkingMesh, features: &[u32], unit: f64) -> Vec
             }
             row
         })
-        .collect()
+        .collect();
+    for i in 0..nf {
+        for j in 0..i {
+            rows[i][j] = rows[j][i];
+        }
+    }
+    rows
 }
 
 fn diag(mesh: &WorkingMesh) -> f64 {
@@ -933,11 +945,18 @@ pub fn build_networks(
 
     // Split phase: diagonals of regions with more than three corners, unjoined feature pairs
     // first, then the same order and straightness rule as the tree phase.
+    //
+    // A diagonal's trace depends only on its region (searches cannot leave it: its sides are
+    // paths) and on the mesh; so a trace stays valid while its region's corners are unchanged and
+    // no refinement has touched the mesh. Traces are kept between steps under that key: a step
+    // splits one region, and the other regions' candidates need not be traced again.
     let max_paths = 3 * u - 6;
+    let mut traces: HashMap<(Corner, Corner), (Vec<Corner>, Option<[Vec<u32>; 2]>)> =
+        HashMap::new();
     while comb.ends.len() < max_paths {
         let regions = comb.regions();
-        let mut cands: Vec<(bool, u8, f64, Corner, Corner)> = Vec::new();
-        for reg in &regions {
+        let mut cands: Vec<(bool, u8, f64, Corner, Corner, usize)> = Vec::new();
+        for (ri, reg) in regions.iter().enumerate() {
             let k = reg.corners.len();
             if k <= 3 {
                 continue;
@@ -962,6 +981,7 @@ pub fn build_networks(
                         dist[ca.feature as usize][cb.feature as usize],
                         ca,
                         cb,
+                        ri,
                     ));
                 }
             }
@@ -981,40 +1001,56 @@ pub fn build_networks(
         // A second path between two joined features only when nothing else is left.
         let joined_best = cands[0].0;
         let n_class = cands.iter().take_while(|c| c.0 == joined_best).count();
+        let window = &cands[..n_class.min(CANDIDATES * MAX_BATCHES)];
+        let valid = |traces: &HashMap<_, (Vec<Corner>, _)>,
+                     c: &(bool, u8, f64, Corner, Corner, usize)| {
+            traces
+                .get(&(c.3, c.4))
+                .is_some_and(|(corners, _)| *corners == regions[c.5].corners)
+        };
+        // Judged in order, as if traced one after the other; the ones not yet traced are traced
+        // CANDIDATES at a time, in parallel.
         let mut chosen: Option<(f64, Corner, Corner, [Vec<u32>; 2])> = None;
-        for batch in cands[..n_class].chunks(CANDIDATES).take(MAX_BATCHES) {
-            let tried: Vec<(Corner, Corner)> =
-                batch.iter().map(|&(_, _, _, ca, cb)| (ca, cb)).collect();
+        let mut next = 0;
+        'judge: while next < window.len() {
+            let todo: Vec<(Corner, Corner, usize)> = window[next..]
+                .iter()
+                .filter(|c| !valid(&traces, c))
+                .take(CANDIDATES)
+                .map(|c| (c.3, c.4, c.5))
+                .collect();
             let shared = &*meshes;
-            let traced: Vec<_> = tried
+            let traced: Vec<_> = todo
                 .par_iter()
                 .zip(pool.par_iter_mut())
-                .map(|(&(ca, cb), sc)| try_diagonal(shared, sc, &comb, &frames, ca, cb))
+                .map(|(&(ca, cb, _), sc)| try_diagonal(shared, sc, &comb, &frames, ca, cb))
                 .collect();
-            let mut straight = false;
-            for (&(ca, cb), t) in tried.iter().zip(traced) {
-                if let Some(paths) = t {
+            for (&(ca, cb, ri), t) in todo.iter().zip(traced) {
+                traces.insert((ca, cb), (regions[ri].corners.clone(), t));
+            }
+            while next < window.len() && valid(&traces, &window[next]) {
+                let (_, _, _, ca, cb, _) = window[next];
+                next += 1;
+                if let Some(paths) = &traces[&(ca, cb)].1 {
                     stats.candidates_evaluated += 1;
-                    let detour = detour_ratio(meshes, &geodesic, ca.feature, cb.feature, &paths);
+                    let detour = detour_ratio(meshes, &geodesic, ca.feature, cb.feature, paths);
                     if chosen.as_ref().is_none_or(|c| detour < c.0) {
-                        chosen = Some((detour, ca, cb, paths));
+                        chosen = Some((detour, ca, cb, paths.clone()));
                     }
                     if detour <= STRAIGHT {
-                        straight = true;
-                        break;
+                        break 'judge;
                     }
                 }
-            }
-            if straight {
-                break;
             }
         }
         let (ca, cb, paths) = match chosen {
             Some((_, ca, cb, p)) => (ca, cb, p),
             None => {
-                let (_, _, _, ca, cb) = cands[0];
+                let (_, _, _, ca, cb, _) = cands[0];
                 let p0 = trace_fixed(&mut meshes[0], 0, &comb, ca, cb, names, &mut stats)?;
                 let p1 = trace_fixed(&mut meshes[1], 1, &comb, ca, cb, names, &mut stats)?;
+                // Refinement may have changed the meshes anywhere: no trace is known valid.
+                traces.clear();
                 (ca, cb, [p0, p1])
             }
         };
