@@ -251,6 +251,9 @@ struct Scratch {
     pred: Vec<u32>,
     pen_stamp: Vec<u32>,
     pen: Vec<f64>,
+    /// Every vertex the current search stamped (reached as free), in order: the only vertices
+    /// whose state the search's answer depends on.
+    touched: Vec<u32>,
 }
 
 impl NetworkMesh {
@@ -374,6 +377,7 @@ impl NetworkMesh {
             sc.epoch = 1;
         }
         let epoch = sc.epoch;
+        sc.touched.clear();
         let va = self.feature_vertex[a as usize];
         let vb = self.feature_vertex[b as usize];
         let start_slots = self.sector_slots_warm(comb, a, start);
@@ -455,6 +459,9 @@ impl NetworkMesh {
                 let ps = mesh.positions[s0 as usize];
                 let d = quantize(pa.distance(ps) * pen(sc, ps, s0), unit);
                 if sc.stamp[s0 as usize] != epoch || d < sc.dist[s0 as usize] {
+                    if sc.stamp[s0 as usize] != epoch {
+                        sc.touched.push(s0);
+                    }
                     sc.stamp[s0 as usize] = epoch;
                     sc.dist[s0 as usize] = d;
                     sc.pred[s0 as usize] = va;
@@ -498,6 +505,9 @@ impl NetworkMesh {
                 let pw = mesh.positions[w as usize];
                 let nd = d + quantize(pu.distance(pw) * pen(sc, pw, w), unit);
                 if sc.stamp[w as usize] != epoch || nd < sc.dist[w as usize] {
+                    if sc.stamp[w as usize] != epoch {
+                        sc.touched.push(w);
+                    }
                     sc.stamp[w as usize] = epoch;
                     sc.dist[w as usize] = nd;
                     sc.pred[w as usize] = u;
@@ -877,7 +887,13 @@ pub fn build_networks(
         })
         .expect("at least one feature");
     in_tree[root] = true;
+    // Traces kept between Prim steps (see the retain below), and a scratch mark per vertex.
+    let mut tree_traces: HashMap<(u32, u32), TreeTrace> = HashMap::new();
+    let mut taken: [Vec<bool>; 2] = Default::default();
     for _ in 1..u {
+        for (k, m) in meshes.iter().enumerate() {
+            taken[k].resize(m.mesh.vertex_count(), false);
+        }
         let mut cands: Vec<(u32, u32)> = (0..u)
             .filter(|&x| !in_tree[x])
             .flat_map(|x| {
@@ -893,37 +909,44 @@ pub fn build_networks(
                 .then(dist[x.0 as usize][x.1 as usize].total_cmp(&dist[y.0 as usize][y.1 as usize]))
                 .then(x.cmp(y))
         });
-        // Candidates are traced in batches, in parallel (each with its own scratch), and judged
-        // in candidate order: the same choice as one after the other. The first whose paths run
-        // nearly straight on both meshes wins; a path that must detour to keep the networks
-        // consistent is taken only when no straight one is found (the straightest, then).
+        // Candidates are judged in order: the first whose paths run nearly straight on both
+        // meshes wins; a path that must detour to keep the networks consistent is taken only
+        // when no straight one is found (the straightest, then). The ones not yet traced are
+        // traced CANDIDATES at a time, in parallel (each with its own scratch): the same choice
+        // as one after the other.
         let mut chosen: Option<TreeChoice> = None;
         warm_both(meshes);
-        for batch in cands.chunks(CANDIDATES).take(MAX_BATCHES) {
+        let window = &cands[..cands.len().min(CANDIDATES * MAX_BATCHES)];
+        let mut next = 0;
+        'judge: while next < window.len() {
+            let todo: Vec<(u32, u32)> = window[next..]
+                .iter()
+                .filter(|c| !tree_traces.contains_key(c))
+                .take(CANDIDATES)
+                .copied()
+                .collect();
             let shared = &*meshes;
-            let traced: Vec<_> = batch
+            let traced: Vec<_> = todo
                 .par_iter()
                 .zip(pool.par_iter_mut())
                 .map(|(&(leaf, anchor), sc)| {
                     try_tree_path(shared, sc, &comb, &frames, leaf, anchor)
                 })
                 .collect();
-            let mut straight = false;
-            for (&(leaf, anchor), t) in batch.iter().zip(traced) {
-                if let Some((sector, paths)) = t {
+            tree_traces.extend(todo.into_iter().zip(traced));
+            while next < window.len() && tree_traces.contains_key(&window[next]) {
+                let (leaf, anchor) = window[next];
+                next += 1;
+                if let Some((sector, paths)) = &tree_traces[&(leaf, anchor)].found {
                     stats.candidates_evaluated += 1;
-                    let detour = detour_ratio(meshes, &geodesic, leaf, anchor, &paths);
+                    let detour = detour_ratio(meshes, &geodesic, leaf, anchor, paths);
                     if chosen.as_ref().is_none_or(|c| detour < c.0) {
-                        chosen = Some((detour, leaf, anchor, sector, paths));
+                        chosen = Some((detour, leaf, anchor, *sector, paths.clone()));
                     }
                     if detour <= STRAIGHT {
-                        straight = true;
-                        break;
+                        break 'judge;
                     }
                 }
-            }
-            if straight {
-                break;
             }
         }
         let (leaf, anchor, sector, paths) = match chosen {
@@ -932,10 +955,30 @@ pub fn build_networks(
                 let (leaf, anchor) = cands[0];
                 let (sector, paths) =
                     trace_tree_path(meshes, &comb, leaf, anchor, names, &mut stats)?;
+                // Refinement may have changed the meshes anywhere: no trace is known valid.
+                tree_traces.clear();
                 (leaf, anchor, sector, paths)
             }
         };
         let p = comb.add_path(leaf, None, anchor, sector);
+        // A kept trace is still what a new search would find unless its anchor's sectors changed
+        // (a path now ends there) or one of its searches reached a vertex the new path takes: a
+        // search's answer depends only on the vertices it reached.
+        for (k, path) in paths.iter().enumerate() {
+            for &v in &path[1..path.len() - 1] {
+                taken[k][v as usize] = true;
+            }
+        }
+        tree_traces.retain(|&(l, a), t| {
+            l != leaf
+                && a != anchor
+                && (0..2).all(|k| t.touched[k].iter().all(|&v| !taken[k][v as usize]))
+        });
+        for (k, path) in paths.iter().enumerate() {
+            for &v in &path[1..path.len() - 1] {
+                taken[k][v as usize] = false;
+            }
+        }
         for (m, path) in meshes.iter_mut().zip(paths) {
             m.commit(p, path);
         }
@@ -1287,6 +1330,28 @@ fn try_tree_path(
     frames: &Frames,
     leaf: u32,
     anchor: u32,
+) -> TreeTrace {
+    let mut touched: [Vec<u32>; 2] = Default::default();
+    let found = try_tree_path_touching(meshes, sc, comb, frames, leaf, anchor, &mut touched);
+    TreeTrace { found, touched }
+}
+
+/// What one tree candidate's trace found, and the vertices its searches depended on.
+struct TreeTrace {
+    found: Option<(Option<u32>, [Vec<u32>; 2])>,
+    /// Per mesh, every vertex a search of this trace reached (see [`Scratch::touched`]).
+    touched: [Vec<u32>; 2],
+}
+
+/// [`try_tree_path`], collecting the touched vertices of each search into `touched`.
+fn try_tree_path_touching(
+    meshes: &[NetworkMesh; 2],
+    sc: &mut [Scratch; 2],
+    comb: &Combinatorics,
+    frames: &Frames,
+    leaf: u32,
+    anchor: u32,
+    touched: &mut [Vec<u32>; 2],
 ) -> Option<(Option<u32>, [Vec<u32>; 2])> {
     let sectors: Vec<Option<u32>> = if comb.rot[anchor as usize].is_empty() {
         vec![None]
@@ -1295,6 +1360,7 @@ fn try_tree_path(
     };
     let [sc0, sc1] = sc;
     let s0 = meshes[0].search(sc0, comb, leaf, None, anchor, None, &sectors);
+    touched[0].extend_from_slice(&sc0.touched);
     let mut firsts: Vec<(f64, usize, Vec<u32>)> = Vec::new();
     for (k, &q) in sectors.iter().enumerate() {
         if let Some((l0, p0)) = meshes[0].best_into(sc0, comb, &s0, leaf, anchor, q) {
@@ -1306,6 +1372,7 @@ fn try_tree_path(
     for (l0, k, p0) in firsts.into_iter().take(3) {
         let guide = guide_from(meshes, frames, leaf, anchor, &p0);
         let s1 = meshes[1].search(sc1, comb, leaf, None, anchor, Some(&guide), &sectors[k..=k]);
+        touched[1].extend_from_slice(&sc1.touched);
         if let Some((_, p1)) = meshes[1].best_into(sc1, comb, &s1, leaf, anchor, sectors[k]) {
             let score = scale_free(meshes, l0, path_length(&meshes[1], &p1));
             if best.as_ref().is_none_or(|b| score < b.0) {
