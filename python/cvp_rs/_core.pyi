@@ -121,7 +121,7 @@ def cross_parameterize(
     target_features: npt.NDArray[np.int64],
     names: list[str],
     weld_tolerance: float = ...,
-    min_working_vertices: int = 3000,
+    min_working_vertices: int = 1500,
     max_subdivisions: int = 3,
     smoothing_iterations: int = 0,
     base_shape: str = "equilateral",

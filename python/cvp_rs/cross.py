@@ -289,7 +289,7 @@ def cross_parameterize(
     target: str | os.PathLike | Rig | Mesh,
     pairs: str | os.PathLike | FeaturePairs,
     *,
-    min_working_vertices: int = 3000,
+    min_working_vertices: int = 1500,
     max_subdivisions: int = 3,
     smoothing_iterations: int = 0,
     base_shape: str = "equilateral",

@@ -38,7 +38,7 @@ pub struct CrossParamOptions {
 impl Default for CrossParamOptions {
     fn default() -> Self {
         CrossParamOptions {
-            min_working_vertices: 3000,
+            min_working_vertices: 1500,
             max_subdivisions: 3,
             smoothing_iterations: 0,
             base_shape: BaseShape::Equilateral,

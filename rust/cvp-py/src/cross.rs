@@ -38,7 +38,7 @@ fn points_dict<'py>(py: Python<'py>, p: &SurfacePoints) -> PyResult<Bound<'py, P
 #[pyfunction]
 #[pyo3(signature = (source_name, source_positions, source_faces, target_name, target_positions, target_faces,
     source_features, target_features, names, weld_tolerance=cvp_core::surface::DEFAULT_WELD_TOLERANCE,
-    min_working_vertices=3000, max_subdivisions=3, smoothing_iterations=0, base_shape="equilateral",
+    min_working_vertices=1500, max_subdivisions=3, smoothing_iterations=0, base_shape="equilateral",
     refinement_rounds=cvp_core::path_network::REFINEMENT_ROUNDS))]
 #[allow(clippy::too_many_arguments)]
 pub fn cross_parameterize<'py>(
