@@ -110,6 +110,22 @@ def local_closest_points(
     """(face (N,), bary (N,3)): per query, the closest point found by a best-first walk from
     start_face over faces within `radius` of start_point (see cvp_core::refine)."""
 
+def refine_map(
+    frm: npt.NDArray[np.float64],
+    frm_faces: npt.NDArray[np.int64],
+    onto: npt.NDArray[np.float64],
+    onto_faces: npt.NDArray[np.int64],
+    face: npt.NDArray[np.int64],
+    bary: npt.NDArray[np.float64],
+    fixed: npt.NDArray[np.bool_],
+    rounds: int,
+    smoothing: int,
+    radius: float,
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """(face (N,), bary (N,3), largest move per round (rounds,)): the images of frm's vertices
+    on onto after `rounds` rounds of affine fit, smoothed residual and local re-projection
+    within `radius` (absolute); `fixed` vertices keep their images (see cvp_core::refine)."""
+
 def cross_parameterize(
     source_name: str,
     source_positions: npt.NDArray[np.float64],

@@ -185,33 +185,21 @@ def refine_surface_map(
     ok_main = smap.face[raw_of_main] >= 0
     if not ok_main.all() or rounds <= 0:
         return smap, {"rounds": 0, "moved": 0}
-    x = fs.main_positions
-    fixed = np.zeros(len(x), dtype=bool)
+    fixed = np.zeros(len(fs.main_positions), dtype=bool)
     fixed[fs.main_vertex_of_raw[np.asarray(fixed_raw)]] = True
-    edges = _mesh_edges(fs.main_faces)
-    face = ts.main_face_of_raw[smap.face[raw_of_main]]
-    bary = smap.bary[raw_of_main].copy()
+    face, bary, round_max_move = _core.refine_map(
+        np.ascontiguousarray(fs.main_positions, dtype=np.float64),
+        np.ascontiguousarray(fs.main_faces, dtype=np.int64),
+        np.ascontiguousarray(ts.main_positions, dtype=np.float64),
+        np.ascontiguousarray(ts.main_faces, dtype=np.int64),
+        np.ascontiguousarray(ts.main_face_of_raw[smap.face[raw_of_main]], dtype=np.int64),
+        np.ascontiguousarray(smap.bary[raw_of_main], dtype=np.float64),
+        fixed,
+        rounds,
+        smoothing,
+        radius * ts.bbox_diagonal,
+    )
     corners = ts.main_positions[ts.main_faces]
-    # The best affine map by centred normal equations with einsum: no BLAS call, whose worker
-    # threads would keep spinning and compete with the Rust threads that run right after.
-    xc = x - x.mean(axis=0)
-    hom = np.c_[xc, np.ones(len(x))]
-    gram = np.einsum("ni,nj->ij", hom, hom)
-    moves = []
-    for _ in range(rounds):
-        p = np.einsum("nk,nkd->nd", bary, corners[face])
-        sol = np.linalg.solve(gram, np.einsum("ni,nd->id", hom, p))
-        ax = np.einsum("ni,id->nd", hom, sol)
-        query = ax - _smooth(ax - p, edges, smoothing)
-        nf, nb = _core.local_closest_points(
-            ts.main_positions, ts.main_faces, face, p, query, radius * ts.bbox_diagonal
-        )
-        move = np.linalg.norm(np.einsum("nk,nkd->nd", nb, corners[nf]) - p, axis=1)
-        # Big faces can hold a closest point beyond the search radius: such moves are refused.
-        keep = fixed | (move > radius * ts.bbox_diagonal)
-        nf[keep], nb[keep], move[keep] = face[keep], bary[keep], 0.0
-        moves.append(move)
-        face, bary = nf, nb
     raw_face = ts.raw_face_of_main_face[face]
     out_face = smap.face.copy()
     out_bary = smap.bary.copy()
@@ -234,7 +222,7 @@ def refine_surface_map(
         "radius": radius,
         "moved_mean": float(total.mean()),
         "moved_max": float(total.max()),
-        "last_round_move_max": float(moves[-1].max() / ts.bbox_diagonal),
+        "last_round_move_max": float(round_max_move[-1] / ts.bbox_diagonal),
     }
     return SurfaceMap(out_face, out_bary, onto.positions, onto.faces), stats
 

@@ -129,74 +129,314 @@ pub fn local_closest_points(
             format!("query {i} is not finite"),
         ));
     }
-    let incident = VertexFaces::new(positions.len(), faces);
-    let spheres: Vec<(DVec3, f64)> = faces
-        .iter()
-        .map(|f| {
-            let [a, b, c] = f.map(|v| positions[v as usize]);
-            let centre = (a + b + c) / 3.0;
-            let r = centre
-                .distance(a)
-                .max(centre.distance(b))
-                .max(centre.distance(c));
-            (centre, r)
-        })
-        .collect();
-    // Best-first: faces in order of a lower bound of their distance to the query (bounding
-    // sphere), so the search stops as soon as no unvisited face can be closer than the best.
-    let out = (0..n)
-        .into_par_iter()
-        .map_init(
-            || (vec![u32::MAX; faces.len()], BinaryHeap::<Candidate>::new()),
-            |(stamp, heap), i| {
-                let stamp_id = i as u32;
-                let q = queries[i];
-                let bound = |g: u32| {
-                    let (centre, r) = spheres[g as usize];
-                    (centre.distance(q) - r).max(0.0)
-                };
-                heap.clear();
-                heap.push(Candidate {
-                    bound: bound(start_face[i]),
-                    face: start_face[i],
-                });
-                stamp[start_face[i] as usize] = stamp_id;
-                let mut best = (f64::INFINITY, u32::MAX, [0.0; 3]);
-                while let Some(Candidate {
-                    bound: lb,
-                    face: fi,
-                }) = heap.pop()
-                {
-                    if lb * lb > best.0 {
-                        break;
-                    }
-                    let [a, b, c] = faces[fi as usize].map(|v| positions[v as usize]);
-                    let (bary, p) = closest_point_on_triangle(q, a, b, c);
-                    let d = p.distance_squared(q);
-                    if d < best.0 || (d == best.0 && fi < best.1) {
-                        best = (d, fi, bary);
-                    }
-                    for &v in &faces[fi as usize] {
-                        for &g in incident.around(v) {
-                            if stamp[g as usize] == stamp_id {
-                                continue;
-                            }
-                            stamp[g as usize] = stamp_id;
-                            let (centre, r) = spheres[g as usize];
-                            if centre.distance(start_point[i]) - r <= radius {
-                                heap.push(Candidate {
-                                    bound: bound(g),
-                                    face: g,
-                                });
+    Ok(SurfaceWalker::new(positions, faces).closest_points(
+        start_face,
+        start_point,
+        queries,
+        radius,
+    ))
+}
+
+/// A surface prepared for repeated local closest-point walks (see [`local_closest_points`]):
+/// the faces around each vertex and each face's bounding sphere.
+pub struct SurfaceWalker<'a> {
+    positions: &'a [DVec3],
+    faces: &'a [[u32; 3]],
+    incident: VertexFaces,
+    spheres: Vec<(DVec3, f64)>,
+}
+
+impl<'a> SurfaceWalker<'a> {
+    /// Contract: every face index is below `positions.len()`.
+    pub fn new(positions: &'a [DVec3], faces: &'a [[u32; 3]]) -> Self {
+        let incident = VertexFaces::new(positions.len(), faces);
+        let spheres = faces
+            .iter()
+            .map(|f| {
+                let [a, b, c] = f.map(|v| positions[v as usize]);
+                let centre = (a + b + c) / 3.0;
+                let r = centre
+                    .distance(a)
+                    .max(centre.distance(b))
+                    .max(centre.distance(c));
+                (centre, r)
+            })
+            .collect();
+        SurfaceWalker {
+            positions,
+            faces,
+            incident,
+            spheres,
+        }
+    }
+
+    /// [`local_closest_points`] on this surface; contract: arguments already checked there.
+    pub fn closest_points(
+        &self,
+        start_face: &[u32],
+        start_point: &[DVec3],
+        queries: &[DVec3],
+        radius: f64,
+    ) -> Vec<(u32, [f64; 3])> {
+        let (positions, faces, incident, spheres) =
+            (self.positions, self.faces, &self.incident, &self.spheres);
+        // Best-first: faces in order of a lower bound of their distance to the query (bounding
+        // sphere), so the search stops as soon as no unvisited face can be closer than the best.
+        (0..queries.len())
+            .into_par_iter()
+            .map_init(
+                || (vec![u32::MAX; faces.len()], BinaryHeap::<Candidate>::new()),
+                |(stamp, heap), i| {
+                    let stamp_id = i as u32;
+                    let q = queries[i];
+                    let bound = |g: u32| {
+                        let (centre, r) = spheres[g as usize];
+                        (centre.distance(q) - r).max(0.0)
+                    };
+                    heap.clear();
+                    heap.push(Candidate {
+                        bound: bound(start_face[i]),
+                        face: start_face[i],
+                    });
+                    stamp[start_face[i] as usize] = stamp_id;
+                    let mut best = (f64::INFINITY, u32::MAX, [0.0; 3]);
+                    while let Some(Candidate {
+                        bound: lb,
+                        face: fi,
+                    }) = heap.pop()
+                    {
+                        if lb * lb > best.0 {
+                            break;
+                        }
+                        let [a, b, c] = faces[fi as usize].map(|v| positions[v as usize]);
+                        let (bary, p) = closest_point_on_triangle(q, a, b, c);
+                        let d = p.distance_squared(q);
+                        if d < best.0 || (d == best.0 && fi < best.1) {
+                            best = (d, fi, bary);
+                        }
+                        for &v in &faces[fi as usize] {
+                            for &g in incident.around(v) {
+                                if stamp[g as usize] == stamp_id {
+                                    continue;
+                                }
+                                stamp[g as usize] = stamp_id;
+                                let (centre, r) = spheres[g as usize];
+                                if centre.distance(start_point[i]) - r > radius {
+                                    continue;
+                                }
+                                // A face that cannot beat the best now never will (the best
+                                // only improves): popping it would end the walk, so it is
+                                // not queued at all. The same answer, far fewer heap entries.
+                                let lb = bound(g);
+                                if lb * lb <= best.0 {
+                                    heap.push(Candidate { bound: lb, face: g });
+                                }
                             }
                         }
                     }
-                }
-                (best.1, best.2)
-            },
-        )
+                    (best.1, best.2)
+                },
+            )
+            .collect()
+    }
+}
+
+/// The result of [`refine_map`].
+#[derive(Debug, Clone)]
+pub struct RefinedMap {
+    /// Per vertex of the mapped surface, its image: a face of the surface mapped onto...
+    pub face: Vec<u32>,
+    /// ...and barycentrics in it.
+    pub bary: Vec<[f64; 3]>,
+    /// Per round, the largest accepted move of an image.
+    pub round_max_move: Vec<f64>,
+}
+
+/// Sorted unique undirected edges (lower index first) of a triangle list: the order
+/// `numpy.unique` gives, which [`smooth_over_edges`]' summation order follows.
+pub fn mesh_edges(faces: &[[u32; 3]]) -> Vec<[u32; 2]> {
+    let mut e: Vec<[u32; 2]> = faces
+        .iter()
+        .flat_map(|t| {
+            (0..3).map(move |k| {
+                let (a, b) = (t[k], t[(k + 1) % 3]);
+                [a.min(b), a.max(b)]
+            })
+        })
         .collect();
-    Ok(out)
+    e.sort_unstable();
+    e.dedup();
+    e
+}
+
+/// The map refinement: re-projects the images of one surface's vertices onto the other,
+/// locally, `rounds` times.
+///
+/// The composed surface map is consistent but carries the discretization noise of both path
+/// networks. Each round fits the best affine map x ↦ image (least squares over all vertices),
+/// smooths the residual displacement (image − affine image) over `frm`'s edges (`smoothing`
+/// low-pass steps, [`smooth_over_edges`]), and moves each image to the point of `onto` closest
+/// to affine image − smoothed residual, walking from the current image within `radius`
+/// ([`SurfaceWalker::closest_points`]), so no image jumps to a neighbouring limb. `fixed`
+/// vertices (features) keep their images; a move longer than `radius` is refused (big faces can
+/// hold a closest point beyond the walk's reach).
+///
+/// `frm` / `frm_faces`: the surface whose vertices are mapped; `onto` / `onto_faces`: the
+/// surface they map onto; `face` / `bary`: their current images on it.
+///
+/// Errors (`CvpError::Argument`) for mismatched lengths, indices out of range, a radius that is
+/// not positive and finite, or a surface whose vertices are affinely degenerate (all on a plane).
+#[allow(clippy::too_many_arguments)]
+pub fn refine_map(
+    frm: &[DVec3],
+    frm_faces: &[[u32; 3]],
+    onto: &[DVec3],
+    onto_faces: &[[u32; 3]],
+    face: &[u32],
+    bary: &[[f64; 3]],
+    fixed: &[bool],
+    rounds: usize,
+    smoothing: usize,
+    radius: f64,
+) -> Result<RefinedMap> {
+    let n = frm.len();
+    let bad = |what: String| CvpError::argument("refine_map", what);
+    if face.len() != n || bary.len() != n || fixed.len() != n {
+        return Err(bad(format!(
+            "{n} vertices but {} image faces, {} barycentrics and {} fixed flags",
+            face.len(),
+            bary.len(),
+            fixed.len()
+        )));
+    }
+    if !(radius.is_finite() && radius > 0.0) {
+        return Err(bad(format!(
+            "radius must be positive and finite, not {radius}"
+        )));
+    }
+    if let Some(i) = face.iter().position(|&f| f as usize >= onto_faces.len()) {
+        return Err(bad(format!(
+            "vertex {i}: image face {} is out of range ({} faces)",
+            face[i],
+            onto_faces.len()
+        )));
+    }
+    for (what, m, faces) in [("mapped", n, frm_faces), ("target", onto.len(), onto_faces)] {
+        if let Some(t) = faces.iter().find(|t| t.iter().any(|&v| v as usize >= m)) {
+            return Err(bad(format!(
+                "{what} surface: face {t:?} is out of range ({m} vertices)"
+            )));
+        }
+    }
+    let edges = mesh_edges(frm_faces);
+    let walker = SurfaceWalker::new(onto, onto_faces);
+    let point = |f: u32, b: &[f64; 3]| {
+        let [p, q, r] = onto_faces[f as usize].map(|v| onto[v as usize]);
+        p * b[0] + q * b[1] + r * b[2]
+    };
+    // Centred homogeneous coordinates [x − mean, 1]: their Gram matrix is fixed for all rounds.
+    let mean = frm.iter().copied().sum::<DVec3>() / n.max(1) as f64;
+    let hom: Vec<[f64; 4]> = frm
+        .iter()
+        .map(|&x| {
+            let c = x - mean;
+            [c.x, c.y, c.z, 1.0]
+        })
+        .collect();
+    let mut gram = [[0.0; 4]; 4];
+    for h in &hom {
+        for i in 0..4 {
+            for j in 0..4 {
+                gram[i][j] += h[i] * h[j];
+            }
+        }
+    }
+    let mut face = face.to_vec();
+    let mut bary = bary.to_vec();
+    let mut round_max_move = Vec::with_capacity(rounds);
+    for _ in 0..rounds {
+        let p: Vec<DVec3> = face.iter().zip(&bary).map(|(&f, b)| point(f, b)).collect();
+        let mut rhs = [[0.0; 3]; 4];
+        for (h, q) in hom.iter().zip(&p) {
+            for i in 0..4 {
+                for (k, qk) in q.to_array().into_iter().enumerate() {
+                    rhs[i][k] += h[i] * qk;
+                }
+            }
+        }
+        let sol = solve4(gram, rhs).ok_or_else(|| {
+            bad("the mapped surface's vertices lie on a plane: no affine fit".to_string())
+        })?;
+        let ax: Vec<DVec3> = hom
+            .iter()
+            .map(|h| {
+                let mut out = [0.0; 3];
+                for (k, o) in out.iter_mut().enumerate() {
+                    *o = (0..4).map(|i| h[i] * sol[i][k]).sum();
+                }
+                DVec3::from_array(out)
+            })
+            .collect();
+        let residual: Vec<f64> = ax
+            .iter()
+            .zip(&p)
+            .flat_map(|(a, q)| (*a - *q).to_array())
+            .collect();
+        let smooth = smooth_over_edges(&residual, 3, &edges, smoothing)?;
+        let query: Vec<DVec3> = ax
+            .iter()
+            .zip(smooth.chunks_exact(3))
+            .map(|(a, s)| *a - DVec3::new(s[0], s[1], s[2]))
+            .collect();
+        let found = walker.closest_points(&face, &p, &query, radius);
+        let mut max_move: f64 = 0.0;
+        for (i, (nf, nb)) in found.into_iter().enumerate() {
+            let moved = point(nf, &nb).distance(p[i]);
+            if fixed[i] || moved > radius {
+                continue;
+            }
+            max_move = max_move.max(moved);
+            face[i] = nf;
+            bary[i] = nb;
+        }
+        round_max_move.push(max_move);
+    }
+    Ok(RefinedMap {
+        face,
+        bary,
+        round_max_move,
+    })
+}
+
+/// Solves the 4×4 system `a · x = b` (three right-hand sides) by Gaussian elimination with
+/// partial pivoting; `None` when `a` is singular to working precision.
+fn solve4(mut a: [[f64; 4]; 4], mut b: [[f64; 3]; 4]) -> Option<[[f64; 3]; 4]> {
+    let scale = a.iter().flatten().fold(0.0f64, |m, x| m.max(x.abs()));
+    for col in 0..4 {
+        let piv = (col..4).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
+        if !(a[piv][col].abs() > 1e-13 * scale) {
+            return None;
+        }
+        a.swap(col, piv);
+        b.swap(col, piv);
+        for r in col + 1..4 {
+            let f = a[r][col] / a[col][col];
+            for c in col..4 {
+                a[r][c] -= f * a[col][c];
+            }
+            for k in 0..3 {
+                b[r][k] -= f * b[col][k];
+            }
+        }
+    }
+    let mut x = [[0.0; 3]; 4];
+    for r in (0..4).rev() {
+        for k in 0..3 {
+            let s: f64 = (r + 1..4).map(|c| a[r][c] * x[c][k]).sum();
+            x[r][k] = (b[r][k] - s) / a[r][r];
+        }
+    }
+    Some(x)
 }
 
 #[cfg(test)]

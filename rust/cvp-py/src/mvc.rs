@@ -190,6 +190,50 @@ fn local_closest_points<'py>(
     Ok((arr1(py, face).into_any(), arr2(py, bary, 3)?))
 }
 
+/// The map refinement (`cvp_core::refine::refine_map`): (face (N,), bary (N, 3), per-round
+/// largest move (rounds,)).
+#[pyfunction]
+#[allow(clippy::too_many_arguments)]
+fn refine_map<'py>(
+    py: Python<'py>,
+    frm: PyReadonlyArray2<'py, f64>,
+    frm_faces: PyReadonlyArray2<'py, i64>,
+    onto: PyReadonlyArray2<'py, f64>,
+    onto_faces: PyReadonlyArray2<'py, i64>,
+    face: numpy::PyReadonlyArray1<'py, i64>,
+    bary: PyReadonlyArray2<'py, f64>,
+    fixed: numpy::PyReadonlyArray1<'py, bool>,
+    rounds: usize,
+    smoothing: usize,
+    radius: f64,
+) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+    let x = points_from_numpy("refine_map", "frm", &frm)?;
+    let xf = faces_from_numpy("refine_map", &frm_faces, x.len())?;
+    let v = points_from_numpy("refine_map", "onto", &onto)?;
+    let vf = faces_from_numpy("refine_map", &onto_faces, v.len())?;
+    // Negative indices become u32::MAX, which the core rejects as out of range.
+    let f: Vec<u32> = face
+        .as_array()
+        .iter()
+        .map(|&x| u32::try_from(x).unwrap_or(u32::MAX))
+        .collect();
+    let b: Vec<[f64; 3]> = points_from_numpy("refine_map", "bary", &bary)?
+        .into_iter()
+        .map(|p| p.to_array())
+        .collect();
+    let fx: Vec<bool> = fixed.as_array().iter().copied().collect();
+    let out = run(py, "refine_map", || {
+        cvp_core::refine::refine_map(&x, &xf, &v, &vf, &f, &b, &fx, rounds, smoothing, radius)
+    })?;
+    let face: Vec<i64> = out.face.iter().map(|&f| i64::from(f)).collect();
+    let bary: Vec<f64> = out.bary.iter().flatten().copied().collect();
+    Ok((
+        arr1(py, face).into_any(),
+        arr2(py, bary, 3)?,
+        arr1(py, out.round_max_move).into_any(),
+    ))
+}
+
 /// `iterations` low-pass steps of a per-vertex field over undirected edges
 /// (`cvp_core::refine::smooth_over_edges`): (N, D) float64.
 #[pyfunction]
@@ -221,6 +265,7 @@ fn smooth_over_edges<'py>(
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(smooth_over_edges, m)?)?;
+    m.add_function(wrap_pyfunction!(refine_map, m)?)?;
     m.add_class::<PyMvcCage>()?;
     m.add_function(wrap_pyfunction!(local_closest_points, m)?)?;
     m.add_function(wrap_pyfunction!(mvc_weights, m)?)?;
