@@ -753,7 +753,11 @@ fn feature_distances(mesh: &mut WorkingMesh, features: &[u32], unit: f64) -> Vec
         mesh.warm_ring(v);
     }
     let mesh = &*mesh;
-    let index: HashMap<u32, usize> = features.iter().enumerate().map(|(i, &v)| (v, i)).collect();
+    // Feature index of each vertex (usize::MAX: none); a plain table, as it is read per settle.
+    let mut index = vec![usize::MAX; n];
+    for (i, &v) in features.iter().enumerate() {
+        index[v as usize] = i;
+    }
     // One independent Dijkstra per feature: parallel, and identical for any thread count. The
     // distances are symmetric to the bit (whole quanta summed along the same edges), so the run
     // from feature i stops once it has reached every feature after i; the rest is mirrored.
@@ -772,7 +776,8 @@ fn feature_distances(mesh: &mut WorkingMesh, features: &[u32], unit: f64) -> Vec
                 if d > dist[u as usize] {
                     continue;
                 }
-                if let Some(&i) = index.get(&u) {
+                let i = index[u as usize];
+                if i != usize::MAX {
                     if i >= me {
                         row[i] = d;
                         missing -= 1;
