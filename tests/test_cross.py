@@ -319,20 +319,84 @@ def test_map_points_reproduces_identity_and_reports_inside():
     assert np.array_equal(again.positions, r.positions)
 
 
-def test_refinement_smoothing_in_rust_gives_the_numpy_bits():
-    from cvp_rs.cross import _mesh_edges, _smooth, _smooth_numpy
+def numpy_mesh_edges(faces: np.ndarray) -> np.ndarray:
+    """(E, 2) unique undirected edges, lower index first (the order the Rust core uses)."""
+    e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    n = int(faces.max()) + 1
+    key = np.unique(e[:, 0].astype(np.int64) * n + e[:, 1])
+    return np.stack([key // n, key % n], axis=1)
 
+
+def numpy_smooth(values: np.ndarray, edges: np.ndarray, iterations: int) -> np.ndarray:
+    """v ← v/2 + (mean of the neighbours)/2, `iterations` times: the reference formulation."""
+    n = len(values)
+    a, b = edges[:, 0], edges[:, 1]
+    src, dst = np.concatenate([a, b]), np.concatenate([b, a])
+    inv_deg = 1.0 / np.maximum(np.bincount(src, minlength=n), 1)
+    v = np.array(values, dtype=np.float64)
+    d = v.shape[1]
+    bins = (dst[:, None] * d + np.arange(d)).ravel()
+    for _ in range(iterations):
+        total = np.bincount(bins, weights=v[src].ravel(), minlength=n * d).reshape(n, d)
+        v = 0.5 * v + 0.5 * total * inv_deg[:, None]
+    return v
+
+
+def numpy_refine(x, x_faces, onto, onto_faces, face, bary, fixed, rounds, smoothing, radius):
+    """The map refinement's rounds in numpy (the reference for `cvp_core::refine::refine_map`)."""
+    edges = numpy_mesh_edges(x_faces)
+    corners = onto[onto_faces]
+    hom = np.c_[x - x.mean(axis=0), np.ones(len(x))]
+    gram = hom.T @ hom
+    face, bary = face.copy(), bary.copy()
+    for _ in range(rounds):
+        p = np.einsum("nk,nkd->nd", bary, corners[face])
+        ax = hom @ np.linalg.solve(gram, hom.T @ p)
+        query = ax - numpy_smooth(ax - p, edges, smoothing)
+        nf, nb = cvp_rs._core.local_closest_points(onto, onto_faces, face, p, query, radius)
+        move = np.linalg.norm(np.einsum("nk,nkd->nd", nb, corners[nf]) - p, axis=1)
+        keep = fixed | (move > radius)
+        nf[keep], nb[keep] = face[keep], bary[keep]
+        face, bary = nf, nb
+    return face, bary
+
+
+def test_refinement_smoothing_in_rust_gives_the_numpy_bits():
     s = cvp_rs.load_mesh(TARGETS / "SMPL_human_man.obj").surface()
-    edges = _mesh_edges(s.main_faces)
+    edges = numpy_mesh_edges(s.main_faces)
     rng = np.random.default_rng(11)
     values = rng.normal(size=(len(s.main_positions), 3))
-    got = _smooth(values, edges, 5)
-    assert np.array_equal(got, _smooth_numpy(values, edges, 5))
+    got = cvp_rs._core.smooth_over_edges(values, edges, 5)
+    assert np.array_equal(got, numpy_smooth(values, edges, 5))
     assert np.abs(got).max() < np.abs(values).max()  # it does smooth
     with pytest.raises(cvp_rs.ArgumentError, match="out of range"):
-        _smooth(values[:10], edges, 1)
+        cvp_rs._core.smooth_over_edges(values[:10], edges, 1)
     with pytest.raises(cvp_rs.ArgumentError, match=r"\(E, 2\)"):
-        _smooth(values, edges[:, :1], 1)
+        cvp_rs._core.smooth_over_edges(values, edges[:, :1], 1)
+
+
+def test_refinement_in_rust_matches_the_numpy_formulation(pair):
+    """The same rounds as numpy: only the 4×4 affine solve rounds differently."""
+    _, src, tgt, cm = pair
+    fs, ts = tgt.surface(), src.surface()  # target_to_source: tgt's vertices land on src
+    raw = fs.raw_of_main_vertex
+    face = ts.main_face_of_raw[cm.target_to_source.face[raw]]
+    bary = cm.target_to_source.bary[raw]
+    fixed = np.zeros(len(raw), dtype=bool)
+    fixed[fs.main_vertex_of_raw[cm.pairs.target_vertex]] = True
+    args = (fs.main_positions, fs.main_faces, ts.main_positions, ts.main_faces, face, bary, fixed)
+    radius = 0.03 * ts.bbox_diagonal
+    f_rust, b_rust, moves = cvp_rs._core.refine_map(*args, 3, 5, radius)
+    f_np, b_np = numpy_refine(*args, 3, 5, radius)
+    corners = ts.main_positions[ts.main_faces]
+    p_rust = np.einsum("nk,nkd->nd", b_rust, corners[f_rust])
+    p_np = np.einsum("nk,nkd->nd", b_np, corners[f_np])
+    gap = np.linalg.norm(p_rust - p_np, axis=1) / ts.bbox_diagonal
+    print(f"rust vs numpy refinement: max gap {gap.max():.2e}, {np.mean(gap > 1e-9):.2%} above 1e-9")
+    assert gap.max() < 1e-9  # measured ≤ 1.5e-15 on the four pairs
+    assert len(moves) == 3 and (moves <= radius).all()
+    # Features keep their images to the bit.
+    assert np.array_equal(f_rust[fixed], face[fixed]) and np.array_equal(b_rust[fixed], bary[fixed])
 
 
 def test_patch_area_shares_cover_each_surface_once(pair):

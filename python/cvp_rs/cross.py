@@ -131,37 +131,6 @@ class CrossMap:
         return cage.map_points(ci, points, tv, tf)
 
 
-def _mesh_edges(faces: np.ndarray) -> np.ndarray:
-    """(E, 2) unique undirected edges, lower index first."""
-    e = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
-    n = int(faces.max()) + 1
-    key = np.unique(e[:, 0].astype(np.int64) * n + e[:, 1])
-    return np.stack([key // n, key % n], axis=1)
-
-
-def _smooth(values: np.ndarray, edges: np.ndarray, iterations: int) -> np.ndarray:
-    """`iterations` steps of v ← (v + mean of the neighbours) / 2: a low-pass filter (in Rust,
-    the same bits as :func:`_smooth_numpy`)."""
-    v = np.ascontiguousarray(values, dtype=np.float64)
-    return _core.smooth_over_edges(v, np.ascontiguousarray(edges, dtype=np.int64), iterations)
-
-
-def _smooth_numpy(values: np.ndarray, edges: np.ndarray, iterations: int) -> np.ndarray:
-    """The numpy formulation of :func:`_smooth` (kept as its reference in the tests)."""
-    n = len(values)
-    a, b = edges[:, 0], edges[:, 1]
-    src, dst = np.concatenate([a, b]), np.concatenate([b, a])
-    inv_deg = 1.0 / np.maximum(np.bincount(src, minlength=n), 1)
-    v = np.array(values, dtype=np.float64)
-    d = v.shape[1]
-    # All columns in one bincount: bin dst·d + k collects column k of vertex dst.
-    bins = (dst[:, None] * d + np.arange(d)).ravel()
-    for _ in range(iterations):
-        total = np.bincount(bins, weights=v[src].ravel(), minlength=n * d).reshape(n, d)
-        v = 0.5 * v + 0.5 * total * inv_deg[:, None]
-    return v
-
-
 def refine_surface_map(
     smap: SurfaceMap,
     frm: Rig | Mesh,
@@ -178,7 +147,9 @@ def refine_surface_map(
     over `frm`'s surface (`smoothing` low-pass steps); each vertex displaced by that smooth field
     is projected onto `onto`, searching only the surface connected to its current image within
     `radius` × `onto`'s bbox diagonal, so no image jumps to a neighbouring limb. Feature vertices
-    (`fixed_raw`) keep their images exactly. Returns the new map and statistics.
+    (`fixed_raw`) keep their images exactly. Returns the new map and statistics. The rounds run
+    in Rust (`cvp_core::refine::refine_map`); `tests/test_cross.py` keeps the numpy formulation
+    as its reference.
     """
     fs, ts = frm.surface(), onto.surface()
     raw_of_main = fs.raw_of_main_vertex

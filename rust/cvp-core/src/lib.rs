@@ -14,6 +14,7 @@ pub mod base_domain;
 pub mod bvh;
 pub mod cross_param;
 pub mod error;
+pub mod fast_hash;
 pub mod gltf_rig;
 pub mod mesh;
 pub mod mvc;

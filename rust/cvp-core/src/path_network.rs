@@ -43,7 +43,9 @@
 
 use rayon::prelude::*;
 use std::cmp::Ordering;
-use std::collections::{BinaryHeap, HashMap};
+use std::collections::BinaryHeap;
+
+use crate::fast_hash::FastMap;
 
 use glam::DVec3;
 
@@ -190,7 +192,7 @@ pub struct NetworkMesh {
     owner: Vec<u32>,
     /// Vertex sequence of every path, in its direction.
     pub paths: Vec<Vec<u32>>,
-    path_edges: HashMap<u64, u32>,
+    path_edges: FastMap<u64, u32>,
     scratch: Scratch,
     /// Length quantum of all path costs (the same on both meshes). Costs are whole multiples of
     /// it, so equal paths tie exactly and ties break by vertex index, not by rounding noise: an
@@ -268,7 +270,7 @@ impl NetworkMesh {
             feature_vertex,
             owner,
             paths: Vec::new(),
-            path_edges: HashMap::new(),
+            path_edges: FastMap::default(),
             scratch: Scratch::default(),
             unit: 0.0,
             refinement_rounds: REFINEMENT_ROUNDS,
@@ -762,7 +764,7 @@ fn feature_distances(mesh: &mut WorkingMesh, features: &[u32], unit: f64) -> Vec
     // distances are symmetric to the bit (whole quanta summed along the same edges), so the run
     // from feature i stops once it has reached every feature after i; the rest is mirrored.
     let nf = features.len();
-    let mut rows: Vec<Vec<f64>> = features
+    let rows: Vec<Vec<f64>> = features
         .par_iter()
         .enumerate()
         .map(|(me, &src)| {
@@ -777,13 +779,11 @@ fn feature_distances(mesh: &mut WorkingMesh, features: &[u32], unit: f64) -> Vec
                     continue;
                 }
                 let i = index[u as usize];
-                if i != usize::MAX {
-                    if i >= me {
-                        row[i] = d;
-                        missing -= 1;
-                        if missing == 0 {
-                            break;
-                        }
+                if i != usize::MAX && i >= me {
+                    row[i] = d;
+                    missing -= 1;
+                    if missing == 0 {
+                        break;
                     }
                 }
                 let pu = mesh.positions[u as usize];
@@ -798,12 +798,10 @@ fn feature_distances(mesh: &mut WorkingMesh, features: &[u32], unit: f64) -> Vec
             row
         })
         .collect();
-    for i in 0..nf {
-        for j in 0..i {
-            rows[i][j] = rows[j][i];
-        }
-    }
-    rows
+    // Row i holds the distances to features ≥ i; mirror them into the rows after it.
+    (0..nf)
+        .map(|i| (0..nf).map(|j| rows[i.min(j)][i.max(j)]).collect())
+        .collect()
 }
 
 fn diag(mesh: &WorkingMesh) -> f64 {
@@ -893,7 +891,7 @@ pub fn build_networks(
         .expect("at least one feature");
     in_tree[root] = true;
     // Traces kept between Prim steps (see the retain below), and a scratch mark per vertex.
-    let mut tree_traces: HashMap<(u32, u32), TreeTrace> = HashMap::new();
+    let mut tree_traces: FastMap<(u32, u32), TreeTrace> = FastMap::default();
     let mut taken: [Vec<bool>; 2] = Default::default();
     for _ in 1..u {
         for (k, m) in meshes.iter().enumerate() {
@@ -999,8 +997,7 @@ pub fn build_networks(
     // no refinement has touched the mesh. Traces are kept between steps under that key: a step
     // splits one region, and the other regions' candidates need not be traced again.
     let max_paths = 3 * u - 6;
-    let mut traces: HashMap<(Corner, Corner), (Vec<Corner>, Option<[Vec<u32>; 2]>)> =
-        HashMap::new();
+    let mut traces: FastMap<(Corner, Corner), DiagonalTrace> = FastMap::default();
     while comb.ends.len() < max_paths {
         let regions = comb.regions();
         let mut cands: Vec<(bool, u8, f64, Corner, Corner, usize)> = Vec::new();
@@ -1050,7 +1047,7 @@ pub fn build_networks(
         let joined_best = cands[0].0;
         let n_class = cands.iter().take_while(|c| c.0 == joined_best).count();
         let window = &cands[..n_class.min(CANDIDATES * MAX_BATCHES)];
-        let valid = |traces: &HashMap<_, (Vec<Corner>, _)>,
+        let valid = |traces: &FastMap<_, (Vec<Corner>, _)>,
                      c: &(bool, u8, f64, Corner, Corner, usize)| {
             traces
                 .get(&(c.3, c.4))
@@ -1121,6 +1118,10 @@ fn warm_both(meshes: &mut [NetworkMesh; 2]) {
         m.warm_all_rings();
     }
 }
+
+/// A diagonal's trace, kept with the corners of the region it was traced in (its validity key):
+/// the paths on both meshes, or `None` when no path was found.
+type DiagonalTrace = (Vec<Corner>, Option<[Vec<u32>; 2]>);
 
 /// A tree path candidate: (detour ratio, leaf, anchor, sector at the anchor, paths on both meshes).
 type TreeChoice = (f64, u32, u32, Option<u32>, [Vec<u32>; 2]);

@@ -410,11 +410,13 @@ pub fn refine_map(
 
 /// Solves the 4×4 system `a · x = b` (three right-hand sides) by Gaussian elimination with
 /// partial pivoting; `None` when `a` is singular to working precision.
+#[allow(clippy::needless_range_loop)] // index loops read as the textbook elimination
 fn solve4(mut a: [[f64; 4]; 4], mut b: [[f64; 3]; 4]) -> Option<[[f64; 3]; 4]> {
     let scale = a.iter().flatten().fold(0.0f64, |m, x| m.max(x.abs()));
     for col in 0..4 {
         let piv = (col..4).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))?;
-        if !(a[piv][col].abs() > 1e-13 * scale) {
+        // (Also catches NaN: a comparison with NaN is false.)
+        if a[piv][col].abs().partial_cmp(&(1e-13 * scale)) != Some(Ordering::Greater) {
             return None;
         }
         a.swap(col, piv);
@@ -507,6 +509,141 @@ mod tests {
         let r =
             local_closest_points(&p, &f, &[0], &[DVec3::new(0.1, 0.5, 0.0)], &[q], 0.05).unwrap();
         assert!(r[0].0 <= 1);
+    }
+
+    /// A map of a surface onto itself: (positions, faces, image faces, image barycentrics).
+    type SelfMap = (Vec<DVec3>, Vec<[u32; 3]>, Vec<u32>, Vec<[f64; 3]>);
+
+    /// The bumpy sphere, each vertex's own position as (an incident face, one-hot barycentrics).
+    fn sphere_onto_itself() -> SelfMap {
+        let (p, f) = crate::test_meshes::bumpy_sphere(16);
+        let mut face = vec![u32::MAX; p.len()];
+        let mut bary = vec![[0.0; 3]; p.len()];
+        for (fi, t) in f.iter().enumerate() {
+            for k in 0..3 {
+                if face[t[k] as usize] == u32::MAX {
+                    face[t[k] as usize] = fi as u32;
+                    bary[t[k] as usize][k] = 1.0;
+                }
+            }
+        }
+        (p, f, face, bary)
+    }
+
+    fn mean_error(q: &[DVec3], p: &[DVec3]) -> f64 {
+        q.iter().zip(p).map(|(a, b)| a.distance(*b)).sum::<f64>() / p.len() as f64
+    }
+
+    fn image(p: &[DVec3], f: &[[u32; 3]], face: &[u32], bary: &[[f64; 3]]) -> Vec<DVec3> {
+        face.iter()
+            .zip(bary)
+            .map(|(&fi, &b)| point(p, f, (fi, b)))
+            .collect()
+    }
+
+    #[test]
+    fn refine_map_keeps_an_exact_map() {
+        let (p, f, face, bary) = sphere_onto_itself();
+        let fixed = vec![false; p.len()];
+        let r = refine_map(&p, &f, &p, &f, &face, &bary, &fixed, 4, 5, 0.3).unwrap();
+        let got = image(&p, &f, &r.face, &r.bary);
+        let worst = got
+            .iter()
+            .zip(&p)
+            .map(|(a, b)| a.distance(*b))
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-12, "an exact map moved by {worst}");
+        assert_eq!(r.round_max_move.len(), 4);
+    }
+
+    #[test]
+    fn refine_map_removes_most_of_a_noisy_offset_and_keeps_fixed_images() {
+        let (p, f, _, _) = sphere_onto_itself();
+        // Each image pushed off its vertex into one of its faces, picked at random with random
+        // weights (noise, not an affine offset): a fixed LCG, so the test is reproducible.
+        let mut state = 12345u64;
+        let mut rand = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let incident = VertexFaces::new(p.len(), &f);
+        let (mut face, mut bary) = (Vec::new(), Vec::new());
+        for i in 0..p.len() {
+            let around = incident.around(i as u32);
+            let fi = around[(rand() * around.len() as f64) as usize % around.len()];
+            let own = f[fi as usize]
+                .iter()
+                .position(|&v| v as usize == i)
+                .unwrap();
+            let (s, t) = (0.3 * rand(), 0.3 * rand());
+            let mut b = [s, t, 0.0];
+            b[2] = 1.0 - s - t;
+            b.swap(2, own);
+            face.push(fi);
+            bary.push(b);
+        }
+        let mut fixed = vec![false; p.len()];
+        fixed[40] = true;
+        let before = image(&p, &f, &face, &bary);
+        let r = refine_map(&p, &f, &p, &f, &face, &bary, &fixed, 6, 5, 0.3).unwrap();
+        let after = image(&p, &f, &r.face, &r.bary);
+        eprintln!(
+            "mean image error {} -> {}",
+            mean_error(&before, &p),
+            mean_error(&after, &p)
+        );
+        // Measured 0.051 -> 0.0059.
+        assert!(mean_error(&after, &p) < 0.25 * mean_error(&before, &p));
+        assert_eq!((r.face[40], r.bary[40]), (face[40], bary[40]));
+        assert!(r.round_max_move.iter().all(|&m| m <= 0.3));
+    }
+
+    #[test]
+    fn refine_map_rejects_bad_arguments() {
+        let (p, f, face, bary) = sphere_onto_itself();
+        let fixed = vec![false; p.len()];
+        assert!(refine_map(&p, &f, &p, &f, &face[1..], &bary, &fixed, 1, 1, 0.3).is_err());
+        assert!(refine_map(&p, &f, &p, &f, &face, &bary, &fixed, 1, 1, 0.0).is_err());
+        let mut far = face.clone();
+        far[3] = f.len() as u32;
+        assert!(refine_map(&p, &f, &p, &f, &far, &bary, &fixed, 1, 1, 0.3).is_err());
+        // All mapped vertices on a plane: no affine fit.
+        let flat: Vec<DVec3> = p.iter().map(|q| DVec3::new(q.x, q.y, 0.0)).collect();
+        let e = refine_map(&flat, &f, &p, &f, &face, &bary, &fixed, 1, 1, 0.3).unwrap_err();
+        assert!(e.to_string().contains("plane"), "{e}");
+    }
+
+    #[test]
+    fn solve4_solves_and_detects_singular_systems() {
+        let a = [
+            [4.0, 1.0, 0.0, 2.0],
+            [1.0, 3.0, 1.0, 0.0],
+            [0.0, 1.0, 5.0, 1.0],
+            [2.0, 0.0, 1.0, 6.0],
+        ];
+        let x = [
+            [1.0, -2.0, 0.5],
+            [0.0, 1.0, 3.0],
+            [2.0, 2.0, -1.0],
+            [-1.0, 0.0, 4.0],
+        ];
+        let mut b = [[0.0; 3]; 4];
+        for i in 0..4 {
+            for k in 0..3 {
+                b[i][k] = (0..4).map(|j| a[i][j] * x[j][k]).sum();
+            }
+        }
+        let got = solve4(a, b).unwrap();
+        for i in 0..4 {
+            for k in 0..3 {
+                assert!((got[i][k] - x[i][k]).abs() < 1e-12);
+            }
+        }
+        let mut s = a;
+        s[3] = s[0];
+        assert!(solve4(s, b).is_none());
     }
 
     #[test]
