@@ -221,7 +221,9 @@ impl<'a> SurfaceWalker<'a> {
                                 }
                                 stamp[g as usize] = stamp_id;
                                 let (centre, r) = spheres[g as usize];
-                                if centre.distance(start_point[i]) - r > radius {
+                                // |centre − start| − r > radius, without the square root.
+                                let reach = radius + r;
+                                if centre.distance_squared(start_point[i]) > reach * reach {
                                     continue;
                                 }
                                 // A face that cannot beat the best now never will (the best
