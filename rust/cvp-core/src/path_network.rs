@@ -929,11 +929,15 @@ pub fn build_networks(
                 .copied()
                 .collect();
             let shared = &*meshes;
+            // The geodesic distance bounds the target's path length only while the target has
+            // not been refined (a split edge can open a shortcut).
+            let unrefined = stats.refinements[1] == 0;
             let traced: Vec<_> = todo
                 .par_iter()
                 .zip(pool.par_iter_mut())
                 .map(|(&(leaf, anchor), sc)| {
-                    try_tree_path(shared, sc, &comb, &frames, leaf, anchor)
+                    let bound = unrefined.then(|| geodesic[1][leaf as usize][anchor as usize]);
+                    try_tree_path(shared, sc, &comb, &frames, leaf, anchor, bound)
                 })
                 .collect();
             tree_traces.extend(todo.into_iter().zip(traced));
@@ -1336,9 +1340,19 @@ fn try_tree_path(
     frames: &Frames,
     leaf: u32,
     anchor: u32,
+    target_lower_bound: Option<f64>,
 ) -> TreeTrace {
     let mut touched: [Vec<u32>; 2] = Default::default();
-    let found = try_tree_path_touching(meshes, sc, comb, frames, leaf, anchor, &mut touched);
+    let found = try_tree_path_touching(
+        meshes,
+        sc,
+        comb,
+        frames,
+        leaf,
+        anchor,
+        target_lower_bound,
+        &mut touched,
+    );
     TreeTrace { found, touched }
 }
 
@@ -1350,6 +1364,7 @@ struct TreeTrace {
 }
 
 /// [`try_tree_path`], collecting the touched vertices of each search into `touched`.
+#[allow(clippy::too_many_arguments)]
 fn try_tree_path_touching(
     meshes: &[NetworkMesh; 2],
     sc: &mut [Scratch; 2],
@@ -1357,6 +1372,7 @@ fn try_tree_path_touching(
     frames: &Frames,
     leaf: u32,
     anchor: u32,
+    target_lower_bound: Option<f64>,
     touched: &mut [Vec<u32>; 2],
 ) -> Option<(Option<u32>, [Vec<u32>; 2])> {
     let sectors: Vec<Option<u32>> = if comb.rot[anchor as usize].is_empty() {
@@ -1376,6 +1392,14 @@ fn try_tree_path_touching(
     firsts.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     let mut best: Option<(f64, usize, [Vec<u32>; 2])> = None;
     for (l0, k, p0) in firsts.into_iter().take(3) {
+        // No target path is shorter than the features' geodesic distance (while the target is
+        // unrefined: refinement can open shortcuts), so a sector whose source path alone leaves
+        // no room below the best pair cannot win: its target search is skipped.
+        if let (Some(lb), Some(b)) = (target_lower_bound, best.as_ref()) {
+            if scale_free(meshes, l0, lb) >= b.0 {
+                continue;
+            }
+        }
         let guide = guide_from(meshes, frames, leaf, anchor, &p0);
         let s1 = meshes[1].search(sc1, comb, leaf, None, anchor, Some(&guide), &sectors[k..=k]);
         touched[1].extend_from_slice(&sc1.touched);
