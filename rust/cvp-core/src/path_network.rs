@@ -215,7 +215,7 @@ fn quantize(x: f64, unit: f64) -> f64 {
     }
 }
 
-#[derive(Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 struct HeapItem(f64, u32);
 impl Eq for HeapItem {}
 impl PartialOrd for HeapItem {
@@ -256,6 +256,8 @@ struct Scratch {
     /// Every vertex the current search stamped (reached as free), in order: the only vertices
     /// whose state the search's answer depends on.
     touched: Vec<u32>,
+    /// The search's queue, kept so that its storage is reused.
+    heap: BinaryHeap<HeapItem>,
 }
 
 impl NetworkMesh {
@@ -454,7 +456,8 @@ impl NetworkMesh {
                 x
             }
         };
-        let mut heap = BinaryHeap::new();
+        let mut heap = std::mem::take(&mut sc.heap);
+        heap.clear();
         let pa = mesh.positions[va as usize];
         for &s0 in &start_slots {
             if free(s0) {
@@ -517,6 +520,7 @@ impl NetworkMesh {
                 }
             }
         }
+        sc.heap = heap;
         let total = end_slots
             .iter()
             .map(|&m| {
