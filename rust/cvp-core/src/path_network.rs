@@ -31,6 +31,13 @@
 //!   carried over by an affine map fitted to the feature pairs near that path (see
 //!   `Frames::local_align`).
 //!
+//! What keeps it fast without changing any choice (each checked to give byte-identical maps):
+//! a search stops once the best end slot of every sector its caller wants is settled; traces are
+//! kept between steps while nothing they depend on has changed (split phase: the region's
+//! corners; tree phase: no new path takes a vertex the trace's searches reached; both dropped
+//! after a refinement); a tree candidate skips a sector's target search when the source path plus
+//! the target's geodesic distance cannot beat the best pair found.
+//!
 //! Paths run along mesh edges; they own their interior vertices, so two paths never cross or
 //! touch, and no path passes through a feature. When a trace finds no way through, the mesh is
 //! refined locally (a face split where a feature's sector has no edge, spoke splits where the
