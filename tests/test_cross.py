@@ -100,7 +100,7 @@ ROUND_TRIP_MEAN_BOUND = {
 def test_round_trip(pair):
     """target → source → target: measured on the real pairs (different characters).
 
-    The issue's goal is ≤ 0.5 % mean; the implementation reaches 0.65–3.0 % mean on these pairs
+    The issue's goal is ≤ 0.5 % mean; the implementation reaches 0.65–3.1 % mean on these pairs
     of different characters; the per-pair bounds guard against regressions.
     """
     name, src, tgt, cm = pair

@@ -32,8 +32,8 @@ def demo():
 
 @pytest.mark.parametrize("side", ["L", "R"])
 def test_demo_arm_weights_stay_off_the_torso(demo, side):
-    # Measured 0.115 (L) and 0.124 (R); with the shared 21-pair file (no armpits) the left arm
-    # carries 0.257 of its weight on the chest and flank, which walks as a "wing".
+    # Measured 0.148 (L) and 0.087 (R); with the shared 21-pair file (no armpits) the left arm
+    # carries 0.240 of its weight on the chest and flank, which walks as a "wing".
     assert arm_weight_on_torso(demo, side) < 0.2
 
 
