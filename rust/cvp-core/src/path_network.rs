@@ -1342,8 +1342,16 @@ fn path_length(m: &NetworkMesh, path: &[u32]) -> f64 {
         .sum()
 }
 
+/// What one tree candidate's trace found, and the vertices its searches depended on.
+struct TreeTrace {
+    found: Option<(Option<u32>, [Vec<u32>; 2])>,
+    /// Per mesh, every vertex a search of this trace reached (see [`Scratch::touched`]).
+    touched: [Vec<u32>; 2],
+}
+
 /// Traces tree path leaf → anchor without refining: the source first, in each sector of the
 /// anchor, then the target guided by it; the common sector with the shortest pair wins.
+/// `target_lower_bound` (a length no target path can undercut) lets it skip hopeless sectors.
 fn try_tree_path(
     meshes: &[NetworkMesh; 2],
     sc: &mut [Scratch; 2],
@@ -1354,38 +1362,6 @@ fn try_tree_path(
     target_lower_bound: Option<f64>,
 ) -> TreeTrace {
     let mut touched: [Vec<u32>; 2] = Default::default();
-    let found = try_tree_path_touching(
-        meshes,
-        sc,
-        comb,
-        frames,
-        leaf,
-        anchor,
-        target_lower_bound,
-        &mut touched,
-    );
-    TreeTrace { found, touched }
-}
-
-/// What one tree candidate's trace found, and the vertices its searches depended on.
-struct TreeTrace {
-    found: Option<(Option<u32>, [Vec<u32>; 2])>,
-    /// Per mesh, every vertex a search of this trace reached (see [`Scratch::touched`]).
-    touched: [Vec<u32>; 2],
-}
-
-/// [`try_tree_path`], collecting the touched vertices of each search into `touched`.
-#[allow(clippy::too_many_arguments)]
-fn try_tree_path_touching(
-    meshes: &[NetworkMesh; 2],
-    sc: &mut [Scratch; 2],
-    comb: &Combinatorics,
-    frames: &Frames,
-    leaf: u32,
-    anchor: u32,
-    target_lower_bound: Option<f64>,
-    touched: &mut [Vec<u32>; 2],
-) -> Option<(Option<u32>, [Vec<u32>; 2])> {
     let sectors: Vec<Option<u32>> = if comb.rot[anchor as usize].is_empty() {
         vec![None]
     } else {
@@ -1421,8 +1397,10 @@ fn try_tree_path_touching(
             }
         }
     }
-    let (_, k, paths) = best?;
-    Some((sectors[k], paths))
+    TreeTrace {
+        found: best.map(|(_, k, paths)| (sectors[k], paths)),
+        touched,
+    }
 }
 
 /// Traces diagonal ca → cb without refining: the source first, the target guided by it.

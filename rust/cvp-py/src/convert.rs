@@ -103,3 +103,23 @@ pub fn matrix_from_numpy(
     }
     Ok((a.as_array().iter().copied().collect(), shape[1]))
 }
+
+/// Indices from an int64 array; a negative or too-large index becomes `u32::MAX`, which the core
+/// rejects as out of range (with its own message naming the item).
+pub fn indices_from_numpy(a: &numpy::PyReadonlyArray1<'_, i64>) -> Vec<u32> {
+    a.as_array()
+        .iter()
+        .map(|&x| u32::try_from(x).unwrap_or(u32::MAX))
+        .collect()
+}
+
+/// Surface points (face, barycentrics) as numpy: (face (N,) int64, bary (N, 3) float64).
+pub fn surface_points_to_numpy<'py>(
+    py: Python<'py>,
+    points: impl IntoIterator<Item = (u32, [f64; 3])>,
+) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+    let (face, bary): (Vec<i64>, Vec<[f64; 3]>) =
+        points.into_iter().map(|(f, b)| (i64::from(f), b)).unzip();
+    let flat: Vec<f64> = bary.into_iter().flatten().collect();
+    Ok((arr1(py, face).into_any(), arr2(py, flat, 3)?))
+}

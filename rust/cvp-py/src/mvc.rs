@@ -5,7 +5,10 @@ use numpy::PyReadonlyArray2;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use crate::convert::{arr1, arr2, faces_from_numpy, matrix_from_numpy, points_from_numpy};
+use crate::convert::{
+    arr1, arr2, faces_from_numpy, indices_from_numpy, matrix_from_numpy, points_from_numpy,
+    surface_points_to_numpy,
+};
 use crate::errors::run;
 
 /// (P, V) mean value coordinates of `points` with respect to the closed cage.
@@ -175,19 +178,13 @@ fn local_closest_points<'py>(
 ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
     let v = points_from_numpy("local_closest_points", "positions", &positions)?;
     let f = faces_from_numpy("local_closest_points", &faces, v.len())?;
-    let sf: Vec<u32> = start_face
-        .as_array()
-        .iter()
-        .map(|&x| if x < 0 { u32::MAX } else { x as u32 })
-        .collect();
+    let sf = indices_from_numpy(&start_face);
     let sp = points_from_numpy("local_closest_points", "start_point", &start_point)?;
     let q = points_from_numpy("local_closest_points", "queries", &queries)?;
     let out = run(py, "local_closest_points", || {
         cvp_core::refine::local_closest_points(&v, &f, &sf, &sp, &q, radius)
     })?;
-    let face: Vec<i64> = out.iter().map(|(fi, _)| i64::from(*fi)).collect();
-    let bary: Vec<f64> = out.iter().flat_map(|(_, b)| *b).collect();
-    Ok((arr1(py, face).into_any(), arr2(py, bary, 3)?))
+    surface_points_to_numpy(py, out)
 }
 
 /// The map refinement (`cvp_core::refine::refine_map`): (face (N,), bary (N, 3), per-round
@@ -211,12 +208,7 @@ fn refine_map<'py>(
     let xf = faces_from_numpy("refine_map", &frm_faces, x.len())?;
     let v = points_from_numpy("refine_map", "onto", &onto)?;
     let vf = faces_from_numpy("refine_map", &onto_faces, v.len())?;
-    // Negative indices become u32::MAX, which the core rejects as out of range.
-    let f: Vec<u32> = face
-        .as_array()
-        .iter()
-        .map(|&x| u32::try_from(x).unwrap_or(u32::MAX))
-        .collect();
+    let f = indices_from_numpy(&face);
     let b: Vec<[f64; 3]> = points_from_numpy("refine_map", "bary", &bary)?
         .into_iter()
         .map(|p| p.to_array())
@@ -225,13 +217,8 @@ fn refine_map<'py>(
     let out = run(py, "refine_map", || {
         cvp_core::refine::refine_map(&x, &xf, &v, &vf, &f, &b, &fx, rounds, smoothing, radius)
     })?;
-    let face: Vec<i64> = out.face.iter().map(|&f| i64::from(f)).collect();
-    let bary: Vec<f64> = out.bary.iter().flatten().copied().collect();
-    Ok((
-        arr1(py, face).into_any(),
-        arr2(py, bary, 3)?,
-        arr1(py, out.round_max_move).into_any(),
-    ))
+    let (face, bary) = surface_points_to_numpy(py, out.face.into_iter().zip(out.bary))?;
+    Ok((face, bary, arr1(py, out.round_max_move).into_any()))
 }
 
 /// `iterations` low-pass steps of a per-vertex field over undirected edges
