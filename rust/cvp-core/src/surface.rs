@@ -67,7 +67,8 @@ impl PreparedSurface {
         let mut duplicate_faces = Vec::new();
         let mut faces = Vec::with_capacity(welded_faces.len());
         let mut raw_face_of_topology_face = Vec::with_capacity(welded_faces.len());
-        let mut seen = std::collections::HashSet::new();
+        let mut seen = crate::fast_hash::FastSet::default();
+        seen.reserve(welded_faces.len());
         for (f, face) in welded_faces.iter().enumerate() {
             let [a, b, c] = *face;
             if a == b || b == c || a == c {
