@@ -203,8 +203,13 @@ print(h.hexdigest())
 """
 
 
-def test_deterministic_across_runs_and_thread_counts():
-    s, t, f = pair_files("Fox__Quaternius_Husky_static.json")
+# Knight → SMPL refines both meshes during the network, so it exercises the kept traces being
+# dropped; Fox → Husky is the smallest pair.
+@pytest.mark.parametrize(
+    "name", ["Fox__Quaternius_Husky_static.json", "Quaternius_KnightCharacter__SMPL_human_man.json"]
+)
+def test_deterministic_across_runs_and_thread_counts(name):
+    s, t, f = pair_files(name)
     out = []
     for threads in ("1", "2", "2"):
         env = dict(os.environ, RAYON_NUM_THREADS=threads)
