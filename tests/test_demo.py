@@ -32,7 +32,7 @@ def demo():
 
 @pytest.mark.parametrize("side", ["L", "R"])
 def test_demo_arm_weights_stay_off_the_torso(demo, side):
-    # Measured 0.148 (L) and 0.087 (R); with the shared 21-pair file (no armpits) the left arm
+    # Measured 0.056 (L) and 0.064 (R); with the shared 21-pair file (no armpits) the left arm
     # carries 0.240 of its weight on the chest and flank, which walks as a "wing".
     assert arm_weight_on_torso(demo, side) < 0.2
 
@@ -45,22 +45,55 @@ def test_demo_arm_joints_land_inside_the_target(demo):
             assert demo.joint_inside[j], f"{part}.{side} outside the target"
 
 
-def test_demo_features_extend_the_shared_file_by_the_armpits(demo):
+# SMPL stands with y up: its hip joints sit at y ≈ 0.85–0.9, its knees at ≈ 0.54.
+HIP_JOINTS_ABOVE_Y = 0.7
+LEG_POINTS = ("l_knee", "r_knee", "l_hip", "r_hip")
+
+
+def test_demo_hip_joints_land_at_the_targets_hips(demo):
+    # Measured 0.80 (R) and 0.81 (L); with the shared file's leg points 0.59 and 0.56 (below).
+    names = demo.source.joint_names
+    for side in "LR":
+        y = demo.joints[names.index(f"UpperLeg.{side}")][1]
+        assert y > HIP_JOINTS_ABOVE_Y, f"UpperLeg.{side} at y = {y:.2f}"
+
+
+def test_demo_features_extend_the_shared_file(demo):
+    """The shared 21 pairs, the knight's four leg points re-placed at its leg joints
+    (tools/place_leg_features.py), plus two armpits (tools/place_armpits.py)."""
     s, t, f = pair_files("Quaternius_KnightCharacter__SMPL_human_man.json")
     shared = cvp_rs.load_features(f, demo.source, demo.target)
     bundled = demo.pairs
-    assert list(bundled.names[: len(shared.names)]) == list(shared.names)
-    assert list(bundled.names[len(shared.names) :]) == ["l_armpit", "r_armpit"]
-    # The shared pairs are the same points (snapped to the same vertices).
-    np.testing.assert_array_equal(bundled.source_vertex[: len(shared.names)], shared.source_vertex)
-    np.testing.assert_array_equal(bundled.target_vertex[: len(shared.names)], shared.target_vertex)
+    n = len(shared.names)
+    assert list(bundled.names[:n]) == list(shared.names)
+    assert list(bundled.names[n:]) == ["l_armpit", "r_armpit"]
+    # The target's points are the shared ones; so are the source's but for the leg points.
+    np.testing.assert_array_equal(bundled.target_vertex[:n], shared.target_vertex)
+    moved = np.isin(shared.names, LEG_POINTS)
+    np.testing.assert_array_equal(bundled.source_vertex[:n][~moved], shared.source_vertex[~moved])
+    # Each re-placed point is at its joint's height (skin space is z up), within 0.1 leg length.
+    rig, names = demo.source, list(demo.source.joint_names)
+    bind = rig.bind_positions
+    for k in np.flatnonzero(moved):
+        side, kind = shared.names[k].split("_")
+        joint = bind[names.index(("LowerLeg." if kind == "knee" else "UpperLeg.") + side.upper())]
+        length = (
+            bind[names.index("UpperLeg." + side.upper())][2] - bind[names.index("Foot." + side.upper())][2]
+        )
+        z = rig.positions[bundled.source_vertex[k]][2]
+        assert abs(z - joint[2]) < 0.1 * length, shared.names[k]
+        assert bundled.source_vertex[k] != shared.source_vertex[k]
 
 
-def test_shared_features_without_armpits_bleed_the_left_arm():
-    """The reason the demo carries armpit pairs, kept as a measured fact (not a goal)."""
+def test_shared_features_bleed_the_left_arm_and_compress_the_legs():
+    """The reasons for the demo's own file (armpits, leg points), kept as measured facts."""
     s, t, f = pair_files("Quaternius_KnightCharacter__SMPL_human_man.json")
     tr = cvp_rs.transfer(s, t, f)
     assert arm_weight_on_torso(tr, "L") > 0.2
+    # And the reason for re-placing the knight's leg points: its "knees" are on the top of the
+    # thighs and its "hips" at the waist, so its hip joints land at SMPL's knees.
+    names = tr.source.joint_names
+    assert all(tr.joints[names.index(f"UpperLeg.{s}")][1] < HIP_JOINTS_ABOVE_Y for s in "LR")
     # The transfer points at the loose spot itself.
     loose = {frozenset(m["features"]) for m in tr.report["patch_area_mismatch"]}
     assert frozenset({"l_elbow", "belly", "l_shoulder"}) in loose
