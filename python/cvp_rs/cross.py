@@ -158,13 +158,15 @@ def refine_surface_map(
         return smap, {"rounds": 0, "moved": 0}
     fixed = np.zeros(len(fs.main_positions), dtype=bool)
     fixed[fs.main_vertex_of_raw[np.asarray(fixed_raw)]] = True
+    start_face = ts.main_face_of_raw[smap.face[raw_of_main]]
+    start_bary = smap.bary[raw_of_main]
     face, bary, round_max_move = _core.refine_map(
         np.ascontiguousarray(fs.main_positions, dtype=np.float64),
         np.ascontiguousarray(fs.main_faces, dtype=np.int64),
         np.ascontiguousarray(ts.main_positions, dtype=np.float64),
         np.ascontiguousarray(ts.main_faces, dtype=np.int64),
-        np.ascontiguousarray(ts.main_face_of_raw[smap.face[raw_of_main]], dtype=np.int64),
-        np.ascontiguousarray(smap.bary[raw_of_main], dtype=np.float64),
+        np.ascontiguousarray(start_face, dtype=np.int64),
+        np.ascontiguousarray(start_bary, dtype=np.float64),
         fixed,
         rounds,
         smoothing,
@@ -180,9 +182,7 @@ def refine_surface_map(
     total = (
         np.linalg.norm(
             np.einsum("nk,nkd->nd", bary, corners[face])
-            - np.einsum(
-                "nk,nkd->nd", smap.bary[raw_of_main], corners[ts.main_face_of_raw[smap.face[raw_of_main]]]
-            ),
+            - np.einsum("nk,nkd->nd", start_bary, corners[start_face]),
             axis=1,
         )
         / ts.bbox_diagonal
