@@ -1,7 +1,7 @@
 """Typed stubs of the Rust binding ``cvp_rs._core`` (use the façade in ``cvp_rs`` instead)."""
 
 from os import PathLike
-from typing import Any
+from typing import Any, final
 
 import numpy as np
 import numpy.typing as npt
@@ -126,17 +126,17 @@ def refine_map(
     on onto after `rounds` rounds of affine fit, smoothed residual and local re-projection
     within `radius` (absolute); `fixed` vertices keep their images (see cvp_core::refine)."""
 
+@final
+class PreparedSurface:
+    """A surface welded and analysed by :func:`prepare_surface` (its ``"prepared"`` entry),
+    kept on the Rust side for :func:`cross_parameterize`."""
+
 def cross_parameterize(
-    source_name: str,
-    source_positions: npt.NDArray[np.float64],
-    source_faces: npt.NDArray[np.int64],
-    target_name: str,
-    target_positions: npt.NDArray[np.float64],
-    target_faces: npt.NDArray[np.int64],
+    source: PreparedSurface,
+    target: PreparedSurface,
     source_features: npt.NDArray[np.int64],
     target_features: npt.NDArray[np.int64],
     names: list[str],
-    weld_tolerance: float = ...,
     min_working_vertices: int = 1500,
     max_subdivisions: int = 3,
     smoothing_iterations: int = 0,

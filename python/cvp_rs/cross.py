@@ -13,7 +13,6 @@ from .errors import ArgumentError, MeshError
 from .features import FeaturePairs, load_features
 from .mvc import MvcCage, VolumeMapResult
 from .rig import Mesh, Rig, load_any
-from .surface import DEFAULT_WELD_TOLERANCE
 
 
 @dataclass(frozen=True, eq=False)
@@ -270,16 +269,11 @@ def cross_parameterize(
     tgt = load_any(target, prefer_rig=False)
     fp = pairs if isinstance(pairs, FeaturePairs) else load_features(pairs, src, tgt)
     d = _core.cross_parameterize(
-        os.path.basename(src.path),
-        np.ascontiguousarray(src.positions, dtype=np.float64),
-        np.ascontiguousarray(src.faces, dtype=np.int64),
-        os.path.basename(tgt.path),
-        np.ascontiguousarray(tgt.positions, dtype=np.float64),
-        np.ascontiguousarray(tgt.faces, dtype=np.int64),
+        src.surface().prepared,
+        tgt.surface().prepared,
         np.ascontiguousarray(fp.source_main, dtype=np.int64),
         np.ascontiguousarray(fp.target_main, dtype=np.int64),
         list(fp.names),
-        DEFAULT_WELD_TOLERANCE,
         min_working_vertices,
         max_subdivisions,
         smoothing_iterations,

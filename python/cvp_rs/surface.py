@@ -58,6 +58,9 @@ class Surface:
     raw_face_of_main_face: np.ndarray
     closed_positions: np.ndarray | None = field(repr=False)
     closed_faces: np.ndarray | None = field(repr=False)
+    #: The same surface on the Rust side (opaque): `cross_parameterize` works on it directly, so
+    #: its feature indices and main component are exactly this surface's, prepared once.
+    prepared: _core.PreparedSurface = field(repr=False)
 
     @classmethod
     def from_arrays(

@@ -137,6 +137,41 @@ pub fn local_closest_points(
     ))
 }
 
+/// The smallest sphere holding triangle (a, b, c): centred on the longest edge's midpoint when
+/// the triangle is right or obtuse there, else its circumsphere. The radius is measured back to
+/// the corners, so the sphere holds them whatever the rounding; a degenerate triangle gets the
+/// sphere around its longest edge. The walks bound a face's distance by this sphere, and a
+/// tighter sphere lets them stop sooner (the centroid's sphere can be twice as wide).
+fn smallest_enclosing_sphere([a, b, c]: [DVec3; 3]) -> (DVec3, f64) {
+    let holds = |centre: DVec3| {
+        let r = centre
+            .distance(a)
+            .max(centre.distance(b))
+            .max(centre.distance(c));
+        (centre, r)
+    };
+    // The corner opposite each edge; the edge is the longest when its squared length wins.
+    let edges = [(b, c, a), (c, a, b), (a, b, c)];
+    let (p, q, opposite) = edges
+        .into_iter()
+        .max_by(|x, y| {
+            x.0.distance_squared(x.1)
+                .total_cmp(&y.0.distance_squared(y.1))
+        })
+        .expect("three edges");
+    // Right or obtuse at the opposite corner: the longest edge's sphere holds it.
+    if (p - opposite).dot(q - opposite) <= 0.0 {
+        return holds((p + q) / 2.0);
+    }
+    let (u, v) = (b - a, c - a);
+    let w = u.cross(v);
+    let w2 = w.length_squared();
+    if !(w2 > 0.0) {
+        return holds((p + q) / 2.0);
+    }
+    holds(a + (u.length_squared() * v.cross(w) + v.length_squared() * w.cross(u)) / (2.0 * w2))
+}
+
 /// A surface prepared for repeated local closest-point walks (see [`local_closest_points`]):
 /// the faces around each vertex and each face's bounding sphere.
 pub struct SurfaceWalker<'a> {
@@ -152,15 +187,7 @@ impl<'a> SurfaceWalker<'a> {
         let incident = VertexFaces::new(positions.len(), faces);
         let spheres = faces
             .iter()
-            .map(|f| {
-                let [a, b, c] = f.map(|v| positions[v as usize]);
-                let centre = (a + b + c) / 3.0;
-                let r = centre
-                    .distance(a)
-                    .max(centre.distance(b))
-                    .max(centre.distance(c));
-                (centre, r)
-            })
+            .map(|f| smallest_enclosing_sphere(f.map(|v| positions[v as usize])))
             .collect();
         SurfaceWalker {
             positions,
@@ -491,6 +518,45 @@ mod tests {
                 r[0].0
             );
             assert!((point(&p, &f, r[0]) - DVec3::new(0.2, 0.5, 0.0)).length() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn enclosing_spheres_hold_the_corners_and_are_smallest() {
+        let s3 = 3f64.sqrt();
+        // Equilateral: the circumsphere, radius side / √3.
+        let (c, r) =
+            smallest_enclosing_sphere([DVec3::ZERO, DVec3::X, DVec3::new(0.5, s3 / 2.0, 0.0)]);
+        assert!(
+            (r - 1.0 / s3).abs() < 1e-12 && (c - DVec3::new(0.5, s3 / 6.0, 0.0)).length() < 1e-12
+        );
+        // Obtuse: the longest edge's sphere, half as wide as the centroid's would need.
+        let t = [
+            DVec3::ZERO,
+            DVec3::new(10.0, 0.0, 0.0),
+            DVec3::new(5.0, 0.5, 0.0),
+        ];
+        let (c, r) = smallest_enclosing_sphere(t);
+        assert!((r - 5.0).abs() < 1e-12 && (c - DVec3::new(5.0, 0.0, 0.0)).length() < 1e-12);
+        // Degenerate (collinear) and random triangles: every corner inside.
+        let mut seed = 7u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let mut tris = vec![[DVec3::ZERO, DVec3::X, DVec3::X * 3.0]];
+        for _ in 0..1000 {
+            tris.push([0, 1, 2].map(|_| DVec3::new(rnd(), rnd(), rnd())));
+        }
+        for t in tris {
+            let (c, r) = smallest_enclosing_sphere(t);
+            assert!(t.iter().all(|p| p.distance(c) <= r), "{t:?}");
+            let longest = (0..3)
+                .map(|k| t[k].distance(t[(k + 1) % 3]))
+                .fold(0.0, f64::max);
+            assert!(r >= longest / 2.0 - 1e-12 && r.is_finite());
         }
     }
 

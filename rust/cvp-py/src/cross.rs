@@ -3,15 +3,14 @@
 use cvp_core::cross_param::{
     cross_parameterize as core_cross, BaseShape, CrossParamOptions, SurfacePoints,
 };
-use cvp_core::mesh::TriMesh;
-use cvp_core::surface::{MainComponent, PreparedSurface};
-use numpy::{PyReadonlyArray1, PyReadonlyArray2};
+use std::sync::Arc;
+
+use cvp_core::surface::PreparedSurface;
+use numpy::PyReadonlyArray1;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
-use crate::convert::{
-    arr1, arr2, faces_from_numpy, faces_to_numpy, points_from_numpy, points_to_numpy,
-};
+use crate::convert::{arr1, arr2, faces_to_numpy, points_to_numpy};
 use crate::errors::{run, ArgumentError};
 
 fn indices(name: &str, a: &PyReadonlyArray1<'_, i64>) -> PyResult<Vec<u32>> {
@@ -34,35 +33,43 @@ fn points_dict<'py>(py: Python<'py>, p: &SurfacePoints) -> PyResult<Bound<'py, P
     Ok(d)
 }
 
-/// Cross-parameterizes two meshes given matching main-surface feature vertices.
+/// A surface welded and analysed by `prepare_surface`, kept on the Rust side so that
+/// `cross_parameterize` works on exactly the surface (and main component) the Python façade
+/// indexed its features on, without preparing it a second time.
+#[pyclass(name = "PreparedSurface", module = "cvp_rs._core", frozen)]
+pub struct PreparedSurfaceHandle(pub Arc<PreparedSurface>);
+
+#[pymethods]
+impl PreparedSurfaceHandle {
+    fn __repr__(&self) -> String {
+        format!(
+            "PreparedSurface('{}': {} main vertices, {} main faces)",
+            self.0.name,
+            self.0.main_positions.len(),
+            self.0.main_faces.len()
+        )
+    }
+}
+
+/// Cross-parameterizes two prepared surfaces given matching main-surface feature vertices.
 #[pyfunction]
-#[pyo3(signature = (source_name, source_positions, source_faces, target_name, target_positions, target_faces,
-    source_features, target_features, names, weld_tolerance=cvp_core::surface::DEFAULT_WELD_TOLERANCE,
+#[pyo3(signature = (source, target, source_features, target_features, names,
     min_working_vertices=1500, max_subdivisions=3, smoothing_iterations=0, base_shape="equilateral",
     refinement_rounds=cvp_core::path_network::REFINEMENT_ROUNDS))]
 #[allow(clippy::too_many_arguments)]
 pub fn cross_parameterize<'py>(
     py: Python<'py>,
-    source_name: String,
-    source_positions: PyReadonlyArray2<'py, f64>,
-    source_faces: PyReadonlyArray2<'py, i64>,
-    target_name: String,
-    target_positions: PyReadonlyArray2<'py, f64>,
-    target_faces: PyReadonlyArray2<'py, i64>,
+    source: &PreparedSurfaceHandle,
+    target: &PreparedSurfaceHandle,
     source_features: PyReadonlyArray1<'py, i64>,
     target_features: PyReadonlyArray1<'py, i64>,
     names: Vec<String>,
-    weld_tolerance: f64,
     min_working_vertices: usize,
     max_subdivisions: usize,
     smoothing_iterations: usize,
     base_shape: &str,
     refinement_rounds: usize,
 ) -> PyResult<Py<PyDict>> {
-    let sp = points_from_numpy(&source_name, "positions", &source_positions)?;
-    let sf = faces_from_numpy(&source_name, &source_faces, sp.len())?;
-    let tp = points_from_numpy(&target_name, "positions", &target_positions)?;
-    let tf = faces_from_numpy(&target_name, &target_faces, tp.len())?;
     let sfeat = indices("source_features", &source_features)?;
     let tfeat = indices("target_features", &target_features)?;
     let base_shape = match base_shape {
@@ -81,17 +88,8 @@ pub fn cross_parameterize<'py>(
         smoothing_iterations,
         refinement_rounds,
     };
+    let (s, t) = (source.0.clone(), target.0.clone());
     let cm = run(py, "cross_parameterize", || {
-        let s = PreparedSurface::new(
-            &TriMesh::new(source_name.clone(), sp, sf)?,
-            weld_tolerance,
-            MainComponent::LargestArea,
-        )?;
-        let t = PreparedSurface::new(
-            &TriMesh::new(target_name.clone(), tp, tf)?,
-            weld_tolerance,
-            MainComponent::LargestArea,
-        )?;
         core_cross(&s, &t, &sfeat, &tfeat, &names, &opts)
     })?;
     let d = PyDict::new(py);

@@ -238,7 +238,9 @@ fn prepare_surface<'py>(
         let closed = s.closed_main().ok();
         Ok((s, closed))
     })?;
+    let s = std::sync::Arc::new(s);
     let d = PyDict::new(py);
+    d.set_item("prepared", cross::PreparedSurfaceHandle(s.clone()))?;
     let raw = |w: u32| s.weld.raw_of_welded[w as usize] as i64;
     d.set_item(
         "welded_of_raw",
@@ -384,6 +386,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(load_gltf_mesh, m)?)?;
     m.add_function(wrap_pyfunction!(load_text_mesh, m)?)?;
     m.add_function(wrap_pyfunction!(prepare_surface, m)?)?;
+    m.add_class::<cross::PreparedSurfaceHandle>()?;
     m.add_function(wrap_pyfunction!(require_manifold, m)?)?;
     m.add_function(wrap_pyfunction!(cross::cross_parameterize, m)?)?;
     mvc::register(m)?;
