@@ -166,7 +166,7 @@ fn smallest_enclosing_sphere([a, b, c]: [DVec3; 3]) -> (DVec3, f64) {
     let (u, v) = (b - a, c - a);
     let w = u.cross(v);
     let w2 = w.length_squared();
-    if !(w2 > 0.0) {
+    if w2.partial_cmp(&0.0) != Some(Ordering::Greater) {
         return holds((p + q) / 2.0);
     }
     holds(a + (u.length_squared() * v.cross(w) + v.length_squared() * w.cross(u)) / (2.0 * w2))
