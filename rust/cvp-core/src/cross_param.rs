@@ -513,33 +513,26 @@ pub fn cross_parameterize(
     times.push(("smoothing".to_string(), t.elapsed().as_secs_f64()));
 
     let t = Instant::now();
-    let locators = [
-        Locator::new(&nets[0].mesh, &base, &points[0], &feature_of[0]),
-        Locator::new(&nets[1].mesh, &base, &points[1], &feature_of[1]),
-    ];
+    // The two directions are independent: each locates one mesh's points in the other's
+    // parameterization, so they run side by side (the same result on any thread count).
+    let locate = |from: usize, into: &PreparedSurface, pairs: &[(u32, u32)]| {
+        let to = 1 - from;
+        let locator = Locator::new(&nets[to].mesh, &base, &points[to], &feature_of[to]);
+        let n_from = [source, target][from].main_positions.len();
+        let mapped = map_vertices(&points[from], n_from, &locator, &nets[to].mesh, pairs);
+        let mut caps = 0;
+        let orig = to_original(into, &nets[to].mesh, &mapped, &mut caps);
+        (orig, caps)
+    };
     let pairs: Vec<(u32, u32)> = source_features
         .iter()
         .copied()
         .zip(target_features.iter().copied())
         .collect();
     let swapped: Vec<(u32, u32)> = pairs.iter().map(|&(a, b)| (b, a)).collect();
-    let s2t = map_vertices(
-        &points[0],
-        source.main_positions.len(),
-        &locators[1],
-        &nets[1].mesh,
-        &pairs,
-    );
-    let t2s = map_vertices(
-        &points[1],
-        target.main_positions.len(),
-        &locators[0],
-        &nets[0].mesh,
-        &swapped,
-    );
-    let mut caps = [0usize; 2];
-    let s2t_orig = to_original(target, &nets[1].mesh, &s2t, &mut caps[1]);
-    let t2s_orig = to_original(source, &nets[0].mesh, &t2s, &mut caps[0]);
+    let ((s2t_orig, cap_t), (t2s_orig, cap_s)) =
+        rayon::join(|| locate(0, target, &pairs), || locate(1, source, &swapped));
+    let caps = [cap_s, cap_t];
     times.push(("surface map".to_string(), t.elapsed().as_secs_f64()));
 
     let stats = CrossStats {
