@@ -87,27 +87,52 @@ def test_images_lie_on_the_other_surface(pair):
         assert (b >= 0).all() and np.abs(b.sum(axis=1) - 1).max() < 1e-12
 
 
-# Measured round-trip means (the output is deterministic) with about 25 % margin: CesiumMan → SMPL
-# 0.93 %, Fox → Husky 1.33 %, Husky → koala 0.65 %, Knight → SMPL 2.97 %.
+# Measured round-trip means (the output is deterministic) with about 15-25 % margin: CesiumMan →
+# SMPL 0.86 %, Fox → Husky 1.33 %, Husky → koala 0.66 %, Knight → SMPL 3.08 %.
 ROUND_TRIP_MEAN_BOUND = {
-    "CesiumMan__SMPL_human_man.json": 0.012,
-    "Fox__Quaternius_Husky_static.json": 0.017,
-    "Quaternius_Husky__koala_low_resolution.json": 0.0085,
+    "CesiumMan__SMPL_human_man.json": 0.011,
+    "Fox__Quaternius_Husky_static.json": 0.016,
+    "Quaternius_Husky__koala_low_resolution.json": 0.008,
     "Quaternius_KnightCharacter__SMPL_human_man.json": 0.035,
 }
+
+
+def round_trip_error(cm, tgt):
+    """target → source → target per target vertex, in bbox diagonals of the target: each target
+    vertex's image on the source, then the source vertices' images interpolated there."""
+    back = cm.target_to_source.interpolate(cm.source_to_target.positions())
+    return np.linalg.norm(back - tgt.positions, axis=1) / tgt.surface().bbox_diagonal
 
 
 def test_round_trip(pair):
     """target → source → target: measured on the real pairs (different characters).
 
-    The issue's goal is ≤ 0.5 % mean; the implementation reaches 0.65–3.1 % mean on these pairs
-    of different characters; the per-pair bounds guard against regressions.
+    The issue's goal is ≤ 0.5 % mean; these pairs of different characters give 0.66–3.1 %, about
+    what resampling alone costs an exactly consistent pair (next test); the per-pair bounds guard
+    against regressions. On a remeshed copy, where the map is representable, it is 0.023 %.
     """
     name, src, tgt, cm = pair
-    back = cm.target_to_source.interpolate(cm.source_to_target.positions())
-    err = np.linalg.norm(back - tgt.positions, axis=1) / tgt.surface().bbox_diagonal
+    err = round_trip_error(cm, tgt)
     print(f"{name}: round trip mean {err.mean():.4f} max {err.max():.4f}")
     assert err.mean() < ROUND_TRIP_MEAN_BOUND[name]
+
+
+def test_round_trip_is_at_the_resampling_floor(pair):
+    """Between different characters the round trip measures resampling, not inconsistency.
+
+    Without the map refinement both directions are composed through one common base domain, so
+    they are exact inverses as maps; sampled at the vertices and interpolated linearly across
+    the other mesh's faces they still lose 0.81 / 1.65 / 1.03 / 2.81 % (CesiumMan, Fox, Husky,
+    Knight): a coarse face's corner images span a curved, unevenly stretched region (Knight's
+    480-vertex faces cover up to 10 % of SMPL's diagonal, and there the loss is 6 %). The
+    refined maps must stay at that floor (measured 1.06 / 0.81 / 0.64 / 1.10 times it).
+    """
+    name, src, tgt, cm = pair
+    exact_inverses = cvp_rs.cross_parameterize(src, tgt, cm.pairs, refine_rounds=0)
+    floor = round_trip_error(exact_inverses, tgt).mean()
+    got = round_trip_error(cm, tgt).mean()
+    print(f"{name}: round trip {got:.4f}, resampling floor {floor:.4f} ({got / floor:.2f}x)")
+    assert got <= 1.15 * floor
 
 
 @pytest.mark.parametrize("name", ["CesiumMan.glb", "Fox.glb", "Quaternius_KnightCharacter.glb"])
@@ -184,6 +209,13 @@ def test_remeshed_copy_of_cesium_man():
         errors[rounds] = err
         # Features stay exactly on their partners through the refinement.
         assert np.abs(cm.target_to_source.positions()[raw] - v[raw]).max() <= 1e-12 * surf.bbox_diagonal
+        if rounds:
+            # Here a map between the meshes is representable on both, so the round trip
+            # measures consistency: the issue's goal is ≤ 0.5 % mean; measured 0.023 % mean,
+            # 0.22 % max (without the refinement 0.053 % / 2.19 %).
+            rt = round_trip_error(cm, tgt) * tgt.surface().bbox_diagonal / surf.bbox_diagonal
+            print(f"remesh round trip: mean {rt.mean():.5f} max {rt.max():.5f}")
+            assert rt.mean() < 0.001 and rt.max() < 0.005
     # Issue goal: mean ≤ 0.5 %, max ≤ 2 %; measured 0.19 % / 0.92 %.
     assert errors[6].mean() < 0.005 and errors[6].max() < 0.02
     # The refinement must pay for itself on a case with a known answer.
