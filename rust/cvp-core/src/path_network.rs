@@ -838,9 +838,14 @@ pub fn build_networks(
     for m in meshes.iter_mut() {
         m.unit = unit;
     }
+    // Per mesh: geodesic distances between the features and their Voronoi cells.
+    let [(d0, adj0), (d1, adj1)] = on_both(meshes, |_, m| {
+        let d = feature_distances(&mut m.mesh, &m.feature_vertex.clone(), unit);
+        m.cell = voronoi_cells(&m.mesh, &m.feature_vertex, unit);
+        let adj = cell_adjacency(&m.mesh, &m.cell, u);
+        (d, adj)
+    });
     // Combined geodesic distances order the candidates.
-    let d0 = feature_distances(&mut meshes[0].mesh, &meshes[0].feature_vertex.clone(), unit);
-    let d1 = feature_distances(&mut meshes[1].mesh, &meshes[1].feature_vertex.clone(), unit);
     let geodesic = [d0.clone(), d1.clone()];
     let dist: Vec<Vec<f64>> = (0..u)
         .map(|i| (0..u).map(|j| d0[i][j] + d1[i][j]).collect())
@@ -850,15 +855,12 @@ pub fn build_networks(
     // Delaunay edges do not pass by other features, so both networks stay close to the features'
     // own triangulation instead of detouring around early paths.
     let mut delaunay = vec![vec![0u8; u]; u];
-    for m in meshes.iter_mut() {
-        let cell = voronoi_cells(&m.mesh, &m.feature_vertex, unit);
-        let adj = cell_adjacency(&m.mesh, &cell, u);
+    for adj in [adj0, adj1] {
         for i in 0..u {
             for j in 0..u {
                 delaunay[i][j] += u8::from(adj[i][j] > 0);
             }
         }
-        m.cell = cell;
     }
     let tier = |i: u32, j: u32| 2 - delaunay[i as usize][j as usize];
     if let Some((i, j)) = (0..u)
@@ -1107,8 +1109,11 @@ pub fn build_networks(
             Some((_, ca, cb, p)) => (ca, cb, p),
             None => {
                 let (_, _, _, ca, cb, _) = cands[0];
-                let p0 = trace_fixed(&mut meshes[0], 0, &comb, ca, cb, names, &mut stats)?;
-                let p1 = trace_fixed(&mut meshes[1], 1, &comb, ca, cb, names, &mut stats)?;
+                let [r0, r1] = on_both(meshes, |_, m| trace_fixed(m, &comb, ca, cb, names));
+                let (p0, n0) = r0?;
+                let (p1, n1) = r1?;
+                stats.refinements[0] += n0;
+                stats.refinements[1] += n1;
                 // Refinement may have changed the meshes anywhere: no trace is known valid.
                 traces.clear();
                 (ca, cb, [p0, p1])
@@ -1121,17 +1126,24 @@ pub fn build_networks(
         stats.split_paths += 1;
     }
     stats.paths_traced = comb.ends.len();
-    for (k, m) in meshes.iter_mut().enumerate() {
-        stats.final_chords_split[k] = m.split_chords();
-    }
+    stats.final_chords_split = on_both(meshes, |_, m| m.split_chords());
     check_rotations(meshes, &comb)?;
     Ok((comb, stats))
 }
 
 fn warm_both(meshes: &mut [NetworkMesh; 2]) {
-    for m in meshes.iter_mut() {
-        m.warm_all_rings();
-    }
+    on_both(meshes, |_, m| m.warm_all_rings());
+}
+
+/// Runs `work(k, mesh k)` on both meshes side by side. The two meshes share nothing mutable,
+/// so the results are those of running them one after the other.
+fn on_both<R: Send>(
+    meshes: &mut [NetworkMesh; 2],
+    work: impl Fn(usize, &mut NetworkMesh) -> R + Sync,
+) -> [R; 2] {
+    let [m0, m1] = meshes;
+    let (r0, r1) = rayon::join(|| work(0, m0), || work(1, m1));
+    [r0, r1]
 }
 
 /// A diagonal's trace, kept with the corners of the region it was traced in (its validity key):
@@ -1452,19 +1464,17 @@ fn trace_tree_path(
     };
     for _round in 0..=meshes[0].refinement_rounds {
         // Per mesh, per sector: the best (length, path) into that sector.
-        let mut options: Vec<Vec<Candidate>> = Vec::new();
-        for m in meshes.iter_mut() {
+        let mut options: [Vec<Candidate>; 2] = on_both(meshes, |_, m| {
             m.warm_all_rings();
             let mut sc = std::mem::take(&mut m.scratch);
             let s = m.search(&mut sc, comb, leaf, None, anchor, None, &sectors);
-            options.push(
-                sectors
-                    .iter()
-                    .map(|&q| m.best_into(&sc, comb, &s, leaf, anchor, q))
-                    .collect(),
-            );
+            let found = sectors
+                .iter()
+                .map(|&q| m.best_into(&sc, comb, &s, leaf, anchor, q))
+                .collect();
             m.scratch = sc;
-        }
+            found
+        });
         let mut best: Option<(f64, usize)> = None;
         for (k, _) in sectors.iter().enumerate() {
             if let (Some((l0, _)), Some((l1, _))) = (&options[0][k], &options[1][k]) {
@@ -1482,26 +1492,29 @@ fn trace_tree_path(
         // Refine every mesh on which no sector was reachable (or both when each reaches
         // different sectors).
         let any = |m: usize| options[m].iter().any(Option::is_some);
-        for (idx, m) in meshes.iter_mut().enumerate() {
-            if !any(idx) || (any(0) && any(1)) {
+        let refine = [0, 1].map(|m| !any(m) || (any(0) && any(1)));
+        on_both(meshes, |k, m| {
+            if refine[k] {
                 m.refine_for(comb, leaf, None, anchor, None);
-                stats.refinements[idx] += 1;
             }
+        });
+        for (count, refined) in stats.refinements.iter_mut().zip(refine) {
+            *count += usize::from(refined);
         }
     }
     Err(no_path_error(meshes, leaf, anchor, names))
 }
 
+/// The path between two fixed corners on one mesh, refining the mesh (at most
+/// `refinement_rounds` times) until one exists; returns it with the number of refinements.
 fn trace_fixed(
     m: &mut NetworkMesh,
-    idx: usize,
     comb: &Combinatorics,
     ca: Corner,
     cb: Corner,
     names: &[String],
-    stats: &mut NetworkStats,
-) -> Result<Vec<u32>> {
-    for _round in 0..=m.refinement_rounds {
+) -> Result<(Vec<u32>, usize)> {
+    for round in 0..=m.refinement_rounds {
         m.warm_all_rings();
         let mut sc = std::mem::take(&mut m.scratch);
         let s = m.search(
@@ -1516,10 +1529,9 @@ fn trace_fixed(
         let found = m.best_into(&sc, comb, &s, ca.feature, cb.feature, cb.after);
         m.scratch = sc;
         if let Some((_, path)) = found {
-            return Ok(path);
+            return Ok((path, round));
         }
         m.refine_for(comb, ca.feature, ca.after, cb.feature, cb.after);
-        stats.refinements[idx] += 1;
     }
     Err(CvpError::mesh(
         &m.name,
