@@ -43,6 +43,17 @@ def test_networks_are_identical_triangulations_of_the_sphere(pair):
             np.testing.assert_array_equal(paths[k][-1], obj.positions[verts[b]])
 
 
+def test_network_statistics_add_up(pair):
+    """Every path is either a judged candidate that won or a fallback trace after refinement."""
+    st = pair[3].stats
+    assert st["tree_paths"] + st["split_paths"] == st["paths_traced"] == 3 * len(pair[3].pairs) - 6
+    won = st["candidates_evaluated"] - st["rejected_detour"]
+    fallbacks = st["paths_traced"] - won
+    # A fallback follows a window with no valid candidate, so it refines at least one mesh.
+    assert 0 <= fallbacks <= sum(st["refinements"])
+    assert st["rejected_no_consistent_path"] >= 0 and st["rejected_detour"] >= 0
+
+
 def test_every_main_face_in_exactly_one_patch_and_no_flips(pair):
     _, src, tgt, cm = pair
     st = cm.stats

@@ -47,7 +47,23 @@ class SurfaceMap:
 
 @dataclass(frozen=True, eq=False)
 class CrossMap:
-    """The consistent surface parameterization of a source and a target (see METHOD.md §2–4)."""
+    """The consistent surface parameterization of a source and a target (see METHOD.md §2–4).
+
+    ``stats`` (plain data; pairs of values are [source, target]):
+
+    - network: ``paths_traced`` (3U−6), ``tree_paths`` / ``split_paths``, ``candidates_evaluated``
+      (valid on both meshes and judged), ``rejected_no_consistent_path`` (no path on one mesh
+      that keeps off other paths and features, stays in its region and enters the prescribed
+      sectors), ``rejected_detour`` (valid but passed over for a straighter one),
+      ``rejected_same_feature`` / ``rejected_already_joined`` (diagonals skipped / deferred),
+      ``refinements`` (failed traces that refined a mesh), ``final_chords_split``;
+    - meshes: ``subdivisions``, ``working_vertices``, ``steiner_vertices``,
+      ``flipped_triangles`` / ``degenerate_triangles`` (parameter triangles; always 0),
+      ``images_in_filled_holes``, ``distortion`` (log2 area ratios, parameter vs. surface),
+      ``patch_area_share``;
+    - ``smoothing`` per mesh, ``refinement`` (the map refinement's moves) and ``times`` per stage
+      in seconds.
+    """
 
     pairs: FeaturePairs
     base_triangles: np.ndarray

@@ -692,6 +692,13 @@ pub struct NetworkStats {
     pub rejected_already_joined: usize,
     /// Diagonal candidates skipped because both corners are the same feature.
     pub rejected_same_feature: usize,
+    /// Candidates judged and rejected because one mesh has no valid path for them: the
+    /// searches only cross free vertices (no crossing or touching of paths and other
+    /// features), inside the candidate's region (same side), leaving and entering the sectors
+    /// the combinatorics prescribe (same cyclic order).
+    pub rejected_no_consistent_path: usize,
+    /// Candidates judged valid on both meshes but passed over for a straighter one.
+    pub rejected_detour: usize,
     /// Traces that found no way through and triggered refinement, per mesh.
     pub refinements: [usize; 2],
     /// Chords split after the network was complete (so every patch triangle has a free vertex).
@@ -931,6 +938,7 @@ pub fn build_networks(
         // traced CANDIDATES at a time, in parallel (each with its own scratch): the same choice
         // as one after the other.
         let mut chosen: Option<TreeChoice> = None;
+        let mut judged_valid = 0usize;
         warm_both(meshes);
         let window = &cands[..cands.len().min(CANDIDATES * MAX_BATCHES)];
         let mut next = 0;
@@ -959,6 +967,7 @@ pub fn build_networks(
                 next += 1;
                 if let Some((sector, paths)) = &tree_traces[&(leaf, anchor)].found {
                     stats.candidates_evaluated += 1;
+                    judged_valid += 1;
                     let detour = detour_ratio(meshes, &geodesic, leaf, anchor, paths);
                     if chosen.as_ref().is_none_or(|c| detour < c.0) {
                         chosen = Some((detour, leaf, anchor, *sector, paths.clone()));
@@ -966,9 +975,12 @@ pub fn build_networks(
                     if detour <= STRAIGHT {
                         break 'judge;
                     }
+                } else {
+                    stats.rejected_no_consistent_path += 1;
                 }
             }
         }
+        stats.rejected_detour += judged_valid.saturating_sub(usize::from(chosen.is_some()));
         let (leaf, anchor, sector, paths) = match chosen {
             Some((_, l, a, s, p)) => (l, a, s, p),
             None => {
@@ -1073,6 +1085,7 @@ pub fn build_networks(
         // Judged in order, as if traced one after the other; the ones not yet traced are traced
         // CANDIDATES at a time, in parallel.
         let mut chosen: Option<(f64, Corner, Corner, [Vec<u32>; 2])> = None;
+        let mut judged_valid = 0usize;
         let mut next = 0;
         'judge: while next < window.len() {
             let todo: Vec<(Corner, Corner, usize)> = window[next..]
@@ -1095,6 +1108,7 @@ pub fn build_networks(
                 next += 1;
                 if let Some(paths) = &traces[&(ca, cb)].1 {
                     stats.candidates_evaluated += 1;
+                    judged_valid += 1;
                     let detour = detour_ratio(meshes, &geodesic, ca.feature, cb.feature, paths);
                     if chosen.as_ref().is_none_or(|c| detour < c.0) {
                         chosen = Some((detour, ca, cb, paths.clone()));
@@ -1102,9 +1116,12 @@ pub fn build_networks(
                     if detour <= STRAIGHT {
                         break 'judge;
                     }
+                } else {
+                    stats.rejected_no_consistent_path += 1;
                 }
             }
         }
+        stats.rejected_detour += judged_valid.saturating_sub(usize::from(chosen.is_some()));
         let (ca, cb, paths) = match chosen {
             Some((_, ca, cb, p)) => (ca, cb, p),
             None => {

@@ -128,6 +128,8 @@ pub fn cross_parameterize<'py>(
     s.set_item("candidates_evaluated", n.candidates_evaluated)?;
     s.set_item("rejected_already_joined", n.rejected_already_joined)?;
     s.set_item("rejected_same_feature", n.rejected_same_feature)?;
+    s.set_item("rejected_no_consistent_path", n.rejected_no_consistent_path)?;
+    s.set_item("rejected_detour", n.rejected_detour)?;
     s.set_item("refinements", n.refinements.to_vec())?;
     s.set_item("final_chords_split", n.final_chords_split.to_vec())?;
     s.set_item("subdivisions", st.subdivisions.to_vec())?;
