@@ -190,8 +190,8 @@ def remeshed_copy(v, f, keep, rng, amount=0.15):
 
 
 def test_remeshed_copy_of_cesium_man():
-    """A mesh mapped to a remeshed copy of itself. Measured: mean 0.24 %, max 1.65 % of the bbox
-    diagonal with the map refinement, 0.30 % / 2.19 % without (the issue's goal: ≤ 0.5 % mean,
+    """A mesh mapped to a remeshed copy of itself. Measured: mean 0.18 %, max 0.90 % of the bbox
+    diagonal with the map refinement, 0.24 % / 2.48 % without (the issue's goal: ≤ 0.5 % mean,
     ≤ 2 % max)."""
     rig = cvp_rs.load_rig(SOURCES / "CesiumMan.glb")
     s, t, f = pair_files("CesiumMan__SMPL_human_man.json")
@@ -227,7 +227,7 @@ def test_remeshed_copy_of_cesium_man():
             rt = round_trip_error(cm, tgt) * tgt.surface().bbox_diagonal / surf.bbox_diagonal
             print(f"remesh round trip: mean {rt.mean():.5f} max {rt.max():.5f}")
             assert rt.mean() < 0.001 and rt.max() < 0.005
-    # Issue goal: mean ≤ 0.5 %, max ≤ 2 %; measured 0.19 % / 0.92 %.
+    # Issue goal: mean ≤ 0.5 %, max ≤ 2 %; measured 0.18 % / 0.90 %.
     assert errors[6].mean() < 0.005 and errors[6].max() < 0.02
     # The refinement must pay for itself on a case with a known answer.
     assert errors[6].mean() < 0.9 * errors[0].mean() and errors[6].max() < errors[0].max()
