@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import cvp_rs
 import numpy as np
 import pytest
@@ -32,7 +34,7 @@ def demo():
 
 @pytest.mark.parametrize("side", ["L", "R"])
 def test_demo_arm_weights_stay_off_the_torso(demo, side):
-    # Measured 0.056 (L) and 0.064 (R); with the shared 21-pair file (no armpits) the left arm
+    # Measured 0.079 (L) and 0.091 (R); with the shared 21-pair file (no armpits) the left arm
     # carries 0.240 of its weight on the chest and flank, which walks as a "wing".
     assert arm_weight_on_torso(demo, side) < 0.2
 
@@ -45,28 +47,62 @@ def test_demo_arm_joints_land_inside_the_target(demo):
             assert demo.joint_inside[j], f"{part}.{side} outside the target"
 
 
-# SMPL stands with y up: its hip joints sit at y ≈ 0.85–0.9, its knees at ≈ 0.54.
+# SMPL stands with y up: its hip joints sit at y ≈ 0.85–0.9, its knees at ≈ 0.5 (the kneecap
+# features at 0.54, the backs of the knees at 0.52).
 HIP_JOINTS_ABOVE_Y = 0.7
+KNEE_JOINTS_Y = (0.40, 0.62)
 LEG_POINTS = ("l_knee", "r_knee", "l_hip", "r_hip")
+ADDED = ["l_armpit", "r_armpit", "l_knee_back", "r_knee_back"]
 
 
 def test_demo_hip_joints_land_at_the_targets_hips(demo):
-    # Measured 0.80 (R) and 0.81 (L); with the shared file's leg points 0.59 and 0.56 (below).
+    # Measured 0.83 (R) and 0.94 (L); with the shared file's leg points 0.59 and 0.56 (below).
     names = demo.source.joint_names
     for side in "LR":
         y = demo.joints[names.index(f"UpperLeg.{side}")][1]
         assert y > HIP_JOINTS_ABOVE_Y, f"UpperLeg.{side} at y = {y:.2f}"
 
 
+def knee_heights(tr: cvp_rs.Transfer) -> list[float]:
+    names = tr.source.joint_names
+    return [float(tr.joints[names.index(f"LowerLeg.{side}")][1]) for side in "LR"]
+
+
+def test_demo_knee_joints_land_at_the_targets_knees(demo):
+    # Measured 0.45 (L) and 0.51 (R). Without the backs of the knees the left one lands at the
+    # ankle (next test).
+    for side, y in zip("LR", knee_heights(demo)):
+        assert KNEE_JOINTS_Y[0] < y < KNEE_JOINTS_Y[1], f"LowerLeg.{side} at y = {y:.2f}"
+
+
+def test_without_the_knee_backs_a_knee_lands_at_the_ankle(demo):
+    """Why the demo's file pins the backs of the knees (tools/place_knee_backs.py): with only
+    the kneecaps, the knight's left-knee ring maps to SMPL's ankle."""
+    p = demo.pairs
+    keep = ~np.isin(p.names, ["l_knee_back", "r_knee_back"])
+    fewer = dataclasses.replace(
+        p,
+        names=[n for n, k in zip(p.names, keep) if k],
+        **{
+            f: getattr(p, f)[keep]
+            for f in ("source_vertex", "target_vertex", "source_main", "target_main")
+            + ("source_snap_distance", "target_snap_distance")
+        },
+    )
+    left, right = knee_heights(cvp_rs.transfer(demo.source, demo.target, fewer))
+    assert left < 0.3 and KNEE_JOINTS_Y[0] < right < KNEE_JOINTS_Y[1]  # measured 0.21, 0.61
+
+
 def test_demo_features_extend_the_shared_file(demo):
     """The shared 21 pairs, the knight's four leg points re-placed at its leg joints
-    (tools/place_leg_features.py), plus two armpits (tools/place_armpits.py)."""
+    (tools/place_leg_features.py), plus two armpits (tools/place_armpits.py) and the backs of
+    the knees (tools/place_knee_backs.py)."""
     s, t, f = pair_files("Quaternius_KnightCharacter__SMPL_human_man.json")
     shared = cvp_rs.load_features(f, demo.source, demo.target)
     bundled = demo.pairs
     n = len(shared.names)
     assert list(bundled.names[:n]) == list(shared.names)
-    assert list(bundled.names[n:]) == ["l_armpit", "r_armpit"]
+    assert list(bundled.names[n:]) == ADDED
     # The target's points are the shared ones; so are the source's but for the leg points.
     np.testing.assert_array_equal(bundled.target_vertex[:n], shared.target_vertex)
     moved = np.isin(shared.names, LEG_POINTS)
