@@ -51,25 +51,31 @@ def armpit(positions: np.ndarray, names: dict[str, np.ndarray], side: str) -> np
     return positions[cand[np.argmax(height[cand] - 0.3 * lateral[cand])]]
 
 
-def main(src_path: str, tgt_path: str, feat_path: str, out: str) -> None:
+def add_side_pairs(src_path: str, tgt_path: str, feat_path: str, out: str, suffix: str, rule) -> None:
+    """Appends ``l<suffix>`` and ``r<suffix>`` pairs, each endpoint ``rule(positions, named
+    feature points, side)`` on its mesh, to the feature file and writes it to `out`."""
     src, tgt = cvp_rs.load_rig(src_path), cvp_rs.load_mesh(tgt_path)
     with open(feat_path, encoding="utf-8") as f:
         doc = json.load(f)
-    if any(p["name"].endswith("_armpit") for p in doc["pairs"]):
-        raise SystemExit(f"{feat_path}: already has armpit features")
+    if any(p["name"].endswith(suffix) for p in doc["pairs"]):
+        raise SystemExit(f"{feat_path}: already has {suffix} features")
     points = {}
     for key, mesh in (("source", src), ("target", tgt)):
         names = {p["name"]: np.asarray(p[key], dtype=float) for p in doc["pairs"]}
         for side in "lr":
-            points[side, key] = [float(x) for x in armpit(mesh.positions, names, side)]
+            points[side, key] = [float(x) for x in rule(mesh.positions, names, side)]
     for side in "lr":
         doc["pairs"].append(
-            {"name": side + "_armpit", "source": points[side, "source"], "target": points[side, "target"]}
+            {"name": side + suffix, "source": points[side, "source"], "target": points[side, "target"]}
         )
     with open(out, "w", encoding="utf-8") as f:
         json.dump(doc, f, indent=1)
         f.write("\n")
     print(out, len(doc["pairs"]), "pairs")
+
+
+def main(src_path: str, tgt_path: str, feat_path: str, out: str) -> None:
+    add_side_pairs(src_path, tgt_path, feat_path, out, "_armpit", armpit)
 
 
 if __name__ == "__main__":

@@ -14,14 +14,12 @@ ankle (y 0.13–0.17) and its LowerLeg.L joint lands at y 0.21, with the right o
 
 from __future__ import annotations
 
-import json
 import sys
 
-import cvp_rs
 import numpy as np
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
-from place_armpits import _axes  # noqa: E402
+from place_armpits import _axes, add_side_pairs  # noqa: E402
 
 
 def knee_back(positions: np.ndarray, names: dict[str, np.ndarray], side: str) -> np.ndarray:
@@ -41,24 +39,7 @@ def knee_back(positions: np.ndarray, names: dict[str, np.ndarray], side: str) ->
 
 
 def main(src_path: str, tgt_path: str, feat_path: str, out: str) -> None:
-    src, tgt = cvp_rs.load_rig(src_path), cvp_rs.load_mesh(tgt_path)
-    with open(feat_path, encoding="utf-8") as f:
-        doc = json.load(f)
-    if any(p["name"].endswith("_knee_back") for p in doc["pairs"]):
-        raise SystemExit(f"{feat_path}: already has back-of-knee features")
-    points = {}
-    for key, mesh in (("source", src), ("target", tgt)):
-        names = {p["name"]: np.asarray(p[key], dtype=float) for p in doc["pairs"]}
-        for side in "lr":
-            points[side, key] = [float(x) for x in knee_back(mesh.positions, names, side)]
-    for side in "lr":
-        doc["pairs"].append(
-            {"name": side + "_knee_back", "source": points[side, "source"], "target": points[side, "target"]}
-        )
-    with open(out, "w", encoding="utf-8") as f:
-        json.dump(doc, f, indent=1)
-        f.write("\n")
-    print(out, len(doc["pairs"]), "pairs")
+    add_side_pairs(src_path, tgt_path, feat_path, out, "_knee_back", knee_back)
 
 
 if __name__ == "__main__":
