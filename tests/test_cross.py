@@ -134,8 +134,9 @@ def test_round_trip_is_at_the_resampling_floor(pair):
     Without the map refinement both directions are composed through one common base domain, so
     they are exact inverses as maps; sampled at the vertices and interpolated linearly across
     the other mesh's faces they still lose 0.81 / 1.65 / 1.03 / 2.81 % (CesiumMan, Fox, Husky,
-    Knight): a coarse face's corner images span a curved, unevenly stretched region (Knight's
-    480-vertex faces cover up to 10 % of SMPL's diagonal, and there the loss is 6 %). The
+    Knight): a coarse face's corner images span a curved, unevenly stretched region (a quarter of
+    SMPL's vertices lie in knight faces whose images span > 10 % of SMPL's diagonal, and there
+    the loss averages 6 %). The
     refined maps must stay at that floor (measured 1.06 / 0.81 / 0.64 / 1.10 times it).
     """
     name, src, tgt, cm = pair
