@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import pickle
 import subprocess
 import sys
 
@@ -232,6 +233,27 @@ def test_remeshed_copy_of_cesium_man():
     assert errors[6].mean() < 0.005 and errors[6].max() < 0.02
     # The refinement must pay for itself on a case with a known answer.
     assert errors[6].mean() < 0.9 * errors[0].mean() and errors[6].max() < errors[0].max()
+
+
+def test_inputs_and_results_pickle_for_worker_processes():
+    """A crowd pipeline sends rigs, meshes and results between processes: they pickle (the
+    Rust-side halves are caches, rebuilt on use) and give the same maps after the round trip."""
+    s, t, f = pair_files("Fox__Quaternius_Husky_static.json")
+    src, tgt = cvp_rs.load_rig(s), cvp_rs.load_mesh(t)
+    tr = cvp_rs.transfer(src, tgt, f)  # fills every cache: surfaces, cages
+    src2, tgt2, tr2 = pickle.loads(pickle.dumps((src, tgt, tr)))
+    cm = cvp_rs.cross_parameterize(src2, tgt2, f)
+    for a, b in (
+        (cm.target_to_source, tr.cross_map.target_to_source),
+        (cm.source_to_target, tr.cross_map.source_to_target),
+    ):
+        np.testing.assert_array_equal(a.face, b.face)
+        np.testing.assert_array_equal(a.bary, b.bary)
+    np.testing.assert_array_equal(tr2.weights, tr.weights)
+    joints = tr.source.bind_positions
+    np.testing.assert_array_equal(
+        tr2.cross_map.map_points(joints).positions, tr.cross_map.map_points(joints).positions
+    )
 
 
 DETERMINISM = """

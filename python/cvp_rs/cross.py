@@ -80,6 +80,12 @@ class CrossMap:
     #: Checked cages per direction, built on the first map_points call and kept.
     _cages: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
+    def __getstate__(self) -> dict:
+        # The cages are Rust objects and only a cache: rebuilt on the next map_points call.
+        state = dict(self.__dict__)
+        state["_cages"] = {}
+        return state
+
     def _cage(self, direction: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(cage vertices, cage faces, cage images, other closed vertices, other closed faces)."""
         if direction == "source_to_target":

@@ -61,10 +61,11 @@ class _HasSurface:
     def surface(
         self, weld_tolerance: float = DEFAULT_WELD_TOLERANCE, main_component: int | None = None
     ) -> Surface:
-        """The welded, analysed main surface (computed once per arguments, then cached)."""
+        """The welded, analysed main surface (computed once per arguments, then cached; again
+        after unpickling, which drops the Rust-side half)."""
         cache = self.__dict__.setdefault("_surfaces", {})  # frozen dataclass: no setattr
         key = (float(weld_tolerance), main_component)
-        if key not in cache:
+        if key not in cache or cache[key].prepared is None:
             cache[key] = Surface.from_arrays(
                 os.path.basename(self.path), self.positions, self.faces, weld_tolerance, main_component
             )

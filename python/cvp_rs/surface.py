@@ -59,8 +59,14 @@ class Surface:
     closed_positions: np.ndarray | None = field(repr=False)
     closed_faces: np.ndarray | None = field(repr=False)
     #: The same surface on the Rust side (opaque): `cross_parameterize` works on it directly, so
-    #: its feature indices and main component are exactly this surface's, prepared once.
-    prepared: _core.PreparedSurface = field(repr=False)
+    #: its feature indices and main component are exactly this surface's, prepared once. It is
+    #: not pickled (None after unpickling; `Rig.surface()` / `Mesh.surface()` rebuild it).
+    prepared: _core.PreparedSurface | None = field(repr=False)
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state["prepared"] = None
+        return state
 
     @classmethod
     def from_arrays(
