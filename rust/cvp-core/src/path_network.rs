@@ -569,6 +569,28 @@ impl NetworkMesh {
 
     /// Best path into sector `target` of `b` (any sector when `None` and `b` has no path).
     /// Returns (length, vertex sequence).
+    /// The best path from corner `ca` into the sector after `cb.after` at `cb`'s feature,
+    /// searched with `guide` (see [`NetworkMesh::search`] and [`NetworkMesh::best_into`]).
+    fn best_between(
+        &self,
+        sc: &mut Scratch,
+        comb: &Combinatorics,
+        ca: Corner,
+        cb: Corner,
+        guide: Option<&Guide>,
+    ) -> Option<(f64, Vec<u32>)> {
+        let s = self.search(
+            sc,
+            comb,
+            ca.feature,
+            ca.after,
+            cb.feature,
+            guide,
+            &[cb.after],
+        );
+        self.best_into(sc, comb, &s, ca.feature, cb.feature, cb.after)
+    }
+
     fn best_into(
         &self,
         sc: &Scratch,
@@ -1442,27 +1464,9 @@ fn try_diagonal(
     cb: Corner,
 ) -> Option<[Vec<u32>; 2]> {
     let [sc0, sc1] = sc;
-    let s0 = meshes[0].search(
-        sc0,
-        comb,
-        ca.feature,
-        ca.after,
-        cb.feature,
-        None,
-        &[cb.after],
-    );
-    let (_, p0) = meshes[0].best_into(sc0, comb, &s0, ca.feature, cb.feature, cb.after)?;
+    let (_, p0) = meshes[0].best_between(sc0, comb, ca, cb, None)?;
     let guide = guide_from(meshes, frames, ca.feature, cb.feature, &p0);
-    let s1 = meshes[1].search(
-        sc1,
-        comb,
-        ca.feature,
-        ca.after,
-        cb.feature,
-        Some(&guide),
-        &[cb.after],
-    );
-    let (_, p1) = meshes[1].best_into(sc1, comb, &s1, ca.feature, cb.feature, cb.after)?;
+    let (_, p1) = meshes[1].best_between(sc1, comb, ca, cb, Some(&guide))?;
     Some([p0, p1])
 }
 
@@ -1534,16 +1538,7 @@ fn trace_fixed(
     for round in 0..=m.refinement_rounds {
         m.warm_all_rings();
         let mut sc = std::mem::take(&mut m.scratch);
-        let s = m.search(
-            &mut sc,
-            comb,
-            ca.feature,
-            ca.after,
-            cb.feature,
-            None,
-            &[cb.after],
-        );
-        let found = m.best_into(&sc, comb, &s, ca.feature, cb.feature, cb.after);
+        let found = m.best_between(&mut sc, comb, ca, cb, None);
         m.scratch = sc;
         if let Some((_, path)) = found {
             return Ok((path, round));
