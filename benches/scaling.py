@@ -339,7 +339,7 @@ def measure_mvc(rig, eval_budget: int) -> dict:
 
 def measure_smoothing(rig, mesh, pairs, iterations: int) -> dict:
     t = time.perf_counter()
-    cm = cvp_rs.cross_parameterize(rig, mesh, pairs, smoothing_iterations=iterations)
+    cm = cvp_rs.cross_parameterize(rig, mesh, pairs, migration_smoothing_sweeps=iterations)
     total = time.perf_counter() - t
     return {
         "iterations": iterations,

@@ -93,17 +93,17 @@ def test_cross_parameterize(benchmark, case):
     assert cm.stats["flipped_triangles"] == [0, 0]
 
 
-@pytest.mark.benchmark(group=f"stage 3b: cross_parameterize, smoothing_iterations={SMOOTHING_ITERATIONS}")
+@pytest.mark.benchmark(group=f"stage 3b: cross_parameterize, migration_smoothing_sweeps={SMOOTHING_ITERATIONS}")
 def test_cross_parameterize_smoothing(benchmark, case):
     cm = benchmark.pedantic(
         cvp_rs.cross_parameterize,
         (case["rig"], case["mesh"], case["pairs"]),
-        {"smoothing_iterations": SMOOTHING_ITERATIONS},
+        {"migration_smoothing_sweeps": SMOOTHING_ITERATIONS},
         rounds=1,
     )
     _info(benchmark, case)
     benchmark.extra_info.update({f"{k}_s": v for k, v in cm.stats["times"].items()})
-    benchmark.extra_info["reverted"] = [s["reverted"] for s in cm.stats["smoothing"]]
+    benchmark.extra_info["reverted"] = [s["reverted"] for s in cm.stats["migration_smoothing"]]
     print(
         f"\n{_id(case['param'])}: smoothing {cm.stats['times']['smoothing']:.4f} s, {cm.stats['smoothing']}"
     )

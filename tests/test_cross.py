@@ -51,7 +51,7 @@ def test_network_statistics_add_up(pair):
     won = st["candidates_evaluated"] - st["rejected_detour"]
     fallbacks = st["paths_traced"] - won
     # A fallback follows a window with no valid candidate, so it refines at least one mesh.
-    assert 0 <= fallbacks <= sum(st["refinements"])
+    assert 0 <= fallbacks <= sum(st["local_splits"])
     assert st["rejected_no_consistent_path"] >= 0 and st["rejected_detour"] >= 0
 
 
@@ -72,9 +72,9 @@ def test_every_main_face_in_exactly_one_patch_and_no_flips(pair):
 
 def test_path_length_shaped_base_triangles_keep_maps_bijective():
     s, t, f = pair_files("Quaternius_Husky__koala_low_resolution.json")
-    cm = cvp_rs.cross_parameterize(s, t, f, base_shape="path_lengths", smoothing_iterations=10)
+    cm = cvp_rs.cross_parameterize(s, t, f, base_shape="path_lengths", migration_smoothing_sweeps=10)
     assert cm.stats["flipped_triangles"] == [0, 0]
-    assert all(x["flipped_after"] == 0 or x["reverted"] for x in cm.stats["smoothing"])
+    assert all(x["flipped_after"] == 0 or x["reverted"] for x in cm.stats["migration_smoothing"])
 
 
 def test_features_map_exactly_onto_their_partners(pair):
@@ -141,7 +141,7 @@ def test_round_trip_is_at_the_resampling_floor(pair):
     refined maps must stay at that floor (measured 1.06 / 0.81 / 0.64 / 1.10 times it).
     """
     name, src, tgt, cm = pair
-    exact_inverses = cvp_rs.cross_parameterize(src, tgt, cm.pairs, refine_rounds=0)
+    exact_inverses = cvp_rs.cross_parameterize(src, tgt, cm.pairs, reproject_rounds=0)
     floor = round_trip_error(exact_inverses, tgt).mean()
     got = round_trip_error(cm, tgt).mean()
     print(f"{name}: round trip {got:.4f}, resampling floor {floor:.4f} ({got / floor:.2f}x)")
@@ -216,9 +216,9 @@ def test_remeshed_copy_of_cesium_man():
     )
     errors = {}
     for rounds in (0, 6):
-        cm = cvp_rs.cross_parameterize(src, tgt, fp, refine_rounds=rounds)
+        cm = cvp_rs.cross_parameterize(src, tgt, fp, reproject_rounds=rounds)
         err = np.linalg.norm(cm.target_to_source.positions() - nv, axis=1) / surf.bbox_diagonal
-        print(f"remesh, refine_rounds={rounds}: mean {err.mean():.5f} max {err.max():.5f}")
+        print(f"remesh, reproject_rounds={rounds}: mean {err.mean():.5f} max {err.max():.5f}")
         errors[rounds] = err
         # Features stay exactly on their partners through the refinement.
         assert np.abs(cm.target_to_source.positions()[raw] - v[raw]).max() <= 1e-12 * surf.bbox_diagonal
@@ -361,10 +361,10 @@ def test_exhausted_refinement_budget_is_a_named_error():
     s, t, f = pair_files("CesiumMan__SMPL_human_man.json")
     src, tgt = cvp_rs.load_rig(s), cvp_rs.load_mesh(t)
     pairs = cvp_rs.load_features(f, src, tgt)
-    assert sum(cvp_rs.cross_parameterize(src, tgt, pairs, refine_rounds=0).stats["refinements"]) > 2
+    assert sum(cvp_rs.cross_parameterize(src, tgt, pairs, reproject_rounds=0).stats["local_splits"]) > 2
     for rounds in (0,):
         with pytest.raises(cvp_rs.MeshError) as e:
-            cvp_rs.cross_parameterize(src, tgt, pairs, refinement_rounds=rounds)
+            cvp_rs.cross_parameterize(src, tgt, pairs, split_rounds=rounds)
         msg = str(e.value)
         assert f"refinement budget ({rounds} rounds)" in msg
         assert "CesiumMan.glb" in msg or "SMPL_human_man.obj" in msg

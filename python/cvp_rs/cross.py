@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import os
-import time
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
@@ -13,6 +13,9 @@ from .errors import ArgumentError, MeshError
 from .features import FeaturePairs, load_features
 from .mvc import MvcCage, VolumeMapResult
 from .rig import Mesh, Rig, load_any
+
+#: Shape given to every base triangle: all equilateral, or sides from the paths' lengths.
+BaseShape = Literal["equilateral", "path_lengths"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,13 +59,13 @@ class CrossMap:
       that keeps off other paths and features, stays in its region and enters the prescribed
       sectors), ``rejected_detour`` (valid but passed over for a straighter one),
       ``rejected_same_feature`` / ``rejected_already_joined`` (diagonals skipped / deferred),
-      ``refinements`` (failed traces that refined a mesh), ``final_chords_split``;
+      ``local_splits`` (failed traces that split a mesh locally), ``final_chords_split``;
     - meshes: ``subdivisions``, ``working_vertices``, ``steiner_vertices``,
       ``flipped_triangles`` / ``degenerate_triangles`` (parameter triangles; always 0),
       ``images_in_filled_holes``, ``distortion`` (log2 area ratios, parameter vs. surface),
       ``patch_area_share``;
-    - ``smoothing`` per mesh, ``refinement`` (the map refinement's moves) and ``times`` per stage
-      in seconds.
+    - ``migration_smoothing`` per mesh, ``reprojection`` (how far the reprojection moved the
+      images, per direction) and ``times`` per stage in seconds.
     """
 
     pairs: FeaturePairs
@@ -152,118 +155,6 @@ class CrossMap:
         return cage.map_points(ci, points, tv, tf)
 
 
-def refine_surface_map(
-    smap: SurfaceMap,
-    frm: Rig | Mesh,
-    onto: Rig | Mesh,
-    fixed_raw: np.ndarray,
-    rounds: int,
-    smoothing: int,
-    radius: float,
-) -> tuple[SurfaceMap, dict]:
-    """Re-projects the images of `frm`'s vertices onto `onto`, locally (the map refinement).
-
-    The composed map is consistent but noisy at the scale of the two path networks' edges. The
-    displacement from each vertex to its image, after removing the best affine map, is smoothed
-    over `frm`'s surface (`smoothing` low-pass steps); each vertex displaced by that smooth field
-    is projected onto `onto`, searching only the surface connected to its current image within
-    `radius` × `onto`'s bbox diagonal, so no image jumps to a neighbouring limb. Feature vertices
-    (`fixed_raw`) keep their images exactly. Returns the new map and statistics. The rounds run
-    in Rust (`cvp_core::refine::refine_map`); `tests/test_cross.py` keeps the numpy formulation
-    as its reference.
-    """
-    fs, ts = frm.surface(), onto.surface()
-    raw_of_main = fs.raw_of_main_vertex
-    ok_main = smap.face[raw_of_main] >= 0
-    if not ok_main.all() or rounds <= 0:
-        return smap, {"rounds": 0, "moved": 0}
-    fixed = np.zeros(len(fs.main_positions), dtype=bool)
-    fixed[fs.main_vertex_of_raw[np.asarray(fixed_raw)]] = True
-    start_face = ts.main_face_of_raw[smap.face[raw_of_main]]
-    start_bary = smap.bary[raw_of_main]
-    face, bary, round_max_move = _core.refine_map(
-        np.ascontiguousarray(fs.main_positions, dtype=np.float64),
-        np.ascontiguousarray(fs.main_faces, dtype=np.int64),
-        np.ascontiguousarray(ts.main_positions, dtype=np.float64),
-        np.ascontiguousarray(ts.main_faces, dtype=np.int64),
-        np.ascontiguousarray(start_face, dtype=np.int64),
-        np.ascontiguousarray(start_bary, dtype=np.float64),
-        fixed,
-        rounds,
-        smoothing,
-        radius * ts.bbox_diagonal,
-    )
-    corners = ts.main_positions[ts.main_faces]
-    raw_face = ts.raw_face_of_main_face[face]
-    out_face = smap.face.copy()
-    out_bary = smap.bary.copy()
-    on = fs.main_vertex_of_raw >= 0
-    out_face[on] = raw_face[fs.main_vertex_of_raw[on]]
-    out_bary[on] = bary[fs.main_vertex_of_raw[on]]
-    total = (
-        np.linalg.norm(
-            np.einsum("nk,nkd->nd", bary, corners[face])
-            - np.einsum("nk,nkd->nd", start_bary, corners[start_face]),
-            axis=1,
-        )
-        / ts.bbox_diagonal
-    )
-    stats = {
-        "rounds": rounds,
-        "smoothing": smoothing,
-        "radius": radius,
-        "moved_mean": float(total.mean()),
-        "moved_max": float(total.max()),
-        "last_round_move_max": float(round_max_move[-1] / ts.bbox_diagonal),
-    }
-    return SurfaceMap(out_face, out_bary, onto.positions, onto.faces), stats
-
-
-def invert_surface_map(
-    fwd: SurfaceMap,
-    old_inverse: SurfaceMap,
-    frm: Rig | Mesh,
-    onto: Rig | Mesh,
-    fixed_raw: np.ndarray,
-    radius: float,
-) -> tuple[SurfaceMap, dict]:
-    """The inverse of `fwd` (frm → onto) as a map onto → frm, so that both directions agree.
-
-    `fwd` lays `frm`'s main surface onto `onto` (its vertices land on `onto`'s faces); each
-    vertex of `onto` is located on that laid-down copy, searching near its previous image
-    (`old_inverse`) within `radius` × the bbox diagonal. Feature vertices keep their images.
-    """
-    fs, ts = frm.surface(), onto.surface()
-    if (fwd.face[fs.raw_of_main_vertex] < 0).any() or (old_inverse.face[ts.raw_of_main_vertex] < 0).any():
-        return old_inverse, {"inverted": 0}
-    laid = fwd.positions()[fs.raw_of_main_vertex]  # frm's main vertices on onto's surface
-    start = fs.main_face_of_raw[old_inverse.face[ts.raw_of_main_vertex]]
-    start_pt = np.einsum("nk,nkd->nd", old_inverse.bary[ts.raw_of_main_vertex], laid[fs.main_faces[start]])
-    face, bary = _core.local_closest_points(
-        laid, fs.main_faces, start, start_pt, ts.main_positions, radius * ts.bbox_diagonal
-    )
-    fixed = np.zeros(len(ts.main_positions), dtype=bool)
-    fixed[ts.main_vertex_of_raw[np.asarray(fixed_raw)]] = True
-    # Where the laid-down copy folds or leaves a gap the closest point can lie far away: keep
-    # the old image there (as for features).
-    gap = np.linalg.norm(np.einsum("nk,nkd->nd", bary, laid[fs.main_faces[face]]) - ts.main_positions, axis=1)
-    fixed |= gap > radius * ts.bbox_diagonal
-    face[fixed] = start[fixed]
-    bary[fixed] = old_inverse.bary[ts.raw_of_main_vertex][fixed]
-    on = ts.main_vertex_of_raw >= 0
-    out_face, out_bary = old_inverse.face.copy(), old_inverse.bary.copy()
-    out_face[on] = fs.raw_face_of_main_face[face[ts.main_vertex_of_raw[on]]]
-    out_bary[on] = bary[ts.main_vertex_of_raw[on]]
-    new = SurfaceMap(out_face, out_bary, frm.positions, frm.faces)
-    moved = np.linalg.norm(new.positions() - old_inverse.positions(), axis=1)[ts.raw_of_main_vertex]
-    return new, {
-        "inverted": int((~fixed).sum()),
-        "kept": int(fixed.sum()),
-        "moved_mean": float(moved.mean() / fs.bbox_diagonal),
-        "moved_max": float(moved.max() / fs.bbox_diagonal),
-    }
-
-
 def cross_parameterize(
     source: str | os.PathLike | Rig | Mesh,
     target: str | os.PathLike | Rig | Mesh,
@@ -271,21 +162,30 @@ def cross_parameterize(
     *,
     min_working_vertices: int = 1500,
     max_subdivisions: int = 3,
-    smoothing_iterations: int = 0,
-    base_shape: str = "equilateral",
-    refinement_rounds: int = 4,
-    refine_rounds: int = 6,
-    refine_smoothing: int = 5,
-    refine_radius: float = 0.03,
+    migration_smoothing_sweeps: int = 0,
+    base_shape: BaseShape = "equilateral",
+    split_rounds: int = 4,
+    reproject_rounds: int = 6,
+    reproject_lowpass_steps: int = 5,
+    reproject_radius: float = 0.03,
 ) -> CrossMap:
     """Maps two genus-0 characters onto each other through their feature points.
 
     Works on the main welded surfaces (holes capped); results are on the original vertices and
-    faces. Raises :class:`MeshError` for a genus mismatch, a surface that is not a 2-manifold, or
-    two features no consistent path joins within `refinement_rounds` local refinements (naming
-    them), :class:`ArgumentError` / :class:`FeatureError` for too few or coinciding features.
-    `refine_*` control the map refinement (:func:`refine_surface_map`; ``refine_rounds=0`` is
-    off).
+    faces. The whole stage runs in Rust (``cvp_core::cross_param::cross_parameterize``):
+
+    - the path network splits a mesh locally where no consistent path fits, at most
+      `split_rounds` times per path and mesh;
+    - `migration_smoothing_sweeps` Gauss-Seidel sweeps of smoothing with vertex migration
+      across patches (0, the default: it did not lower the remesh error);
+    - the composed map is then *reprojected*: `reproject_rounds` rounds (0 turns it off) of a
+      smoothed alignment (`reproject_lowpass_steps` low-pass steps of the displacement) followed
+      by local closest points within `reproject_radius` × the source's bbox diagonal; the
+      source → target map is recomputed as the inverse of the reprojected one.
+
+    Raises :class:`MeshError` for a genus mismatch, a surface that is not a 2-manifold, or
+    two features no consistent path joins within `split_rounds` local splits (naming them),
+    :class:`ArgumentError` / :class:`FeatureError` for too few or coinciding features.
     """
     src = load_any(source, prefer_rig=True)
     tgt = load_any(target, prefer_rig=False)
@@ -298,23 +198,18 @@ def cross_parameterize(
         list(fp.names),
         min_working_vertices,
         max_subdivisions,
-        smoothing_iterations,
+        migration_smoothing_sweeps,
         base_shape,
-        refinement_rounds,
+        split_rounds,
+        reproject_rounds,
+        reproject_lowpass_steps,
+        reproject_radius,
     )
     t2s = d["target_to_source"]
     s2t = d["source_to_target"]
     t2s_map = SurfaceMap(t2s["face"], t2s["bary"], src.positions, src.faces)
     s2t_map = SurfaceMap(s2t["face"], s2t["bary"], tgt.positions, tgt.faces)
     stats = d["stats"]
-    if refine_rounds:
-        t0 = time.perf_counter()
-        t2s_map, st = refine_surface_map(
-            t2s_map, tgt, src, fp.target_vertex, refine_rounds, refine_smoothing, refine_radius
-        )
-        s2t_map, ss = invert_surface_map(t2s_map, s2t_map, tgt, src, fp.source_vertex, refine_radius)
-        stats["refinement"] = {"target_to_source": st, "source_to_target": ss}
-        stats["times"]["refinement"] = time.perf_counter() - t0
     return CrossMap(
         pairs=fp,
         base_triangles=d["base_triangles"],

@@ -11,6 +11,7 @@ use glam::DVec3;
 
 use crate::base_domain::BaseDomain;
 use crate::error::{CvpError, Result};
+use crate::map_reprojection::{reproject_cross_map, MapReprojectionStats, ReprojectionOptions};
 use crate::patch_map::{parameterize, PatchLayout};
 use crate::path_network::{build_networks, NetworkMesh, NetworkStats};
 use crate::smoothing::{initial_points, smooth, SmoothingStats};
@@ -33,6 +34,9 @@ pub struct CrossParamOptions {
     /// Local refinement rounds allowed per path and mesh before the network gives up with an
     /// error naming the two features.
     pub refinement_rounds: usize,
+    /// The last stage: reprojection of the composed map and its inverse
+    /// ([`crate::map_reprojection`]); `rounds: 0` returns the maps as composed.
+    pub reprojection: ReprojectionOptions,
 }
 
 impl Default for CrossParamOptions {
@@ -43,6 +47,7 @@ impl Default for CrossParamOptions {
             smoothing_iterations: 0,
             base_shape: BaseShape::Equilateral,
             refinement_rounds: crate::path_network::REFINEMENT_ROUNDS,
+            reprojection: ReprojectionOptions::default(),
         }
     }
 }
@@ -130,6 +135,8 @@ pub struct CrossStats {
     /// out). A patch much larger on one mesh than on the other is where the correspondence is
     /// least pinned down: a feature pair inside it would help most.
     pub patch_area_share: [Vec<f64>; 2],
+    /// What the reprojection did to each direction.
+    pub reprojection: MapReprojectionStats,
     /// (stage, seconds) in pipeline order.
     pub times: Vec<(String, f64)>,
 }
@@ -535,6 +542,22 @@ pub fn cross_parameterize(
     let caps = [cap_s, cap_t];
     times.push(("surface map".to_string(), t.elapsed().as_secs_f64()));
 
+    let t = Instant::now();
+    let s2t_composed = on_raw_vertices(source, &s2t_orig);
+    let t2s_composed = on_raw_vertices(target, &t2s_orig);
+    let (target_to_source, source_to_target, reprojection) = reproject_cross_map(
+        source,
+        target,
+        source_features,
+        target_features,
+        &t2s_composed,
+        &s2t_composed,
+        &opts.reprojection,
+    )?;
+    if opts.reprojection.rounds > 0 {
+        times.push(("reprojection".to_string(), t.elapsed().as_secs_f64()));
+    }
+
     let stats = CrossStats {
         network: net_stats,
         subdivisions: [l0, l1],
@@ -553,6 +576,7 @@ pub fn cross_parameterize(
             patch_area_share(&nets[0].mesh, &layouts[0]),
             patch_area_share(&nets[1].mesh, &layouts[1]),
         ],
+        reprojection,
         times,
     };
     Ok(CrossMap {
@@ -584,8 +608,8 @@ pub fn cross_parameterize(
             raw_face_patch(source, &nets[0].mesh, &layouts[0]),
             raw_face_patch(target, &nets[1].mesh, &layouts[1]),
         ],
-        target_to_source: on_raw_vertices(target, &t2s_orig),
-        source_to_target: on_raw_vertices(source, &s2t_orig),
+        target_to_source,
+        source_to_target,
         stats,
     })
 }

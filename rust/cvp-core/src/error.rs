@@ -32,6 +32,14 @@ pub enum CvpError {
     /// An argument passed by the caller is invalid (shape mismatch, index out of range, ...).
     #[error("{item}: {message}")]
     Argument { item: String, message: String },
+    /// A feature pair is invalid: `file` is where the pairs came from, `item` the pair (by name)
+    /// and side.
+    #[error("{file}: {item}: {message}")]
+    Feature {
+        file: String,
+        item: String,
+        message: String,
+    },
 }
 
 impl CvpError {
@@ -54,6 +62,18 @@ impl CvpError {
     ) -> Self {
         CvpError::Mesh {
             mesh: mesh.into(),
+            item: item.into(),
+            message: message.into(),
+        }
+    }
+
+    pub fn feature(
+        file: impl Into<String>,
+        item: impl Into<String>,
+        message: impl Into<String>,
+    ) -> Self {
+        CvpError::Feature {
+            file: file.into(),
             item: item.into(),
             message: message.into(),
         }

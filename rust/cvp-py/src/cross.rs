@@ -3,6 +3,7 @@
 use cvp_core::cross_param::{
     cross_parameterize as core_cross, BaseShape, CrossParamOptions, SurfacePoints,
 };
+use cvp_core::map_reprojection::{MapReprojectionStats, ReprojectionOptions};
 use std::sync::Arc;
 
 use cvp_core::surface::PreparedSurface;
@@ -51,11 +52,45 @@ impl PreparedSurfaceHandle {
     }
 }
 
+/// The reprojection's statistics as the Python façade reports them.
+fn reprojection_dict<'py>(
+    py: Python<'py>,
+    st: &MapReprojectionStats,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    let t2s = PyDict::new(py);
+    match &st.target_to_source {
+        Some(x) => {
+            t2s.set_item("rounds", x.rounds)?;
+            t2s.set_item("lowpass_steps", x.lowpass_steps)?;
+            t2s.set_item("radius", x.radius)?;
+            t2s.set_item("moved_mean", x.moved_mean)?;
+            t2s.set_item("moved_max", x.moved_max)?;
+            t2s.set_item("last_round_move_max", x.last_round_move_max)?;
+        }
+        None => t2s.set_item("rounds", 0)?,
+    }
+    let s2t = PyDict::new(py);
+    match &st.source_to_target {
+        Some(x) => {
+            s2t.set_item("inverted", x.inverted)?;
+            s2t.set_item("kept", x.kept)?;
+            s2t.set_item("moved_mean", x.moved_mean)?;
+            s2t.set_item("moved_max", x.moved_max)?;
+        }
+        None => s2t.set_item("inverted", 0)?,
+    }
+    d.set_item("target_to_source", t2s)?;
+    d.set_item("source_to_target", s2t)?;
+    Ok(d)
+}
+
 /// Cross-parameterizes two prepared surfaces given matching main-surface feature vertices.
 #[pyfunction]
 #[pyo3(signature = (source, target, source_features, target_features, names,
-    min_working_vertices=1500, max_subdivisions=3, smoothing_iterations=0, base_shape="equilateral",
-    refinement_rounds=cvp_core::path_network::REFINEMENT_ROUNDS))]
+    min_working_vertices=1500, max_subdivisions=3, migration_smoothing_sweeps=0, base_shape="equilateral",
+    split_rounds=cvp_core::path_network::REFINEMENT_ROUNDS, reproject_rounds=6,
+    reproject_lowpass_steps=5, reproject_radius=0.03))]
 #[allow(clippy::too_many_arguments)]
 pub fn cross_parameterize<'py>(
     py: Python<'py>,
@@ -66,9 +101,12 @@ pub fn cross_parameterize<'py>(
     names: Vec<String>,
     min_working_vertices: usize,
     max_subdivisions: usize,
-    smoothing_iterations: usize,
+    migration_smoothing_sweeps: usize,
     base_shape: &str,
-    refinement_rounds: usize,
+    split_rounds: usize,
+    reproject_rounds: usize,
+    reproject_lowpass_steps: usize,
+    reproject_radius: f64,
 ) -> PyResult<Py<PyDict>> {
     let sfeat = indices("source_features", &source_features)?;
     let tfeat = indices("target_features", &target_features)?;
@@ -85,9 +123,19 @@ pub fn cross_parameterize<'py>(
         base_shape,
         min_working_vertices,
         max_subdivisions,
-        smoothing_iterations,
-        refinement_rounds,
+        smoothing_iterations: migration_smoothing_sweeps,
+        refinement_rounds: split_rounds,
+        reprojection: ReprojectionOptions {
+            rounds: reproject_rounds,
+            lowpass_steps: reproject_lowpass_steps,
+            radius: reproject_radius,
+        },
     };
+    if !(reproject_radius.is_finite() && reproject_radius > 0.0) {
+        return Err(ArgumentError::new_err(format!(
+            "reproject_radius: must be positive and finite, not {reproject_radius}"
+        )));
+    }
     let (s, t) = (source.0.clone(), target.0.clone());
     let cm = run(py, "cross_parameterize", || {
         core_cross(&s, &t, &sfeat, &tfeat, &names, &opts)
@@ -130,7 +178,7 @@ pub fn cross_parameterize<'py>(
     s.set_item("rejected_same_feature", n.rejected_same_feature)?;
     s.set_item("rejected_no_consistent_path", n.rejected_no_consistent_path)?;
     s.set_item("rejected_detour", n.rejected_detour)?;
-    s.set_item("refinements", n.refinements.to_vec())?;
+    s.set_item("local_splits", n.refinements.to_vec())?;
     s.set_item("final_chords_split", n.final_chords_split.to_vec())?;
     s.set_item("subdivisions", st.subdivisions.to_vec())?;
     s.set_item("working_vertices", st.working_vertices.to_vec())?;
@@ -149,7 +197,8 @@ pub fn cross_parameterize<'py>(
         dd.set_item("reverted", rev)?;
         sm.append(dd)?;
     }
-    s.set_item("smoothing", sm)?;
+    s.set_item("migration_smoothing", sm)?;
+    s.set_item("reprojection", reprojection_dict(py, &st.reprojection)?)?;
     let dist = PyList::empty(py);
     for x in &st.distortion {
         let dd = PyDict::new(py);

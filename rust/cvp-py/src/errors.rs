@@ -3,7 +3,7 @@
 //! Hierarchy (all importable from `cvp_rs`):
 //! `CvpError` ─┬─ `FileFormatError` (unreadable or malformed files)
 //!             ├─ `MeshError` (a mesh unusable for the operation)
-//!             ├─ `FeatureError` (feature-point files and pairs; raised from Python)
+//!             ├─ `FeatureError` (feature-point files and pairs)
 //!             ├─ `ArgumentError` (bad arguments: shapes, ranges)
 //!             └─ `InternalError` (a bug: a caught Rust panic)
 
@@ -56,6 +56,7 @@ pub fn to_py(err: CoreError) -> PyErr {
         CoreError::Io { .. } | CoreError::Format { .. } => FileFormatError::new_err(msg),
         CoreError::Mesh { .. } => MeshError::new_err(msg),
         CoreError::Argument { .. } => ArgumentError::new_err(msg),
+        CoreError::Feature { .. } => FeatureError::new_err(msg),
     }
 }
 
