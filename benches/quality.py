@@ -528,7 +528,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--cross-options",
         default="{}",
-        help="JSON keyword arguments for cross_parameterize, for ablations (e.g. '{\"reproject_rounds\": 0}')",
+        help="JSON keyword arguments for cross_parameterize (ablations, e.g. '{\"reproject_rounds\": 0}')",
     )
     args = ap.parse_args(argv)
     options = json.loads(args.cross_options)

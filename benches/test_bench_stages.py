@@ -93,7 +93,7 @@ def test_cross_parameterize(benchmark, case):
     assert cm.stats["flipped_triangles"] == [0, 0]
 
 
-@pytest.mark.benchmark(group=f"stage 3b: cross_parameterize, migration_smoothing_sweeps={SMOOTHING_ITERATIONS}")
+@pytest.mark.benchmark(group=f"stage 3b: cross_parameterize, migration sweeps={SMOOTHING_ITERATIONS}")
 def test_cross_parameterize_smoothing(benchmark, case):
     cm = benchmark.pedantic(
         cvp_rs.cross_parameterize,
