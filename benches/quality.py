@@ -42,7 +42,6 @@ from pathlib import Path
 import cvp_rs
 import numpy as np
 from cvp_rs.pose import posed_positions
-from cvp_rs.transfer import top_k_weights
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from mesh_ops import midpoint_subdivide  # noqa: E402
@@ -55,6 +54,18 @@ GOALS = {"joint_median": 0.003, "joint_max": 0.01, "weight_l1": 0.03, "posed_rms
 
 
 # --- geometry helpers ---------------------------------------------------------------------------
+
+
+def top_k_weights(dense: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """The baseline's strongest `k` influences per row, renormalized in float32 (the same rule as
+    ``cvp_core::transfer::top_k``: ties keep the lower joint, weights below 1e-6 dropped)."""
+    order = np.argsort(-dense, axis=1, kind="stable")[:, :k]
+    w = np.take_along_axis(dense, order, axis=1).clip(min=0)
+    w[w < 1e-6] = 0.0
+    s = w.sum(axis=1, keepdims=True)
+    w = np.where(s > 0, w / np.where(s > 0, s, 1), 0.0).astype(np.float32)
+    w[:, 0] += np.float32(1.0) - w.sum(axis=1, dtype=np.float32)
+    return np.where(w > 0, order, 0).astype(np.uint16), w
 
 
 def remesh(v: np.ndarray, f: np.ndarray, factor: float = 1.3) -> tuple[np.ndarray, np.ndarray]:

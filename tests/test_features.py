@@ -75,7 +75,7 @@ BAD = {
     "unknown_format": (lambda d: d.update(format="cvp-features/9"), r"unknown format 'cvp-features/9'"),
     "vertex_twice": (
         lambda d: d["pairs"][1].update(source=d["pairs"][0]["source"]),
-        r"pairs '.+' and '.+' use the same source vertex",
+        r"pairs '.+' and '.+': both use source vertex",
     ),
     "index_out_of_range": (
         lambda d: d["pairs"][2].update(target=10**6),

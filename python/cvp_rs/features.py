@@ -3,20 +3,17 @@
 from __future__ import annotations
 
 import json
-import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from . import _core
 from .errors import FeatureError, FileFormatError
 from .rig import Mesh, Rig, load_any
 
 FORMAT = "cvp-features/1"
-#: A position endpoint must lie within this fraction of the bbox diagonal of a main-surface vertex.
-SNAP_TOLERANCE = 0.01
-MIN_PAIRS = 4
 
 
 @dataclass(frozen=True, eq=False)
@@ -41,65 +38,21 @@ class FeaturePairs:
         return len(self.names)
 
 
-def _resolve(
-    path: str, obj: Rig | Mesh, side: str, endpoints: list, names: list[str]
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    surf = obj.surface()
-    main_of_raw = surf.main_vertex_of_raw
-    main_pos = surf.main_positions
-    tol = SNAP_TOLERANCE * surf.bbox_diagonal
-    n_raw = len(obj.positions)
-    mesh_name = os.path.basename(obj.path)
-    raw_out, main_out, dist_out = [], [], []
-    for name, e in zip(names, endpoints):
-        where = f"{path}: pair '{name}' {side}"
-        if isinstance(e, bool):
-            raise FeatureError(f"{where}: expected a vertex index or [x, y, z], got {e!r}")
-        if isinstance(e, int):
-            if not 0 <= e < n_raw:
-                raise FeatureError(
-                    f"{where}: vertex index {e} is out of range ({mesh_name} has {n_raw} vertices)"
-                )
-            m = int(main_of_raw[e])
-            if m < 0:
-                raise FeatureError(f"{where}: vertex {e} is not on the main surface of {mesh_name}")
-            raw_out.append(e)
-            main_out.append(m)
-            dist_out.append(0.0)
-            continue
-        if (
-            not isinstance(e, list)
-            or len(e) != 3
-            or not all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in e)
-        ):
-            raise FeatureError(f"{where}: expected a vertex index or [x, y, z], got {json.dumps(e)[:80]}")
-        x = np.array(e, dtype=np.float64)
-        if not np.isfinite(x).all():
-            raise FeatureError(f"{where}: position {e} is not finite")
-        if isinstance(obj, Rig):  # positions are in the file's POSITION space
-            x = obj.mesh_to_skin[:3, :3] @ x + obj.mesh_to_skin[:3, 3]
-        d2 = ((main_pos - x) ** 2).sum(axis=1)
-        m = int(np.argmin(d2))
-        dist = math.sqrt(float(d2[m]))
-        if dist > tol:
-            raise FeatureError(
-                f"{where}: position {e} is {dist:.4g} from the nearest vertex of {mesh_name}'s main surface "
-                f"(more than {SNAP_TOLERANCE:.0%} of its bbox diagonal, {tol:.4g}); "
-                "wrong mesh or coordinates?"
-            )
-        raw_out.append(int(surf.raw_of_main_vertex[m]))
-        main_out.append(m)
-        dist_out.append(dist)
-    main_arr = np.array(main_out, dtype=np.int64)
-    seen: dict[int, str] = {}
-    for name, m in zip(names, main_arr):
-        if int(m) in seen:
-            raise FeatureError(
-                f"{path}: pairs '{seen[int(m)]}' and '{name}' use the same {side} vertex "
-                f"{int(surf.raw_of_main_vertex[m])} of {mesh_name} (after snapping)"
-            )
-        seen[int(m)] = name
-    return np.array(raw_out, dtype=np.int64), main_arr, np.array(dist_out)
+def _endpoint(path: str, name: str, side: str, e: object) -> int | list[float]:
+    """One endpoint as the core takes it; JSON values of the wrong type are refused here."""
+    where = f"{path}: pair '{name}' {side}"
+    if isinstance(e, bool):
+        raise FeatureError(f"{where}: expected a vertex index or [x, y, z], got {e!r}")
+    if isinstance(e, int):
+        # The core reads indices as 64-bit integers; anything wider is out of range anyway.
+        return e if -(2**63) <= e < 2**63 else -1
+    if (
+        not isinstance(e, list)
+        or len(e) != 3
+        or not all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in e)
+    ):
+        raise FeatureError(f"{where}: expected a vertex index or [x, y, z], got {json.dumps(e)[:80]}")
+    return [float(c) for c in e]
 
 
 def parse_features(
@@ -124,11 +77,31 @@ def parse_features(
         if name in names:
             raise FeatureError(f"{path}: pair {i}: name '{name}' is used twice")
         names.append(name)
-    if len(pairs) < MIN_PAIRS:
-        raise FeatureError(f"{path}: {len(pairs)} pairs; at least {MIN_PAIRS} are needed (15-30 recommended)")
-    s_raw, s_main, s_d = _resolve(path, source, "source", [p["source"] for p in pairs], names)
-    t_raw, t_main, t_d = _resolve(path, target, "target", [p["target"] for p in pairs], names)
-    return FeaturePairs(path, names, s_raw, t_raw, s_main, t_main, s_d, t_d)
+    ends = {
+        side: [_endpoint(path, n, side, pr[side]) for n, pr in zip(names, pairs)]
+        for side in ("source", "target")
+    }
+    # Positions are in the source file's POSITION space; the rig's surface is in skin space.
+    to_skin = source.mesh_to_skin if isinstance(source, Rig) else np.eye(4)
+    d = _core.snap_feature_pairs(
+        path,
+        names,
+        source.surface().prepared,
+        ends["source"],
+        np.ascontiguousarray(to_skin, dtype=np.float64),
+        target.surface().prepared,
+        ends["target"],
+    )
+    return FeaturePairs(
+        path,
+        names,
+        d["source_vertex"],
+        d["target_vertex"],
+        d["source_main"],
+        d["target_main"],
+        d["source_snap_distance"],
+        d["target_snap_distance"],
+    )
 
 
 def load_features(
@@ -136,9 +109,12 @@ def load_features(
 ) -> FeaturePairs:
     """Reads a ``cvp-features/1`` file and snaps each endpoint onto its mesh's main surface.
 
-    Endpoints are vertex indices (file order) or positions (source: skin space; target: the
-    file's coordinates). Raises :class:`FeatureError` for fewer than 4 pairs, a vertex used twice,
-    an index out of range, a position too far from the surface, or an unknown format.
+    Endpoints are vertex indices (file order) or positions (source: the glTF POSITION space;
+    target: the file's coordinates). The snapping and its checks run in the core
+    (``cvp_core::features::snap_feature_pairs``: a position must lie within 1 % of the bbox
+    diagonal of a main-surface vertex). Raises :class:`FeatureError` for fewer than 4 pairs, a
+    vertex used twice, an index out of range, a position too far from the surface, or an unknown
+    format.
     """
     p = Path(path)
     try:

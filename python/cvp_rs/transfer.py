@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import _core
 from .cross import CrossMap, cross_parameterize
 from .errors import ArgumentError, FileFormatError
 from .features import FeaturePairs, load_features
@@ -27,37 +28,6 @@ from .geometry import matrix_to_trs
 from .rig import Mesh, Rig, load_mesh, load_rig
 
 Progress = Callable[[str], None]
-
-
-def similarity_fit(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """4×4 similarity (rotation, uniform scale, translation) mapping `src` points onto `dst` in
-    the least-squares sense (Umeyama 1991); a proper rotation (det +1)."""
-    ms, md = src.mean(0), dst.mean(0)
-    a, b = src - ms, dst - md
-    u, s, vt = np.linalg.svd(b.T @ a / len(src))
-    d = np.eye(3)
-    d[2, 2] = np.sign(np.linalg.det(u @ vt)) or 1.0
-    r = u @ d @ vt
-    var = (a**2).sum() / len(src)
-    scale = float((s * np.diag(d)).sum() / var) if var > 0 else 1.0
-    m = np.eye(4)
-    m[:3, :3] = scale * r
-    m[:3, 3] = md - scale * r @ ms
-    return m
-
-
-def top_k_weights(dense: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Strongest `k` influences per row of a (N, J) weight matrix, renormalized to sum 1 in
-    float32; unused slots are joint 0 with weight 0; ties keep the lower joint index."""
-    order = np.argsort(-dense, axis=1, kind="stable")[:, :k]
-    w = np.take_along_axis(dense, order, axis=1).clip(min=0)
-    w[w < 1e-6] = 0.0
-    s = w.sum(axis=1, keepdims=True)
-    w = np.where(s > 0, w / np.where(s > 0, s, 1), 0.0).astype(np.float32)
-    # Renormalize in the stored precision: put the float32 rounding residue on the largest slot.
-    w[:, 0] += np.float32(1.0) - w.sum(axis=1, dtype=np.float32)
-    joints = np.where(w > 0, order, 0).astype(np.uint16)
-    return joints, w
 
 
 @dataclass(eq=False)
@@ -88,14 +58,6 @@ class Transfer:
 
         _check_output_path(path)
         return write_atomic(path, write_transfer(self))
-
-
-def _dense_source_weights(rig: Rig) -> np.ndarray:
-    dense = np.zeros((len(rig.positions), rig.joint_count))
-    rows = np.repeat(np.arange(len(rig.positions)), rig.joints.shape[1])
-    np.add.at(dense, (rows, rig.joints.ravel().astype(np.int64)), rig.weights.ravel().astype(np.float64))
-    s = dense.sum(axis=1, keepdims=True)
-    return dense / np.where(s > 0, s, 1)
 
 
 #: A base triangle whose patch share of the surface differs by this factor between the two meshes
@@ -140,44 +102,33 @@ def transfer(
     log(f"surface map: {cm.stats['paths_traced']} paths, {len(cm.base_triangles)} patches")
 
     t = time.perf_counter()
-    vm = cm.map_points(src.bind_positions)
-    joints = vm.positions
-    times["volume_map"] = time.perf_counter() - t
-    outside = int((~vm.inside).sum())
-    log(f"joints: {src.joint_count} mapped, {outside} outside the target")
-
-    t = time.perf_counter()
-    s_feat = src.positions[pairs.source_vertex]
-    t_feat = tgt.positions[pairs.target_vertex]
-    armature = similarity_fit(s_feat, t_feat)
-    inv_arm = np.linalg.inv(armature)
-    bind = src.bind_matrices.copy()  # source skin space: keep rotation and scale
-    bind[:, :3, 3] = (inv_arm[:3, :3] @ joints.T).T + inv_arm[:3, 3]
-
-    # Weights through the surface map; vertices off the main surface take their nearest
-    # main-surface vertex's weights (nothing is dropped).
-    dense_src = _dense_source_weights(src)
-    t2s = cm.target_to_source
-    on = t2s.face >= 0
-    dense = np.zeros((len(tgt.positions), src.joint_count))
-    dense[on] = t2s.interpolate(dense_src)[on]
-    if (~on).any():
-        main_idx = np.flatnonzero(on)
-        for v in np.flatnonzero(~on):
-            nearest = main_idx[np.argmin(((tgt.positions[main_idx] - tgt.positions[v]) ** 2).sum(1))]
-            dense[v] = dense[nearest]
-    wj, ww = top_k_weights(dense, max_influences)
-    uv = None
-    out_faces, vertex_of_output = tgt.faces.copy(), np.arange(len(tgt.positions))
-    seams = 0
-    if any(p.uv_sets > 0 for p in src.parts):
-        uv = t2s.interpolate(src.uv0.astype(np.float64))
-        uv[~on] = 0
-        out_faces, vertex_of_output, uv, seams = split_uv_seams(src, tgt.faces, t2s, uv)
-        uv = uv.astype(np.float32)
-    times["weights_uv"] = time.perf_counter() - t
+    t2s, s2t = cm.target_to_source, cm.source_to_target
+    has_uv = any(p.uv_sets > 0 for p in src.parts)
+    r = _core.transfer(
+        np.ascontiguousarray(src.positions, dtype=np.float64),
+        np.ascontiguousarray(src.faces, dtype=np.int64),
+        np.ascontiguousarray(src.joints, dtype=np.uint16),
+        np.ascontiguousarray(src.weights, dtype=np.float32),
+        np.ascontiguousarray(src.inverse_bind_matrices, dtype=np.float64),
+        np.ascontiguousarray(src.uv0, dtype=np.float32) if has_uv else None,
+        src.surface().prepared,
+        np.ascontiguousarray(tgt.positions, dtype=np.float64),
+        np.ascontiguousarray(tgt.faces, dtype=np.int64),
+        tgt.surface().prepared,
+        np.ascontiguousarray(pairs.source_vertex, dtype=np.int64),
+        np.ascontiguousarray(pairs.target_vertex, dtype=np.int64),
+        np.ascontiguousarray(t2s.face, dtype=np.int64),
+        np.ascontiguousarray(t2s.bary, dtype=np.float64),
+        np.ascontiguousarray(s2t.face, dtype=np.int64),
+        np.ascontiguousarray(s2t.bary, dtype=np.float64),
+        max_influences,
+    )
+    times["transfer"] = time.perf_counter() - t
+    inside = r["joint_inside"]
+    log(f"joints: {src.joint_count} mapped, {int((~inside).sum())} outside the target")
     log(
-        f"weights: up to {max_influences} influences per vertex; UVs {'copied' if uv is not None else 'none'}"
+        f"weights: up to {max_influences} influences per vertex; "
+        f"UVs {'copied' if r['uv'] is not None else 'none'}"
     )
 
     report = {
@@ -186,12 +137,12 @@ def transfer(
         "features": pairs.path,
         "feature_pairs": len(pairs),
         "joints": src.joint_count,
-        "joints_outside_target": [src.joint_names[j] for j in np.flatnonzero(~vm.inside)],
-        "joint_distance_to_surface_max": float(vm.distance.max()),
+        "joints_outside_target": [src.joint_names[j] for j in np.flatnonzero(~inside)],
+        "joint_distance_to_surface_max": float(r["joint_distance"].max()),
         # Where the correspondence is least pinned down: see CrossMap.patch_area_mismatch.
         "patch_area_mismatch": cm.patch_area_mismatch(min_ratio=LOOSE_PATCH_RATIO),
-        "vertices_off_main_surface": int((~on).sum()),
-        "uv_seam_vertices_split": seams,
+        "vertices_off_main_surface": int(r["vertices_off_main_surface"]),
+        "uv_seam_vertices_split": int(r["uv_seam_vertices_split"]),
         "max_influences": max_influences,
         "clips": clips if clips is not None else names,
         "cross_parameterization": cm.stats,
@@ -202,89 +153,19 @@ def transfer(
         target=tgt,
         pairs=pairs,
         cross_map=cm,
-        armature=armature,
-        joints=joints,
-        joint_inside=vm.inside,
-        joint_distance=vm.distance,
-        bind=bind,
-        weight_joints=wj,
-        weights=ww,
-        uv=uv,
+        armature=r["armature"],
+        joints=r["joints"],
+        joint_inside=inside,
+        joint_distance=r["joint_distance"],
+        bind=r["bind"],
+        weight_joints=r["weight_joints"],
+        weights=r["weights"],
+        uv=r["uv"],
         clips=clips if clips is not None else names,
         report=report,
-        faces=out_faces,
-        vertex_of_output=vertex_of_output,
+        faces=r["faces"],
+        vertex_of_output=r["vertex_of_output"],
     )
-
-
-def uv_charts(rig: Rig) -> np.ndarray:
-    """UV chart of every source face: faces sharing a file vertex are in the same chart (render
-    meshes duplicate vertices along UV seams, so charts are the raw-vertex components). The id is
-    the smallest raw vertex index of the chart."""
-    faces = rig.faces
-    label = np.arange(len(rig.positions))
-    while True:
-        # Every corner takes its face's smallest label, then labels jump to their label's label.
-        low = label[faces].min(axis=1)
-        new = label.copy()
-        for k in range(3):
-            np.minimum.at(new, faces[:, k], low)
-        new = new[new]
-        if np.array_equal(new, label):
-            return label[faces[:, 0]]
-        label = new
-
-
-def split_uv_seams(
-    rig: Rig, faces: np.ndarray, t2s, uv: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """Splits target vertices where a target face's corners land in different UV charts.
-
-    Each such face takes the chart most of its corners are in; a corner from another chart gets
-    a copy whose UV is that chart's UV at the same surface point, extrapolated linearly from the
-    image face of a corner that lies in the chart. Returns (faces, source vertex of each output
-    vertex, UVs, number of copies). The first N output vertices are the target's own, in order.
-    """
-    chart = uv_charts(rig)
-    pos = t2s.positions()
-    out_faces = faces.copy()
-    n = len(uv)
-    fs_all = t2s.face[faces]
-    ch_all = chart[np.maximum(fs_all, 0)]
-    straddle = np.flatnonzero(
-        (fs_all >= 0).all(1) & ~((ch_all[:, 0] == ch_all[:, 1]) & (ch_all[:, 1] == ch_all[:, 2]))
-    )
-    if not len(straddle):
-        return out_faces, np.arange(n), uv, 0
-    fs, ch = fs_all[straddle], ch_all[straddle]
-    # The chart two corners share, else corner 0's; g = the first corner's image face in it.
-    best = np.where((ch[:, 1] == ch[:, 2]) & (ch[:, 0] != ch[:, 1]), ch[:, 1], ch[:, 0])
-    g_face = fs[np.arange(len(fs)), np.argmax(ch == best[:, None], axis=1)]
-    # Corners in another chart, face by face and corner by corner: one copy per (vertex, chart),
-    # numbered in order of first appearance.
-    rows, ks = np.nonzero(ch != best[:, None])
-    verts_all = faces[straddle[rows], ks].astype(np.int64)
-    keys = verts_all * (len(rig.positions) + 1) + best[rows]
-    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
-    by_first = np.argsort(first, kind="stable")
-    copy_id = np.empty(len(first), dtype=np.int64)
-    copy_id[by_first] = n + np.arange(len(first))
-    out_faces[straddle[rows], ks] = copy_id[inverse.ravel()]
-    jobs = list(zip(verts_all[first[by_first]].tolist(), g_face[rows[first[by_first]]].tolist()))
-    verts = np.array([v for v, _ in jobs])
-    tri = rig.positions[rig.faces[np.array([g for _, g in jobs])]]  # (m, 3, 3)
-    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    nrm = np.cross(b - a, c - a)
-    area2 = np.einsum("ij,ij->i", nrm, nrm)
-    area2 = np.where(area2 > 0, area2, np.inf)  # a degenerate source face extrapolates to its corner 3
-    p = pos[verts]
-    q = p - (np.einsum("ij,ij->i", p - a, nrm) / area2)[:, None] * nrm
-    w1 = np.einsum("ij,ij->i", np.cross(c - b, q - b), nrm) / area2
-    w2 = np.einsum("ij,ij->i", np.cross(a - c, q - c), nrm) / area2
-    w = np.stack([w1, w2, 1 - w1 - w2], axis=1)
-    corner_uv = rig.uv0[rig.faces[np.array([g for _, g in jobs])]].astype(np.float64)  # (m, 3, 2)
-    new_uv = np.einsum("mk,mkd->md", w, corner_uv)
-    return out_faces, np.concatenate([np.arange(n), verts]), np.concatenate([uv, new_uv]), len(jobs)
 
 
 def local_bind_trs(bind: np.ndarray, parents: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

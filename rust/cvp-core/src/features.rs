@@ -190,7 +190,7 @@ fn snap_side(file: &str, names: &[String], side: &FeatureSide<'_>) -> Result<Sna
                 file,
                 format!("pairs '{}' and '{}'", names[j], names[i]),
                 format!(
-                    "use the same {} vertex {} of {mesh} (after snapping)",
+                    "both use {} vertex {} of {mesh} (after snapping)",
                     side.label, raw_of_main[main[i] as usize]
                 ),
             ));
@@ -292,7 +292,15 @@ mod tests {
         )
         .unwrap();
         assert_eq!(fp.raw_vertex[0], vec![0, 1, 2, 4]);
-        assert_eq!(fp.main_vertex[1], vec![0, 1, 2, 5]);
+        assert_eq!(fp.raw_vertex[1], vec![0, 1, 2, 5]);
+        let raw_of_main = raw_of_main_vertex(&s);
+        for k in 0..2 {
+            let back: Vec<u32> = fp.main_vertex[k]
+                .iter()
+                .map(|&m| raw_of_main[m as usize])
+                .collect();
+            assert_eq!(back, fp.raw_vertex[k]);
+        }
         assert!((fp.snap_distance[0][0] - 0.001).abs() < 1e-12);
         assert_eq!(fp.snap_distance[0][1], 0.0);
     }
@@ -325,7 +333,7 @@ mod tests {
             ),
             (
                 vec![ok[0], ok[1], ok[2], ok[0]],
-                "pairs 'f0' and 'f3': use the same source vertex 0",
+                "pairs 'f0' and 'f3': both use source vertex 0",
             ),
         ];
         for (src, want) in cases {

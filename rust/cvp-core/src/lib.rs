@@ -30,6 +30,7 @@ pub mod surface_map;
 mod test_meshes;
 pub mod text_mesh;
 pub mod topology;
+pub mod transfer;
 pub mod weld;
 pub mod working_mesh;
 

@@ -1,0 +1,357 @@
+//! Animation transfer (METHOD.md §6): the source's joints, binding weights and UVs given to the
+//! target through a [`CrossMap`].
+//!
+//! The output skeleton lives under one *armature* frame: the similarity that best aligns the
+//! source's features with the target's ([`similarity_fit`]). Inside it every joint keeps the
+//! source's bind orientation and takes its bind position from the volume map, so rotation keys
+//! copy unchanged and the character still stands the way the target stands.
+
+mod similarity;
+mod uv_seams;
+mod weights;
+
+pub use similarity::similarity_fit;
+pub use uv_seams::{split_uv_seams, uv_charts, SeamSplit};
+pub use weights::{interpolate_weights, source_weights, top_k, SparseWeights};
+
+use glam::{DMat4, DVec2, DVec3};
+
+use crate::cross_param::{CrossMap, SurfacePoints};
+use crate::error::{CvpError, Result};
+use crate::features::{raw_of_main_vertex, FeaturePairs};
+use crate::gltf_rig::Rig;
+use crate::mvc::Cage;
+use crate::surface::PreparedSurface;
+
+/// The rigged source as the transfer reads it: its raw (file-order) mesh in skin space, the
+/// skinning, the skeleton's inverse bind matrices and its first UV set.
+#[derive(Debug, Clone, Copy)]
+pub struct TransferSource<'a> {
+    pub positions: &'a [DVec3],
+    pub faces: &'a [[u32; 3]],
+    /// Up to 8 influences per vertex.
+    pub joints: &'a [[u16; 8]],
+    pub weights: &'a [[f32; 8]],
+    /// Per joint: skin space → joint space at bind.
+    pub inverse_bind_matrices: &'a [DMat4],
+    /// TEXCOORD_0 per vertex, or `None` when no part has UVs.
+    pub uv0: Option<&'a [[f32; 2]]>,
+    /// The surface the cross map was built on.
+    pub surface: &'a PreparedSurface,
+}
+
+impl<'a> TransferSource<'a> {
+    /// The view of a loaded rig (`inverse_bind_matrices` collected from its skeleton by the
+    /// caller, who owns them).
+    pub fn from_rig(
+        rig: &'a Rig,
+        inverse_bind_matrices: &'a [DMat4],
+        surface: &'a PreparedSurface,
+    ) -> Self {
+        TransferSource {
+            positions: &rig.positions,
+            faces: &rig.faces,
+            joints: &rig.joints,
+            weights: &rig.weights,
+            inverse_bind_matrices,
+            uv0: rig
+                .parts
+                .iter()
+                .any(|p| p.uv_sets > 0)
+                .then_some(&rig.uvs[0][..]),
+            surface,
+        }
+    }
+}
+
+/// Both directions of a surface map, on the raw vertices and raw faces (as a [`CrossMap`] holds
+/// them).
+#[derive(Debug, Clone, Copy)]
+pub struct SurfaceMaps<'a> {
+    /// Image of every target vertex on the source's faces.
+    pub target_to_source: &'a SurfacePoints,
+    /// Image of every source vertex on the target's faces.
+    pub source_to_target: &'a SurfacePoints,
+}
+
+impl<'a> From<&'a CrossMap> for SurfaceMaps<'a> {
+    fn from(c: &'a CrossMap) -> Self {
+        SurfaceMaps {
+            target_to_source: &c.target_to_source,
+            source_to_target: &c.source_to_target,
+        }
+    }
+}
+
+/// The static target: its raw mesh (file order, file coordinates) and the surface the cross map
+/// was built on.
+#[derive(Debug, Clone, Copy)]
+pub struct TransferTarget<'a> {
+    pub positions: &'a [DVec3],
+    pub faces: &'a [[u32; 3]],
+    pub surface: &'a PreparedSurface,
+}
+
+/// Tunables of the transfer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TransferOptions {
+    /// Influences kept per vertex: 4 (one JOINTS_0/WEIGHTS_0 set) or 8 (two sets).
+    pub max_influences: usize,
+}
+
+impl Default for TransferOptions {
+    fn default() -> Self {
+        TransferOptions { max_influences: 4 }
+    }
+}
+
+/// Everything a glTF writer needs for the transferred rig.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TransferResult {
+    /// Target space ← armature space (a similarity).
+    pub armature: DMat4,
+    /// Joint bind positions in target space, through the volume map.
+    pub joints: Vec<DVec3>,
+    /// Whether each mapped joint lies inside the target's closed main surface.
+    pub joint_inside: Vec<bool>,
+    /// Each mapped joint's distance to the target's closed main surface.
+    pub joint_distance: Vec<f64>,
+    /// Joint bind matrices in armature space: the source's bind rotation and scale, the mapped
+    /// position.
+    pub bind: Vec<DMat4>,
+    /// `max_influences` joints and weights per output vertex, row-major.
+    pub weight_joints: Vec<u16>,
+    pub weights: Vec<f32>,
+    pub max_influences: usize,
+    /// Per output vertex (target vertices, then seam copies), its UV; `None` without source UVs.
+    pub uv: Option<Vec<[f32; 2]>>,
+    /// Output faces (the target's, with seam-straddling corners moved to copies).
+    pub faces: Vec<[u32; 3]>,
+    /// Per output vertex, the target vertex it copies (identity for the first N).
+    pub vertex_of_output: Vec<u32>,
+    /// Target vertices copied along UV seams.
+    pub uv_seam_vertices_split: usize,
+    /// Target vertices off the main surface (they took their nearest main vertex's weights).
+    pub vertices_off_main_surface: usize,
+}
+
+fn check_lengths(
+    source: &TransferSource<'_>,
+    target: &TransferTarget<'_>,
+    cross: SurfaceMaps<'_>,
+) -> Result<()> {
+    let n = source.positions.len();
+    let bad = |item: &str, got: usize, want: usize| {
+        Err(CvpError::argument(
+            format!("transfer: {item}"),
+            format!("{got} entries, expected {want}"),
+        ))
+    };
+    if source.joints.len() != n {
+        return bad("source joints", source.joints.len(), n);
+    }
+    if source.weights.len() != n {
+        return bad("source weights", source.weights.len(), n);
+    }
+    if let Some(uv) = source.uv0 {
+        if uv.len() != n {
+            return bad("source uv0", uv.len(), n);
+        }
+    }
+    if cross.source_to_target.face.len() != n {
+        return bad(
+            "cross map source_to_target",
+            cross.source_to_target.face.len(),
+            n,
+        );
+    }
+    if cross.target_to_source.face.len() != target.positions.len() {
+        return bad(
+            "cross map target_to_source",
+            cross.target_to_source.face.len(),
+            target.positions.len(),
+        );
+    }
+    let joints = source.inverse_bind_matrices.len();
+    if let Some((v, j)) = source.joints.iter().enumerate().find_map(|(v, js)| {
+        js.iter()
+            .zip(&source.weights[v])
+            .find(|(&j, &w)| w != 0.0 && j as usize >= joints)
+            .map(|(&j, _)| (v, j))
+    }) {
+        return Err(CvpError::argument(
+            format!("transfer: source vertex {v}"),
+            format!("joint {j} is out of range ({joints} joints)"),
+        ));
+    }
+    Ok(())
+}
+
+/// Images of `points`' positions on `onto`'s raw mesh.
+fn image_positions(
+    points: &SurfacePoints,
+    positions: &[DVec3],
+    faces: &[[u32; 3]],
+) -> Vec<Option<DVec3>> {
+    points
+        .face
+        .iter()
+        .zip(&points.bary)
+        .map(|(&f, b)| {
+            (f >= 0).then(|| {
+                let t = faces[f as usize];
+                positions[t[0] as usize] * b[0]
+                    + positions[t[1] as usize] * b[1]
+                    + positions[t[2] as usize] * b[2]
+            })
+        })
+        .collect()
+}
+
+/// A closed cage (vertices, faces) and the image of each of its vertices.
+type ImagedCage = (Vec<DVec3>, Vec<[u32; 3]>, Vec<DVec3>);
+
+/// The volume map's cage: the source's closed main surface, each main vertex going to its
+/// surface-map image on the target and each cap centre to the mean image of its hole's rim.
+fn cage_images(
+    source: &TransferSource<'_>,
+    target: &TransferTarget<'_>,
+    cross: SurfaceMaps<'_>,
+) -> Result<ImagedCage> {
+    let (cv, cf) = source.surface.closed_main()?;
+    let raw_images = image_positions(cross.source_to_target, target.positions, target.faces);
+    let n_main = source.surface.main_positions.len();
+    let mut images = Vec::with_capacity(cv.len());
+    for (m, r) in raw_of_main_vertex(source.surface).into_iter().enumerate() {
+        images.push(raw_images[r as usize].ok_or_else(|| {
+            CvpError::mesh(
+                &source.surface.name,
+                format!("main vertex {m}"),
+                "has no image on the target: the volume map needs every main vertex mapped",
+            )
+        })?);
+    }
+    let caps = &cf[source.surface.main_faces.len()..];
+    for c in n_main as u32..cv.len() as u32 {
+        let mut rim: Vec<u32> = caps
+            .iter()
+            .filter(|t| t.contains(&c))
+            .flatten()
+            .copied()
+            .filter(|&v| v != c)
+            .collect();
+        rim.sort_unstable();
+        rim.dedup();
+        let sum = rim
+            .iter()
+            .fold(DVec3::ZERO, |acc, &v| acc + images[v as usize]);
+        images.push(sum / rim.len() as f64);
+    }
+    Ok((cv, cf, images))
+}
+
+/// Gives the target the source's joints, weights and UVs through `maps` (a cross map built on
+/// `source.surface` and `target.surface` with `pairs`: `(&cross_map).into()`).
+///
+/// Joints go through the volume map (3D mean value coordinates of the source's closed main
+/// surface, [`Cage::map_points`]); weights and UVs through the target → source surface map, on
+/// the source's raw faces (they live on the file's vertices). A target vertex off the main
+/// surface takes its nearest main vertex's weights and a zero UV. Errors: lengths that do not
+/// match, a joint index out of range, `max_influences` other than 4 or 8, and the volume map's
+/// errors (a cage that is not closed and manifold).
+pub fn transfer(
+    source: &TransferSource<'_>,
+    target: &TransferTarget<'_>,
+    pairs: &FeaturePairs,
+    maps: SurfaceMaps<'_>,
+    opts: &TransferOptions,
+) -> Result<TransferResult> {
+    if opts.max_influences != 4 && opts.max_influences != 8 {
+        return Err(CvpError::argument(
+            "max_influences",
+            format!("must be 4 or 8, not {}", opts.max_influences),
+        ));
+    }
+    check_lengths(source, target, maps)?;
+    let bind_src: Vec<DMat4> = source
+        .inverse_bind_matrices
+        .iter()
+        .map(|m| m.inverse())
+        .collect();
+    let bind_positions: Vec<DVec3> = bind_src.iter().map(|m| m.w_axis.truncate()).collect();
+
+    let (cv, cf, images) = cage_images(source, target, maps)?;
+    let (tv, tf) = target.surface.closed_main()?;
+    let cage = Cage::new(&source.surface.name, &cv, &cf)?;
+    let vm = cage.map_points(&images, &bind_positions, &tv, &tf)?;
+
+    let feats =
+        |pos: &[DVec3], raw: &[u32]| raw.iter().map(|&v| pos[v as usize]).collect::<Vec<_>>();
+    let armature = similarity_fit(
+        &feats(source.positions, &pairs.raw_vertex[0]),
+        &feats(target.positions, &pairs.raw_vertex[1]),
+    );
+    let inv_arm = armature.inverse();
+    let bind = bind_src
+        .iter()
+        .zip(&vm.positions)
+        .map(|(m, &p)| {
+            let mut b = *m;
+            b.w_axis = inv_arm.transform_point3(p).extend(1.0);
+            b
+        })
+        .collect();
+
+    let dense = source_weights(source.joints, source.weights);
+    let t2s = maps.target_to_source;
+    let (target_weights, off_main) =
+        interpolate_weights(&dense, source.faces, t2s, target.positions);
+    let (weight_joints, weights) = top_k(&target_weights, opts.max_influences);
+
+    let n = target.positions.len();
+    let (uv, faces, vertex_of_output, seams) = match source.uv0 {
+        None => (None, target.faces.to_vec(), (0..n as u32).collect(), 0),
+        Some(uv0) => {
+            let as_f64 = |t: [f32; 2]| DVec2::new(t[0] as f64, t[1] as f64);
+            let interpolated: Vec<DVec2> = t2s
+                .face
+                .iter()
+                .zip(&t2s.bary)
+                .map(|(&f, b)| {
+                    if f < 0 {
+                        return DVec2::ZERO;
+                    }
+                    let t = source.faces[f as usize];
+                    as_f64(uv0[t[0] as usize]) * b[0]
+                        + as_f64(uv0[t[1] as usize]) * b[1]
+                        + as_f64(uv0[t[2] as usize]) * b[2]
+                })
+                .collect();
+            let s = split_uv_seams(
+                target.faces,
+                t2s,
+                source.positions,
+                source.faces,
+                uv0,
+                interpolated,
+            );
+            let uv = s.uv.iter().map(|p| [p.x as f32, p.y as f32]).collect();
+            (Some(uv), s.faces, s.vertex_of_output, s.copies)
+        }
+    };
+    Ok(TransferResult {
+        armature,
+        joints: vm.positions,
+        joint_inside: vm.inside,
+        joint_distance: vm.distance,
+        bind,
+        weight_joints,
+        weights,
+        max_influences: opts.max_influences,
+        uv,
+        faces,
+        vertex_of_output,
+        uv_seam_vertices_split: seams,
+        vertices_off_main_surface: off_main,
+    })
+}

@@ -1,0 +1,74 @@
+//! The armature's frame: the similarity that best aligns the source's features with the target's.
+
+use faer::Mat;
+use glam::{DMat3, DMat4, DVec3};
+
+/// The similarity (proper rotation, uniform scale, translation) mapping `src` onto `dst` in the
+/// least-squares sense (Umeyama 1991), as a 4×4 matrix. A reflection is never returned: when the
+/// best orthogonal fit is a mirror, its last axis is flipped. `src` and `dst` have equal length
+/// (at least one point); points all at one place give scale 1.
+pub fn similarity_fit(src: &[DVec3], dst: &[DVec3]) -> DMat4 {
+    let n = src.len() as f64;
+    let ms = src.iter().copied().sum::<DVec3>() / n;
+    let md = dst.iter().copied().sum::<DVec3>() / n;
+    // Cross-covariance Σ (dst − md)(src − ms)ᵀ / n.
+    let cov = Mat::<f64>::from_fn(3, 3, |r, c| {
+        src.iter()
+            .zip(dst)
+            .map(|(a, b)| (*b - md)[r] * (*a - ms)[c])
+            .sum::<f64>()
+            / n
+    });
+    let var = src.iter().map(|a| (*a - ms).length_squared()).sum::<f64>() / n;
+    let Ok(svd) = cov.svd() else {
+        return DMat4::from_translation(md - ms);
+    };
+    let (u, s, v) = (svd.U(), svd.S().column_vector(), svd.V());
+    let to_glam = |m: faer::MatRef<'_, f64>| {
+        DMat3::from_cols_array_2d(&[0, 1, 2].map(|c| [0, 1, 2].map(|r| m[(r, c)])))
+    };
+    let (ug, vg) = (to_glam(u), to_glam(v));
+    let sign = (ug * vg.transpose()).determinant().signum();
+    let d = DVec3::new(1.0, 1.0, if sign == 0.0 { 1.0 } else { sign });
+    let rot = ug * DMat3::from_diagonal(d) * vg.transpose();
+    let scale = if var > 0.0 {
+        (s[0] * d.x + s[1] * d.y + s[2] * d.z) / var
+    } else {
+        1.0
+    };
+    let linear = rot * scale;
+    DMat4::from_mat3_translation(linear, md - linear * ms)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::DQuat;
+
+    #[test]
+    fn recovers_a_similarity_exactly_and_never_mirrors() {
+        let pts: Vec<DVec3> = (0..7)
+            .map(|i| {
+                DVec3::new(
+                    (i as f64 * 1.3).sin(),
+                    (i as f64 * 0.7).cos(),
+                    i as f64 * 0.1,
+                )
+            })
+            .collect();
+        let q = DQuat::from_axis_angle(DVec3::new(1.0, 2.0, 3.0).normalize(), 0.8);
+        let m = DMat4::from_scale_rotation_translation(
+            DVec3::splat(2.5),
+            q,
+            DVec3::new(1.0, -2.0, 0.5),
+        );
+        let moved: Vec<DVec3> = pts.iter().map(|&p| m.transform_point3(p)).collect();
+        let fit = similarity_fit(&pts, &moved);
+        for (a, b) in fit.to_cols_array().iter().zip(m.to_cols_array()) {
+            assert!((a - b).abs() < 1e-12, "{fit} vs {m}");
+        }
+        let mirrored: Vec<DVec3> = moved.iter().map(|p| DVec3::new(-p.x, p.y, p.z)).collect();
+        let fit = similarity_fit(&pts, &mirrored);
+        assert!(DMat3::from_mat4(fit).determinant() > 0.0);
+    }
+}
