@@ -1,34 +1,24 @@
 //! cvp-core: the pure-Rust core of cvp-rs.
 //!
-//! Pipeline stages, one module each: [`mesh`] (indexed triangle meshes), [`weld`] and
-//! [`topology`] (render vertices → one surface, its components, boundaries and genus),
-//! [`surface`] (the main surface prepared for the maps), [`gltf_rig`] (a rigged glTF: skinned
-//! meshes, skeleton, bind pose, clips), then the consistent surface parameterization:
-//! [`working_mesh`] (refinable copies that remember their origin), [`path_network`] (matching
-//! networks of paths between features), [`patch_map`] (mean value maps of the patches onto base
-//! triangles), [`surface_map`] (point location and composition) and [`cross_param`] (the whole
-//! stage), [`refine`] (local closest points for the map refinement) and [`mvc`] (3D mean value
-//! coordinates and the volume map), with [`bvh`] for exact closest points. Errors are one enum, [`error::CvpError`].
+//! The pipeline, one module per stage:
+//!
+//! - [`io`]: a rigged glTF (skinned meshes, skeleton, bind pose, clips) or a text mesh, read.
+//! - [`mesh`]: meshes welded into one surface, its topology, the prepared main surface,
+//!   refinable working copies, triangle geometry and exact closest points.
+//! - [`cross`]: the consistent surface parameterization of the two surfaces (matching path
+//!   networks, patch maps, point location, the map refinement).
+//! - [`volume`]: 3D mean value coordinates of a cage, the volume map, winding numbers.
+//!
+//! Lower stages never import higher ones: `mesh` imports none of them, `cross` and `volume`
+//! only `mesh`. Errors are one enum, [`CvpError`].
 
-pub mod base_domain;
-pub mod bvh;
-pub mod cross_param;
+pub mod cross;
 pub mod error;
 pub mod fast_hash;
-pub mod gltf_rig;
+pub mod io;
 pub mod mesh;
-pub mod mvc;
-pub mod patch_map;
-pub mod path_network;
-pub mod refine;
-pub mod smoothing;
-pub mod surface;
-pub mod surface_map;
 #[cfg(test)]
 mod test_meshes;
-pub mod text_mesh;
-pub mod topology;
-pub mod weld;
-pub mod working_mesh;
+pub mod volume;
 
 pub use error::{CvpError, Result};

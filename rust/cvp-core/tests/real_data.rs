@@ -2,9 +2,9 @@
 
 use std::path::PathBuf;
 
-use cvp_core::gltf_rig::load_rig;
+use cvp_core::io::load_rig;
 use cvp_core::mesh::TriMesh;
-use cvp_core::surface::{MainComponent, PreparedSurface, DEFAULT_WELD_TOLERANCE};
+use cvp_core::mesh::{MainComponent, PreparedSurface, DEFAULT_WELD_TOLERANCE};
 
 fn data_dir() -> Option<PathBuf> {
     let d = std::env::var_os("CVP_SHARED_DATA")

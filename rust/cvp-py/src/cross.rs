@@ -1,11 +1,11 @@
-//! Binding of the consistent surface parameterization (`cvp_core::cross_param`).
+//! Binding of the consistent surface parameterization (`cvp_core::cross`).
 
-use cvp_core::cross_param::{
+use cvp_core::cross::{
     cross_parameterize as core_cross, BaseShape, CrossParamOptions, SurfacePoints,
 };
 use std::sync::Arc;
 
-use cvp_core::surface::PreparedSurface;
+use cvp_core::mesh::PreparedSurface;
 use numpy::PyReadonlyArray1;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
@@ -55,7 +55,7 @@ impl PreparedSurfaceHandle {
 #[pyfunction]
 #[pyo3(signature = (source, target, source_features, target_features, names,
     min_working_vertices=1500, max_subdivisions=3, smoothing_iterations=0, base_shape="equilateral",
-    refinement_rounds=cvp_core::path_network::REFINEMENT_ROUNDS))]
+    refinement_rounds=cvp_core::cross::path_network::REFINEMENT_ROUNDS))]
 #[allow(clippy::too_many_arguments)]
 pub fn cross_parameterize<'py>(
     py: Python<'py>,

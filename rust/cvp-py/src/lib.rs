@@ -10,9 +10,9 @@ mod mvc;
 
 use std::path::PathBuf;
 
-use cvp_core::gltf_rig::{self, Binding};
+use cvp_core::io::{self, Binding};
 use cvp_core::mesh::TriMesh;
-use cvp_core::surface::{MainComponent, PreparedSurface};
+use cvp_core::mesh::{MainComponent, PreparedSurface};
 use numpy::{PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
@@ -25,7 +25,7 @@ use errors::run;
 /// Loads the rig of a glTF file as a dict of numpy arrays (see `cvp_rs.Rig`).
 #[pyfunction]
 fn load_rig(py: Python<'_>, path: PathBuf) -> PyResult<Py<PyDict>> {
-    let rig = run(py, "load_rig", || gltf_rig::load_rig(&path))?;
+    let rig = run(py, "load_rig", || io::load_rig(&path))?;
     let d = PyDict::new(py);
     let nv = rig.positions.len();
     d.set_item("path", &rig.path)?;
@@ -188,7 +188,7 @@ fn load_rig(py: Python<'_>, path: PathBuf) -> PyResult<Py<PyDict>> {
 /// file gives its bind-pose surface in skin space).
 #[pyfunction]
 fn load_gltf_mesh(py: Python<'_>, path: PathBuf) -> PyResult<Py<PyDict>> {
-    let m = run(py, "load_gltf_mesh", || gltf_rig::load_gltf_mesh(&path))?;
+    let m = run(py, "load_gltf_mesh", || io::load_gltf_mesh(&path))?;
     let d = PyDict::new(py);
     d.set_item("positions", points_to_numpy(py, &m.positions)?)?;
     d.set_item("faces", faces_to_numpy(py, &m.faces)?)?;
@@ -206,9 +206,9 @@ fn load_text_mesh(py: Python<'_>, path: PathBuf, kind: &str) -> PyResult<Py<PyDi
     let obj = kind == "obj";
     let m = run(py, "load_text_mesh", || {
         if obj {
-            cvp_core::text_mesh::load_obj(&path)
+            cvp_core::io::text_mesh::load_obj(&path)
         } else {
-            cvp_core::text_mesh::load_off(&path)
+            cvp_core::io::text_mesh::load_off(&path)
         }
     })?;
     let d = PyDict::new(py);
@@ -219,7 +219,7 @@ fn load_text_mesh(py: Python<'_>, path: PathBuf, kind: &str) -> PyResult<Py<PyDi
 
 /// Welds, analyses and extracts the main surface of a triangle mesh (see `cvp_rs.Surface`).
 #[pyfunction]
-#[pyo3(signature = (name, positions, faces, weld_tolerance=cvp_core::surface::DEFAULT_WELD_TOLERANCE, main_component=None))]
+#[pyo3(signature = (name, positions, faces, weld_tolerance=cvp_core::mesh::DEFAULT_WELD_TOLERANCE, main_component=None))]
 fn prepare_surface<'py>(
     py: Python<'py>,
     name: String,
@@ -360,7 +360,7 @@ fn prepare_surface<'py>(
 /// Raises the `MeshError` that `prepare_surface` data would give for the maps: the main surface
 /// must be a consistently oriented 2-manifold (closed unless `allow_holes`).
 #[pyfunction]
-#[pyo3(signature = (name, positions, faces, allow_holes, weld_tolerance=cvp_core::surface::DEFAULT_WELD_TOLERANCE, main_component=None))]
+#[pyo3(signature = (name, positions, faces, allow_holes, weld_tolerance=cvp_core::mesh::DEFAULT_WELD_TOLERANCE, main_component=None))]
 fn require_manifold<'py>(
     py: Python<'py>,
     name: String,

@@ -1,6 +1,6 @@
-//! Mean value coordinates and the volume map (`cvp_core::mvc`): numpy in, numpy out.
+//! Mean value coordinates and the volume map (`cvp_core::volume`): numpy in, numpy out.
 
-use cvp_core::mvc;
+use cvp_core::volume;
 use numpy::PyReadonlyArray2;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -23,7 +23,7 @@ fn mvc_weights<'py>(
     let f = faces_from_numpy("cage", &faces, v.len())?;
     let x = points_from_numpy("mvc_weights", "points", &points)?;
     let nv = v.len();
-    let w = run(py, "mvc_weights", || mvc::mvc_weights(&v, &f, &x))?;
+    let w = run(py, "mvc_weights", || volume::mvc_weights(&v, &f, &x))?;
     arr2(py, w, nv)
 }
 
@@ -41,16 +41,16 @@ fn mvc_interpolate<'py>(
     let x = points_from_numpy("mvc_interpolate", "points", &points)?;
     let (vals, dims) = matrix_from_numpy("mvc_interpolate", "values", &values)?;
     let out = run(py, "mvc_interpolate", || {
-        mvc::mvc_interpolate(&v, &f, &x, &vals, dims)
+        volume::mvc_interpolate(&v, &f, &x, &vals, dims)
     })?;
     arr2(py, out, dims)
 }
 
-/// A checked cage kept across calls (`cvp_core::mvc::Cage`): the closed-manifold check and the
+/// A checked cage kept across calls (`cvp_core::volume::Cage`): the closed-manifold check and the
 /// per-face tables are built once.
 #[pyclass(name = "MvcCage", module = "cvp_rs._core", frozen)]
 pub struct PyMvcCage {
-    cage: mvc::Cage,
+    cage: volume::Cage,
 }
 
 #[pymethods]
@@ -63,7 +63,7 @@ impl PyMvcCage {
     ) -> PyResult<Self> {
         let v = points_from_numpy("cage", "vertices", &vertices)?;
         let f = faces_from_numpy("cage", &faces, v.len())?;
-        let cage = run(py, "MvcCage", || mvc::Cage::new("cage", &v, &f))?;
+        let cage = run(py, "MvcCage", || volume::Cage::new("cage", &v, &f))?;
         Ok(PyMvcCage { cage })
     }
 
@@ -124,7 +124,7 @@ impl PyMvcCage {
 }
 
 /// The volume map's result as a dict (positions, inside, distance).
-fn volume_map_dict(py: Python<'_>, m: mvc::VolumeMap) -> PyResult<Py<PyDict>> {
+fn volume_map_dict(py: Python<'_>, m: volume::VolumeMap) -> PyResult<Py<PyDict>> {
     let d = PyDict::new(py);
     d.set_item(
         "positions",
@@ -158,7 +158,7 @@ fn volume_map<'py>(
     let tv = points_from_numpy("target", "vertices", &target_vertices)?;
     let tf = faces_from_numpy("target", &target_faces, tv.len())?;
     let m = run(py, "volume_map", || {
-        mvc::volume_map(&cv, &cf, &ci, &x, &tv, &tf)
+        volume::volume_map(&cv, &cf, &ci, &x, &tv, &tf)
     })?;
     volume_map_dict(py, m)
 }
@@ -182,12 +182,12 @@ fn local_closest_points<'py>(
     let sp = points_from_numpy("local_closest_points", "start_point", &start_point)?;
     let q = points_from_numpy("local_closest_points", "queries", &queries)?;
     let out = run(py, "local_closest_points", || {
-        cvp_core::refine::local_closest_points(&v, &f, &sf, &sp, &q, radius)
+        cvp_core::cross::refine::local_closest_points(&v, &f, &sf, &sp, &q, radius)
     })?;
     surface_points_to_numpy(py, out)
 }
 
-/// The map refinement (`cvp_core::refine::refine_map`): (face (N,), bary (N, 3), per-round
+/// The map refinement (`cvp_core::cross::refine::refine_map`): (face (N,), bary (N, 3), per-round
 /// largest move (rounds,)).
 #[pyfunction]
 #[allow(clippy::too_many_arguments)]
@@ -215,14 +215,16 @@ fn refine_map<'py>(
         .collect();
     let fx: Vec<bool> = fixed.as_array().iter().copied().collect();
     let out = run(py, "refine_map", || {
-        cvp_core::refine::refine_map(&x, &xf, &v, &vf, &f, &b, &fx, rounds, smoothing, radius)
+        cvp_core::cross::refine::refine_map(
+            &x, &xf, &v, &vf, &f, &b, &fx, rounds, smoothing, radius,
+        )
     })?;
     let (face, bary) = surface_points_to_numpy(py, out.face.into_iter().zip(out.bary))?;
     Ok((face, bary, arr1(py, out.round_max_move).into_any()))
 }
 
 /// `iterations` low-pass steps of a per-vertex field over undirected edges
-/// (`cvp_core::refine::smooth_over_edges`): (N, D) float64.
+/// (`cvp_core::cross::refine::smooth_over_edges`): (N, D) float64.
 #[pyfunction]
 fn smooth_over_edges<'py>(
     py: Python<'py>,
@@ -245,7 +247,7 @@ fn smooth_over_edges<'py>(
         .map(|r| [r[0], r[1]].map(|x| u32::try_from(x).unwrap_or(u32::MAX)))
         .collect();
     let out = run(py, "smooth_over_edges", || {
-        cvp_core::refine::smooth_over_edges(&vals, dims, &pairs, iterations)
+        cvp_core::cross::refine::smooth_over_edges(&vals, dims, &pairs, iterations)
     })?;
     arr2(py, out, dims)
 }

@@ -8,9 +8,10 @@
 use glam::{DVec2, DVec3};
 use rayon::prelude::*;
 
-use crate::base_domain::{barycentric, BaseDomain, DomainPoint};
-use crate::smoothing::vertex_position;
-use crate::working_mesh::WorkingMesh;
+use crate::cross::base_domain::{BaseDomain, DomainPoint};
+use crate::cross::smoothing::vertex_position;
+use crate::mesh::triangle::barycentric;
+use crate::mesh::working_mesh::WorkingMesh;
 
 /// A point on a working mesh: face and barycentric coordinates.
 #[derive(Debug, Clone, Copy, PartialEq)]

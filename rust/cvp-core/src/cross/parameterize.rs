@@ -1,22 +1,22 @@
 //! Cross-parameterization of two genus-0 surfaces through matching path networks.
 //!
 //! Pipeline: prepared main surfaces (holes capped) → working copies refined until there is room
-//! for the paths → [`crate::path_network`] → [`crate::patch_map`] on both → point location
-//! ([`crate::surface_map`]) composed both ways. Results are reported on the files' own vertices
+//! for the paths → [`crate::cross::path_network`] → [`crate::cross::patch_map`] on both → point location
+//! ([`crate::cross::surface_map`]) composed both ways. Results are reported on the files' own vertices
 //! and faces.
 
 use std::time::Instant;
 
 use glam::DVec3;
 
-use crate::base_domain::BaseDomain;
+use crate::cross::base_domain::BaseDomain;
+use crate::cross::patch_map::{parameterize, PatchLayout};
+use crate::cross::path_network::{build_networks, NetworkMesh, NetworkStats};
+use crate::cross::smoothing::{initial_points, smooth, SmoothingStats};
+use crate::cross::surface_map::{map_vertices, Locator, WorkingPoint};
 use crate::error::{CvpError, Result};
-use crate::patch_map::{parameterize, PatchLayout};
-use crate::path_network::{build_networks, NetworkMesh, NetworkStats};
-use crate::smoothing::{initial_points, smooth, SmoothingStats};
-use crate::surface::PreparedSurface;
-use crate::surface_map::{map_vertices, Locator, WorkingPoint};
-use crate::working_mesh::{WorkingMesh, CAP_FACE};
+use crate::mesh::surface::PreparedSurface;
+use crate::mesh::working_mesh::{WorkingMesh, CAP_FACE};
 
 /// Tunables of the construction.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -42,7 +42,7 @@ impl Default for CrossParamOptions {
             max_subdivisions: 3,
             smoothing_iterations: 0,
             base_shape: BaseShape::Equilateral,
-            refinement_rounds: crate::path_network::REFINEMENT_ROUNDS,
+            refinement_rounds: crate::cross::path_network::REFINEMENT_ROUNDS,
         }
     }
 }
@@ -53,18 +53,18 @@ pub enum BaseShape {
     /// All equilateral.
     Equilateral,
     /// Side lengths from the mean over both meshes of the paths' lengths (each mesh's lengths
-    /// normalized by their sum; see [`crate::base_domain::triangle_from_sides`]). The patch maps
+    /// normalized by their sum; see [`crate::cross::base_domain::triangle_from_sides`]). The patch maps
     /// are affine-invariant, so this changes only smoothing.
     PathLengths,
 }
 
 fn base_shapes(
     nets: &[NetworkMesh; 2],
-    regions: &[crate::path_network::Region],
+    regions: &[crate::cross::path_network::Region],
     shape: BaseShape,
 ) -> Vec<[glam::DVec2; 3]> {
     if shape == BaseShape::Equilateral {
-        return vec![crate::base_domain::EQUILATERAL; regions.len()];
+        return vec![crate::cross::base_domain::EQUILATERAL; regions.len()];
     }
     let n_paths = nets[0].paths.len();
     let mut len = vec![0.0f64; n_paths];
@@ -89,7 +89,7 @@ fn base_shapes(
         .iter()
         .map(|r| {
             let [a, b, c] = [0, 1, 2].map(|k| len[r.sides[k].0 as usize]);
-            crate::base_domain::triangle_from_sides(a, b, c)
+            crate::cross::base_domain::triangle_from_sides(a, b, c)
         })
         .collect()
 }
@@ -418,7 +418,7 @@ pub fn cross_parameterize(
         .iter()
         .map(|&v| target.main_positions[v as usize])
         .collect();
-    let fit = crate::path_network::affine_fit(&src_pts, &tgt_pts);
+    let fit = crate::cross::path_network::affine_fit(&src_pts, &tgt_pts);
     let near_identity = (fit.matrix3 - glam::DMat3::IDENTITY)
         .abs()
         .to_cols_array()
@@ -563,14 +563,15 @@ pub fn cross_parameterize(
         path_ends: comb.ends.clone(),
         paths: [
             (0..comb.ends.len() as u32)
-                .map(|p| crate::path_network::path_polyline(&nets[0], p))
+                .map(|p| crate::cross::path_network::path_polyline(&nets[0], p))
                 .collect(),
             (0..comb.ends.len() as u32)
                 .map(|p| {
-                    let mut line: Vec<DVec3> = crate::path_network::path_polyline(&nets[1], p)
-                        .into_iter()
-                        .map(|x| align.transform_point3(x))
-                        .collect();
+                    let mut line: Vec<DVec3> =
+                        crate::cross::path_network::path_polyline(&nets[1], p)
+                            .into_iter()
+                            .map(|x| align.transform_point3(x))
+                            .collect();
                     // The ends are features: exactly the target's own positions.
                     let [a, b] = comb.ends[p as usize];
                     let n = line.len();

@@ -7,10 +7,11 @@
 //! unfolding depends on the way around; charts take the shortest chain of triangles.
 
 use crate::fast_hash::FastMap;
+use crate::mesh::triangle::barycentric;
 
 use glam::{DVec2, DVec3};
 
-use crate::path_network::Region;
+use crate::cross::path_network::Region;
 
 /// A point of the base domain.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -194,14 +195,3 @@ pub const EQUILATERAL: [DVec2; 3] = [
     DVec2::new(1.0, 0.0),
     DVec2::new(0.5, 0.866_025_403_784_438_6),
 ];
-
-/// Barycentric coordinates of `p` in triangle (a, b, c); −∞ for a degenerate triangle.
-pub fn barycentric(p: DVec2, a: DVec2, b: DVec2, c: DVec2) -> DVec3 {
-    let area = (b - a).perp_dot(c - a);
-    if area.abs() < 1e-300 {
-        return DVec3::splat(f64::NEG_INFINITY);
-    }
-    let l0 = (b - p).perp_dot(c - p) / area;
-    let l1 = (c - p).perp_dot(a - p) / area;
-    DVec3::new(l0, l1, 1.0 - l0 - l1)
-}

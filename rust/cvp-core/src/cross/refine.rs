@@ -15,7 +15,7 @@ use glam::DVec3;
 use rayon::prelude::*;
 
 use crate::error::{CvpError, Result};
-use crate::mvc::closest_point_on_triangle;
+use crate::mesh::triangle::closest_point_on_triangle;
 
 /// A face waiting in the best-first search, smallest distance bound first (then lowest face).
 #[derive(Clone, Copy, PartialEq)]

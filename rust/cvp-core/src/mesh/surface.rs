@@ -6,9 +6,9 @@
 use glam::DVec3;
 
 use crate::error::{CvpError, Result};
+use crate::mesh::topology::{fill_holes, ComponentInfo, Topology};
+use crate::mesh::weld::{weld_by_position, Weld};
 use crate::mesh::TriMesh;
-use crate::topology::{fill_holes, ComponentInfo, Topology};
-use crate::weld::{weld_by_position, Weld};
 
 /// Default weld tolerance, relative to the bounding-box diagonal.
 pub const DEFAULT_WELD_TOLERANCE: f64 = 1e-6;

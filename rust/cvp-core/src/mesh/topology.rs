@@ -1,7 +1,7 @@
 //! Combinatorial topology of a triangle soup: edges, components, boundaries, manifoldness, genus.
 //!
 //! Everything here is purely combinatorial (indices only), except component areas. Faces that
-//! repeat a vertex index must be removed by the caller (see [`crate::surface`]); they have no
+//! repeat a vertex index must be removed by the caller (see [`crate::mesh::surface`]); they have no
 //! well-defined edges.
 
 use glam::DVec3;

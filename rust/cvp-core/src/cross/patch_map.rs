@@ -1,7 +1,7 @@
 //! Patches of a finished network and their mean value parameterization onto base triangles.
 //!
 //! Every base triangle has a planar shape (equilateral, or the triangle of its paths' lengths;
-//! see [`crate::base_domain`]), corners counter-clockwise. A patch's three paths go onto its
+//! see [`crate::cross::base_domain`]), corners counter-clockwise. A patch's three paths go onto its
 //! sides by arc length; interior vertices solve Floater's mean value system (one sparse LU per
 //! patch, patches in parallel). Positive weights and a convex boundary make the map bijective;
 //! [`PatchLayout::flipped`] counts the triangles that nevertheless come out with non-positive area
@@ -10,8 +10,8 @@
 use glam::{DVec2, DVec3};
 use rayon::prelude::*;
 
+use crate::cross::path_network::{Combinatorics, NetworkMesh, Region};
 use crate::error::{CvpError, Result};
-use crate::path_network::{Combinatorics, NetworkMesh, Region};
 
 /// Corners of the base triangle shape, counter-clockwise.
 pub const BASE_CORNERS: [DVec2; 3] = [
@@ -253,7 +253,7 @@ pub fn parameterize(
 fn solve_patch(
     name: &str,
     r: usize,
-    mesh: &crate::working_mesh::WorkingMesh,
+    mesh: &crate::mesh::working_mesh::WorkingMesh,
     rings: &[Vec<u32>],
     faces: Vec<u32>,
     boundary: Vec<(u32, DVec2)>,
@@ -273,7 +273,7 @@ fn solve_patch(
         .iter()
         .flat_map(|&f| {
             let t = mesh.faces[f as usize];
-            (0..3).map(move |k| crate::working_mesh::edge_key(t[k], t[(k + 1) % 3]))
+            (0..3).map(move |k| crate::mesh::working_mesh::edge_key(t[k], t[(k + 1) % 3]))
         })
         .collect();
     edges.sort_unstable();

@@ -8,7 +8,7 @@
 
 use glam::DVec3;
 
-use crate::mvc::closest_point_on_triangle;
+use crate::mesh::triangle::closest_point_on_triangle;
 
 /// Faces per leaf.
 pub const LEAF_SIZE: usize = 8;

@@ -11,9 +11,10 @@
 use glam::DVec2;
 use rayon::prelude::*;
 
-use crate::base_domain::{barycentric, BaseDomain, DomainPoint};
-use crate::patch_map::{mean_value_weights, PatchLayout};
-use crate::working_mesh::WorkingMesh;
+use crate::cross::base_domain::{BaseDomain, DomainPoint};
+use crate::cross::patch_map::{mean_value_weights, PatchLayout};
+use crate::mesh::triangle::barycentric;
+use crate::mesh::working_mesh::WorkingMesh;
 
 /// What smoothing did.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

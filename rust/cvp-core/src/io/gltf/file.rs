@@ -1,0 +1,492 @@
+//! A glTF file read into memory: the document with its buffers resolved (data URIs, relative
+//! files), the scene hierarchy, and bounds-checked accessor reading.
+
+use std::path::Path;
+
+use base64::Engine;
+use glam::{DMat4, DQuat, DVec3};
+use gltf::mesh::Mode;
+
+use super::rig::Trs;
+use super::validate::validate_document;
+use crate::error::{CvpError, Result};
+
+/// A parsed glTF document with its buffers resolved, and the scene hierarchy.
+pub struct GltfFile {
+    pub(super) path: String,
+    pub(super) doc: gltf::Document,
+    buffers: Vec<Vec<u8>>,
+    pub(super) parent: Vec<Option<usize>>,
+    /// Nodes reachable from the default scene (all nodes when there is no scene).
+    pub(super) in_scene: Vec<bool>,
+    pub(super) world: Vec<DMat4>,
+}
+
+fn node_local(node: &gltf::Node) -> DMat4 {
+    let m = node.transform().matrix();
+    DMat4::from_cols_array_2d(&m.map(|c| c.map(|x| x as f64)))
+}
+
+pub(super) fn node_trs(node: &gltf::Node) -> Trs {
+    match node.transform() {
+        gltf::scene::Transform::Decomposed {
+            translation,
+            rotation,
+            scale,
+        } => Trs {
+            translation: DVec3::from_array(translation.map(|x| x as f64)),
+            rotation: DQuat::from_array(rotation.map(|x| x as f64)).normalize(),
+            scale: DVec3::from_array(scale.map(|x| x as f64)),
+        },
+        gltf::scene::Transform::Matrix { .. } => {
+            let (s, r, t) = node_local(node).to_scale_rotation_translation();
+            Trs {
+                translation: t,
+                rotation: r.normalize(),
+                scale: s,
+            }
+        }
+    }
+}
+
+impl GltfFile {
+    /// Reads and validates a `.glb` or `.gltf` file and resolves its buffers (GLB chunk, data
+    /// URIs, or files relative to the document).
+    pub fn open(path: &Path) -> Result<GltfFile> {
+        let shown = path.display().to_string();
+        let bytes = std::fs::read(path).map_err(|e| CvpError::Io {
+            path: shown.clone(),
+            message: e.to_string(),
+        })?;
+        let gltf = gltf::Gltf::from_slice_without_validation(&bytes).map_err(|e| {
+            CvpError::format(&shown, "glTF", format!("not a valid glTF 2.0 file: {e}"))
+        })?;
+        let gltf::Gltf {
+            document: doc,
+            blob,
+        } = gltf;
+        validate_document(&shown, &doc)?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        let mut buffers = Vec::new();
+        for buffer in doc.buffers() {
+            let item = format!("buffer {}", buffer.index());
+            let data = match buffer.source() {
+                gltf::buffer::Source::Bin => blob.clone().ok_or_else(|| {
+                    CvpError::format(
+                        &shown,
+                        &item,
+                        "refers to the GLB binary chunk, which is missing",
+                    )
+                })?,
+                gltf::buffer::Source::Uri(uri) => read_uri(&shown, &item, base, uri)?,
+            };
+            if data.len() < buffer.length() {
+                return Err(CvpError::format(
+                    &shown,
+                    &item,
+                    format!(
+                        "declares {} bytes but only {} are present",
+                        buffer.length(),
+                        data.len()
+                    ),
+                ));
+            }
+            buffers.push(data);
+        }
+        let n = doc.nodes().len();
+        let mut parent = vec![None; n];
+        for node in doc.nodes() {
+            for child in node.children() {
+                if parent[child.index()].is_some() || child.index() == node.index() {
+                    return Err(CvpError::format(
+                        &shown,
+                        format!("node {}", child.index()),
+                        "has more than one parent (the node hierarchy must be a forest)",
+                    ));
+                }
+                parent[child.index()] = Some(node.index());
+            }
+        }
+        // Cycles: walking up from any node must end within n steps.
+        for start in 0..n {
+            let (mut cur, mut steps) = (start, 0);
+            while let Some(p) = parent[cur] {
+                cur = p;
+                steps += 1;
+                if steps > n {
+                    return Err(CvpError::format(
+                        &shown,
+                        format!("node {start}"),
+                        "the node hierarchy has a cycle",
+                    ));
+                }
+            }
+        }
+        let scene = doc.default_scene().or_else(|| doc.scenes().next());
+        let mut in_scene = vec![scene.is_none(); n];
+        if let Some(scene) = &scene {
+            let mut stack: Vec<usize> = scene.nodes().map(|x| x.index()).collect();
+            while let Some(i) = stack.pop() {
+                if !in_scene[i] {
+                    in_scene[i] = true;
+                    stack.extend(
+                        doc.nodes()
+                            .nth(i)
+                            .expect("validated node index")
+                            .children()
+                            .map(|c| c.index()),
+                    );
+                }
+            }
+        }
+        let locals: Vec<DMat4> = doc.nodes().map(|nd| node_local(&nd)).collect();
+        let mut world = vec![DMat4::IDENTITY; n];
+        let mut done = vec![false; n];
+        for i in 0..n {
+            let mut chain = vec![i];
+            while let Some(p) = parent[*chain.last().expect("non-empty")] {
+                if done[p] {
+                    break;
+                }
+                chain.push(p);
+            }
+            for &k in chain.iter().rev() {
+                if !done[k] {
+                    world[k] = parent[k].map_or(DMat4::IDENTITY, |p| world[p]) * locals[k];
+                    done[k] = true;
+                }
+            }
+        }
+        Ok(GltfFile {
+            path: shown,
+            doc,
+            buffers,
+            parent,
+            in_scene,
+            world,
+        })
+    }
+
+    pub fn document(&self) -> &gltf::Document {
+        &self.doc
+    }
+
+    pub(super) fn err(&self, item: impl Into<String>, message: impl Into<String>) -> CvpError {
+        CvpError::format(&self.path, item, message)
+    }
+
+    /// Reads accessor `accessor` as `f64` values (normalized integers mapped to [0, 1] / [−1, 1]),
+    /// flattened, with its element width. Sparse accessors are applied.
+    pub fn read_accessor(
+        &self,
+        accessor: &gltf::Accessor,
+        item: &str,
+    ) -> Result<(Vec<f64>, usize)> {
+        use gltf::accessor::{DataType, Dimensions};
+        let item = format!("{item} (accessor {})", accessor.index());
+        let width = match accessor.dimensions() {
+            Dimensions::Scalar => 1,
+            Dimensions::Vec2 => 2,
+            Dimensions::Vec3 => 3,
+            Dimensions::Vec4 => 4,
+            Dimensions::Mat2 => 4,
+            Dimensions::Mat3 => 9,
+            Dimensions::Mat4 => 16,
+        };
+        let dt = accessor.data_type();
+        let csize = dt.size();
+        if matches!(accessor.dimensions(), Dimensions::Mat2 | Dimensions::Mat3) && csize < 4 {
+            return Err(self.err(
+                &item,
+                "byte/short matrices (column padding) are not supported",
+            ));
+        }
+        let count = accessor.count();
+        let norm = accessor.normalized();
+        let decode = |b: &[u8]| -> f64 {
+            match dt {
+                DataType::F32 => f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64,
+                DataType::U32 => u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64,
+                DataType::U16 => {
+                    let v = u16::from_le_bytes([b[0], b[1]]) as f64;
+                    if norm {
+                        v / 65535.0
+                    } else {
+                        v
+                    }
+                }
+                DataType::I16 => {
+                    let v = i16::from_le_bytes([b[0], b[1]]) as f64;
+                    if norm {
+                        (v / 32767.0).max(-1.0)
+                    } else {
+                        v
+                    }
+                }
+                DataType::U8 => {
+                    let v = b[0] as f64;
+                    if norm {
+                        v / 255.0
+                    } else {
+                        v
+                    }
+                }
+                DataType::I8 => {
+                    let v = b[0] as i8 as f64;
+                    if norm {
+                        (v / 127.0).max(-1.0)
+                    } else {
+                        v
+                    }
+                }
+            }
+        };
+        let elem = width * csize;
+        let total = count
+            .checked_mul(width)
+            .ok_or_else(|| self.err(&item, "count overflows"))?;
+        if total > 1 << 31 {
+            return Err(self.err(&item, format!("count {count} is implausibly large")));
+        }
+        let mut out = vec![0.0f64; total];
+        if let Some(view) = accessor.view() {
+            let data = self.view_bytes(&view, &item)?;
+            let stride = view.stride().unwrap_or(elem);
+            if stride < elem {
+                return Err(self.err(
+                    &item,
+                    format!("byteStride {stride} is smaller than the element size {elem}"),
+                ));
+            }
+            let start = accessor.offset();
+            if count > 0 {
+                let need = start
+                    .checked_add(
+                        stride
+                            .checked_mul(count - 1)
+                            .ok_or_else(|| self.err(&item, "size overflows"))?,
+                    )
+                    .and_then(|x| x.checked_add(elem))
+                    .ok_or_else(|| self.err(&item, "size overflows"))?;
+                if need > data.len() {
+                    return Err(self.err(
+                        &item,
+                        format!(
+                            "reads bytes up to {need} of buffer view {} which has {} bytes",
+                            view.index(),
+                            data.len()
+                        ),
+                    ));
+                }
+            }
+            for i in 0..count {
+                let base = start + i * stride;
+                for k in 0..width {
+                    out[i * width + k] = decode(&data[base + k * csize..base + (k + 1) * csize]);
+                }
+            }
+        }
+        if let Some(sparse) = accessor.sparse() {
+            let n = sparse.count();
+            if n > count {
+                return Err(self.err(
+                    &item,
+                    format!("sparse count {n} exceeds the accessor count {count}"),
+                ));
+            }
+            let ind = sparse.indices();
+            let ind_bytes = self.view_bytes(&ind.view(), &item)?;
+            let isize = match ind.index_type() {
+                gltf::accessor::sparse::IndexType::U8 => 1,
+                gltf::accessor::sparse::IndexType::U16 => 2,
+                gltf::accessor::sparse::IndexType::U32 => 4,
+            };
+            let vals = sparse.values();
+            let val_bytes = self.view_bytes(&vals.view(), &item)?;
+            let (io, vo) = (ind.offset(), vals.offset());
+            if io + n * isize > ind_bytes.len() || vo + n * elem > val_bytes.len() {
+                return Err(self.err(&item, "sparse indices or values run past their buffer view"));
+            }
+            for s in 0..n {
+                let b = &ind_bytes[io + s * isize..io + (s + 1) * isize];
+                let idx = match isize {
+                    1 => b[0] as usize,
+                    2 => u16::from_le_bytes([b[0], b[1]]) as usize,
+                    _ => u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize,
+                };
+                if idx >= count {
+                    return Err(self.err(
+                        &item,
+                        format!("sparse index {idx} is out of range (count {count})"),
+                    ));
+                }
+                for k in 0..width {
+                    let at = vo + s * elem + k * csize;
+                    out[idx * width + k] = decode(&val_bytes[at..at + csize]);
+                }
+            }
+        }
+        if let Some(bad) = out.iter().position(|x| !x.is_finite()) {
+            return Err(self.err(&item, format!("element {} is not finite", bad / width)));
+        }
+        Ok((out, width))
+    }
+
+    fn view_bytes(&self, view: &gltf::buffer::View, item: &str) -> Result<&[u8]> {
+        let buf = &self.buffers[view.buffer().index()];
+        let (off, len) = (view.offset(), view.length());
+        match off.checked_add(len) {
+            Some(end) if end <= buf.len() => Ok(&buf[off..end]),
+            _ => Err(self.err(
+                item,
+                format!(
+                    "buffer view {} (offset {off}, length {len}) runs past buffer {} ({} bytes)",
+                    view.index(),
+                    view.buffer().index(),
+                    buf.len()
+                ),
+            )),
+        }
+    }
+
+    pub(super) fn read_vec<const N: usize>(
+        &self,
+        accessor: &gltf::Accessor,
+        item: &str,
+    ) -> Result<Vec<[f64; N]>> {
+        let (v, w) = self.read_accessor(accessor, item)?;
+        if w != N {
+            return Err(self.err(
+                item,
+                format!("expected {N} components per element, found {w}"),
+            ));
+        }
+        Ok(v.chunks_exact(N)
+            .map(|c| std::array::from_fn(|k| c[k]))
+            .collect())
+    }
+
+    /// Triangle faces of a primitive (indexed or not); an error for points and lines.
+    pub(super) fn read_triangles(
+        &self,
+        prim: &gltf::Primitive,
+        vertex_count: usize,
+        item: &str,
+    ) -> Result<Vec<[u32; 3]>> {
+        let idx: Vec<u32> = match prim.indices() {
+            Some(acc) => {
+                let (v, w) = self.read_accessor(&acc, &format!("{item} indices"))?;
+                if w != 1 {
+                    return Err(self.err(item, "indices must be scalars"));
+                }
+                v.into_iter().map(|x| x as u32).collect()
+            }
+            None => (0..vertex_count as u32).collect(),
+        };
+        if let Some(&bad) = idx.iter().find(|&&i| i as usize >= vertex_count) {
+            return Err(self.err(
+                item,
+                format!("vertex index {bad} is out of range (the primitive has {vertex_count} vertices)"),
+            ));
+        }
+        let faces: Vec<[u32; 3]> = match prim.mode() {
+            Mode::Triangles => {
+                if idx.len() % 3 != 0 {
+                    return Err(self.err(
+                        item,
+                        format!("{} indices is not a multiple of 3", idx.len()),
+                    ));
+                }
+                idx.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect()
+            }
+            Mode::TriangleStrip => (2..idx.len())
+                .map(|i| {
+                    if i % 2 == 0 {
+                        [idx[i - 2], idx[i - 1], idx[i]]
+                    } else {
+                        [idx[i - 1], idx[i - 2], idx[i]]
+                    }
+                })
+                .collect(),
+            Mode::TriangleFan => (2..idx.len())
+                .map(|i| [idx[0], idx[i - 1], idx[i]])
+                .collect(),
+            other => {
+                return Err(self.err(
+                    item,
+                    format!(
+                    "primitive mode {other:?} is not triangles; only triangle meshes are supported"
+                ),
+                ))
+            }
+        };
+        Ok(faces)
+    }
+
+    pub(super) fn node_name(&self, i: usize) -> String {
+        let node = self.doc.nodes().nth(i).expect("valid node index");
+        node.name()
+            .map(str::to_owned)
+            .unwrap_or_else(|| format!("node{i}"))
+    }
+}
+
+fn read_uri(shown: &str, item: &str, base: &Path, uri: &str) -> Result<Vec<u8>> {
+    if let Some(rest) = uri.strip_prefix("data:") {
+        let (_, payload) = rest
+            .split_once(";base64,")
+            .ok_or_else(|| CvpError::format(shown, item, "data URI is not base64"))?;
+        return base64::engine::general_purpose::STANDARD
+            .decode(payload)
+            .map_err(|e| CvpError::format(shown, item, format!("bad base64 data URI: {e}")));
+    }
+    if uri.contains("://") {
+        return Err(CvpError::format(
+            shown,
+            item,
+            format!("remote URI '{uri}' is not supported (nothing is downloaded)"),
+        ));
+    }
+    let decoded = percent_decode(uri);
+    let file = base.join(&decoded);
+    std::fs::read(&file).map_err(|e| {
+        CvpError::format(
+            shown,
+            item,
+            format!("cannot read '{}': {e}", file.display()),
+        )
+    })
+}
+
+fn percent_decode(s: &str) -> String {
+    let b = s.as_bytes();
+    let mut out = Vec::with_capacity(b.len());
+    let mut i = 0;
+    while i < b.len() {
+        if b[i] == b'%' && i + 2 < b.len() {
+            if let Ok(v) =
+                u8::from_str_radix(std::str::from_utf8(&b[i + 1..i + 3]).unwrap_or("zz"), 16)
+            {
+                out.push(v);
+                i += 3;
+                continue;
+            }
+        }
+        out.push(b[i]);
+        i += 1;
+    }
+    String::from_utf8_lossy(&out).into_owned()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::percent_decode;
+
+    #[test]
+    fn percent_decoding_never_splits_characters() {
+        assert_eq!(percent_decode("a%20b.bin"), "a b.bin");
+        assert_eq!(percent_decode("%é1"), "%é1");
+        assert_eq!(percent_decode("%"), "%");
+        assert_eq!(percent_decode("x%2"), "x%2");
+    }
+}

@@ -1,0 +1,7 @@
+//! Reading meshes and rigs from files: rigged glTF ([`gltf`]) and plain text meshes
+//! ([`text_mesh`]: OBJ, OFF).
+
+pub mod gltf;
+pub mod text_mesh;
+
+pub use gltf::{load_gltf_mesh, load_rig, Binding, Rig};
