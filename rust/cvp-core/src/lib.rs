@@ -14,7 +14,6 @@
 
 pub mod cross;
 pub mod error;
-pub mod fast_hash;
 pub mod io;
 pub mod mesh;
 #[cfg(test)]

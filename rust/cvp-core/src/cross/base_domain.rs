@@ -6,8 +6,8 @@
 //! near patch borders). Around a feature whose valence is not 6 the domain is a cone and
 //! unfolding depends on the way around; charts take the shortest chain of triangles.
 
-use crate::fast_hash::FastMap;
 use crate::mesh::triangle::barycentric;
+use rustc_hash::FxHashMap;
 
 use glam::{DVec2, DVec3};
 
@@ -35,7 +35,7 @@ pub struct BaseDomain {
     pub neighbor: Vec<[(u32, u8); 3]>,
     /// For every triangle t, the corner positions of nearby triangles in t's plane, in BFS order.
     charts: Vec<Vec<(u32, [DVec2; 3])>>,
-    chart_index: Vec<FastMap<u32, usize>>,
+    chart_index: Vec<FxHashMap<u32, usize>>,
 }
 
 impl BaseDomain {
@@ -47,7 +47,7 @@ impl BaseDomain {
             .iter()
             .map(|r| [0, 1, 2].map(|k| r.corners[k].feature))
             .collect();
-        let mut by_path: FastMap<u32, Vec<(u32, u8)>> = FastMap::default();
+        let mut by_path: FxHashMap<u32, Vec<(u32, u8)>> = FxHashMap::default();
         for (t, r) in regions.iter().enumerate() {
             for (k, &(p, _)) in r.sides.iter().enumerate() {
                 by_path.entry(p).or_default().push((t as u32, k as u8));

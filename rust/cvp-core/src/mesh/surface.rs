@@ -67,7 +67,7 @@ impl PreparedSurface {
         let mut duplicate_faces = Vec::new();
         let mut faces = Vec::with_capacity(welded_faces.len());
         let mut raw_face_of_topology_face = Vec::with_capacity(welded_faces.len());
-        let mut seen = crate::fast_hash::FastSet::default();
+        let mut seen = rustc_hash::FxHashSet::default();
         seen.reserve(welded_faces.len());
         for (f, face) in welded_faces.iter().enumerate() {
             let [a, b, c] = *face;

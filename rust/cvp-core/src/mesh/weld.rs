@@ -4,7 +4,7 @@
 //! surface point. Welding keeps both directions of the correspondence so every result can be
 //! reported on the file's own vertices.
 
-use crate::fast_hash::FastMap;
+use rustc_hash::FxHashMap;
 
 use glam::DVec3;
 
@@ -45,7 +45,7 @@ pub fn weld_by_position(positions: &[DVec3], tolerance: f64) -> Weld {
     let mut welded_positions: Vec<DVec3> = Vec::new();
     if tolerance > 0.0 {
         let cell = |p: DVec3| -> [i64; 3] { (p / tolerance).floor().to_array().map(|c| c as i64) };
-        let mut grid: FastMap<[i64; 3], Vec<u32>> = FastMap::default();
+        let mut grid: FxHashMap<[i64; 3], Vec<u32>> = FxHashMap::default();
         for (i, &p) in positions.iter().enumerate() {
             let c = cell(p);
             let mut found: Option<u32> = None;
@@ -74,7 +74,7 @@ pub fn weld_by_position(positions: &[DVec3], tolerance: f64) -> Weld {
             welded_of_raw.push(w);
         }
     } else {
-        let mut exact: FastMap<[u64; 3], u32> = FastMap::default();
+        let mut exact: FxHashMap<[u64; 3], u32> = FxHashMap::default();
         for (i, &p) in positions.iter().enumerate() {
             // -0.0 and 0.0 are the same point.
             let key = (p + DVec3::ZERO)

@@ -5,7 +5,7 @@
 //! original face it lies in and the barycentric coordinates of its corners in that face, so any
 //! point of the working mesh maps back exactly to (original face, barycentrics).
 
-use crate::fast_hash::FastMap;
+use rustc_hash::FxHashMap;
 
 use glam::DVec3;
 
@@ -31,7 +31,7 @@ pub struct WorkingMesh {
     /// Barycentric coordinates of each corner inside its original face.
     pub corner_bary: Vec<[DVec3; 3]>,
     vertex_faces: Vec<Vec<u32>>,
-    edge_faces: FastMap<u64, [u32; 2]>,
+    edge_faces: FxHashMap<u64, [u32; 2]>,
     ring_cache: Vec<Option<Vec<u32>>>,
     /// Steiner vertices added by edge splits, face splits and subdivision.
     pub steiner_vertices: usize,
@@ -48,7 +48,7 @@ impl WorkingMesh {
             face_origin: origin,
             corner_bary,
             vertex_faces: Vec::new(),
-            edge_faces: FastMap::default(),
+            edge_faces: FxHashMap::default(),
             ring_cache: Vec::new(),
             steiner_vertices: 0,
         };
@@ -64,7 +64,7 @@ impl WorkingMesh {
         let n = self.positions.len();
         self.vertex_faces = vec![Vec::new(); n];
         self.edge_faces =
-            FastMap::with_capacity_and_hasher(self.faces.len() * 3 / 2, Default::default());
+            FxHashMap::with_capacity_and_hasher(self.faces.len() * 3 / 2, Default::default());
         for (f, face) in self.faces.iter().enumerate() {
             for k in 0..3 {
                 self.vertex_faces[face[k] as usize].push(f as u32);
@@ -284,9 +284,9 @@ impl WorkingMesh {
 
     /// Midpoint (1→4) subdivision of every face. Returns the midpoint vertex of every old edge,
     /// keyed by [`edge_key`]. The surface does not move: midpoints lie on the old edges.
-    pub fn subdivide(&mut self) -> FastMap<u64, u32> {
-        let mut mid: FastMap<u64, u32> =
-            FastMap::with_capacity_and_hasher(self.faces.len() * 3 / 2, Default::default());
+    pub fn subdivide(&mut self) -> FxHashMap<u64, u32> {
+        let mut mid: FxHashMap<u64, u32> =
+            FxHashMap::with_capacity_and_hasher(self.faces.len() * 3 / 2, Default::default());
         let old_faces = std::mem::take(&mut self.faces);
         let old_bary = std::mem::take(&mut self.corner_bary);
         let old_origin = std::mem::take(&mut self.face_origin);

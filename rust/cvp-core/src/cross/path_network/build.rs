@@ -13,8 +13,8 @@ use super::guide::Frames;
 use super::network_mesh::{diag, on_both, warm_both, NetworkMesh, Scratch};
 use super::trace::{trace_fixed, trace_tree_path, try_diagonal, try_tree_path, TreeTrace};
 use crate::error::{CvpError, Result};
-use crate::fast_hash::FastMap;
 use glam::DVec3;
+use rustc_hash::FxHashMap;
 
 /// Statistics of the construction.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -196,7 +196,7 @@ impl Builder<'_> {
         in_tree[root] = true;
         // Traces kept between Prim steps (see `keep_untouched_traces`), and a scratch mark per
         // vertex.
-        let mut tree_traces: FastMap<(u32, u32), TreeTrace> = FastMap::default();
+        let mut tree_traces: FxHashMap<(u32, u32), TreeTrace> = FxHashMap::default();
         let mut taken: [Vec<bool>; 2] = Default::default();
         for _ in 1..u {
             for (k, m) in meshes.iter().enumerate() {
@@ -268,7 +268,7 @@ impl Builder<'_> {
         &mut self,
         meshes: &mut [NetworkMesh; 2],
         cands: &[(u32, u32)],
-        tree_traces: &mut FastMap<(u32, u32), TreeTrace>,
+        tree_traces: &mut FxHashMap<(u32, u32), TreeTrace>,
     ) -> Option<TreeChoice> {
         let mut chosen: Option<TreeChoice> = None;
         let mut judged_valid = 0usize;
@@ -330,7 +330,7 @@ impl Builder<'_> {
     /// Errors: no valid diagonal, or as [`trace_fixed`].
     fn split_phase(&mut self, meshes: &mut [NetworkMesh; 2]) -> Result<()> {
         let max_paths = 3 * self.order.features() - 6;
-        let mut traces: FastMap<(Corner, Corner), DiagonalTrace> = FastMap::default();
+        let mut traces: FxHashMap<(Corner, Corner), DiagonalTrace> = FxHashMap::default();
         while self.comb.ends.len() < max_paths {
             let regions = self.comb.regions();
             let cands = self.diagonal_candidates(&regions);
@@ -421,12 +421,12 @@ impl Builder<'_> {
         meshes: &[NetworkMesh; 2],
         regions: &[Region],
         cands: &[DiagonalCandidate],
-        traces: &mut FastMap<(Corner, Corner), DiagonalTrace>,
+        traces: &mut FxHashMap<(Corner, Corner), DiagonalTrace>,
     ) -> Option<(f64, Corner, Corner, [Vec<u32>; 2])> {
         let joined_best = cands[0].0;
         let n_class = cands.iter().take_while(|c| c.0 == joined_best).count();
         let window = &cands[..n_class.min(CANDIDATES * MAX_BATCHES)];
-        let valid = |traces: &FastMap<_, (Vec<Corner>, _)>, c: &DiagonalCandidate| {
+        let valid = |traces: &FxHashMap<_, (Vec<Corner>, _)>, c: &DiagonalCandidate| {
             traces
                 .get(&(c.3, c.4))
                 .is_some_and(|(corners, _)| *corners == regions[c.5].corners)
@@ -481,7 +481,7 @@ impl Builder<'_> {
 ///
 /// `taken` is a scratch mark per vertex and mesh, all false on entry and on return.
 fn keep_untouched_traces(
-    tree_traces: &mut FastMap<(u32, u32), TreeTrace>,
+    tree_traces: &mut FxHashMap<(u32, u32), TreeTrace>,
     taken: &mut [Vec<bool>; 2],
     leaf: u32,
     anchor: u32,

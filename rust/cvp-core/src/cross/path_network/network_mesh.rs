@@ -10,8 +10,8 @@ use super::candidates::CELL_PENALTY;
 use super::combinatorics::{Combinatorics, Corner};
 use super::guide::Guide;
 use super::local_splits::REFINEMENT_ROUNDS;
-use crate::fast_hash::FastMap;
 use crate::mesh::working_mesh::{edge_key, WorkingMesh};
+use rustc_hash::FxHashMap;
 
 const FREE: u32 = u32::MAX;
 const FEATURE: u32 = 1 << 31;
@@ -25,7 +25,7 @@ pub struct NetworkMesh {
     owner: Vec<u32>,
     /// Vertex sequence of every path, in its direction.
     pub paths: Vec<Vec<u32>>,
-    path_edges: FastMap<u64, u32>,
+    path_edges: FxHashMap<u64, u32>,
     pub(super) scratch: Scratch,
     /// Length quantum of all path costs (the same on both meshes). Costs are whole multiples of
     /// it, so equal paths tie exactly and ties break by vertex index, not by rounding noise: an
@@ -105,7 +105,7 @@ impl NetworkMesh {
             feature_vertex,
             owner,
             paths: Vec::new(),
-            path_edges: FastMap::default(),
+            path_edges: FxHashMap::default(),
             scratch: Scratch::default(),
             unit: 0.0,
             refinement_rounds: REFINEMENT_ROUNDS,
