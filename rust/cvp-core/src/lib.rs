@@ -6,7 +6,7 @@
 //! - [`mesh`]: meshes welded into one surface, its topology, the prepared main surface,
 //!   refinable working copies, triangle geometry and exact closest points.
 //! - [`cross`]: the consistent surface parameterization of the two surfaces (matching path
-//!   networks, patch maps, point location, the map refinement).
+//!   networks, patch maps, migration smoothing, point location, the map's reprojection).
 //! - [`volume`]: 3D mean value coordinates of a cage, the volume map, winding numbers.
 //!
 //! Lower stages never import higher ones: `mesh` imports none of them, `cross` and `volume`

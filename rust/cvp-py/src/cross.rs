@@ -55,7 +55,7 @@ impl PreparedSurfaceHandle {
 #[pyfunction]
 #[pyo3(signature = (source, target, source_features, target_features, names,
     min_working_vertices=1500, max_subdivisions=3, smoothing_iterations=0, base_shape="equilateral",
-    refinement_rounds=cvp_core::cross::path_network::REFINEMENT_ROUNDS))]
+    refinement_rounds=cvp_core::cross::path_network::SPLIT_ROUNDS))]
 #[allow(clippy::too_many_arguments)]
 pub fn cross_parameterize<'py>(
     py: Python<'py>,
@@ -86,7 +86,7 @@ pub fn cross_parameterize<'py>(
         min_working_vertices,
         max_subdivisions,
         smoothing_iterations,
-        refinement_rounds,
+        split_rounds: refinement_rounds,
     };
     let (s, t) = (source.0.clone(), target.0.clone());
     let cm = run(py, "cross_parameterize", || {
@@ -130,7 +130,7 @@ pub fn cross_parameterize<'py>(
     s.set_item("rejected_same_feature", n.rejected_same_feature)?;
     s.set_item("rejected_no_consistent_path", n.rejected_no_consistent_path)?;
     s.set_item("rejected_detour", n.rejected_detour)?;
-    s.set_item("refinements", n.refinements.to_vec())?;
+    s.set_item("refinements", n.local_splits.to_vec())?;
     s.set_item("final_chords_split", n.final_chords_split.to_vec())?;
     s.set_item("subdivisions", st.subdivisions.to_vec())?;
     s.set_item("working_vertices", st.working_vertices.to_vec())?;

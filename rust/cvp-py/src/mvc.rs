@@ -163,7 +163,7 @@ fn volume_map<'py>(
     volume_map_dict(py, m)
 }
 
-/// Closest points on a mesh searched near known surface points (`cvp_core::refine`):
+/// Closest points on a mesh searched near known surface points (`cvp_core::cross::reproject`):
 /// (face (N,) int64, bary (N, 3) float64).
 #[pyfunction]
 #[allow(clippy::too_many_arguments)]
@@ -182,12 +182,12 @@ fn local_closest_points<'py>(
     let sp = points_from_numpy("local_closest_points", "start_point", &start_point)?;
     let q = points_from_numpy("local_closest_points", "queries", &queries)?;
     let out = run(py, "local_closest_points", || {
-        cvp_core::cross::refine::local_closest_points(&v, &f, &sf, &sp, &q, radius)
+        cvp_core::cross::reproject::local_closest_points(&v, &f, &sf, &sp, &q, radius)
     })?;
     surface_points_to_numpy(py, out)
 }
 
-/// The map refinement (`cvp_core::cross::refine::refine_map`): (face (N,), bary (N, 3), per-round
+/// The map refinement (`cvp_core::cross::reproject::reproject_map`): (face (N,), bary (N, 3), per-round
 /// largest move (rounds,)).
 #[pyfunction]
 #[allow(clippy::too_many_arguments)]
@@ -215,7 +215,7 @@ fn refine_map<'py>(
         .collect();
     let fx: Vec<bool> = fixed.as_array().iter().copied().collect();
     let out = run(py, "refine_map", || {
-        cvp_core::cross::refine::refine_map(
+        cvp_core::cross::reproject::reproject_map(
             &x, &xf, &v, &vf, &f, &b, &fx, rounds, smoothing, radius,
         )
     })?;
@@ -224,7 +224,7 @@ fn refine_map<'py>(
 }
 
 /// `iterations` low-pass steps of a per-vertex field over undirected edges
-/// (`cvp_core::cross::refine::smooth_over_edges`): (N, D) float64.
+/// (`cvp_core::cross::reproject::smooth_over_edges`): (N, D) float64.
 #[pyfunction]
 fn smooth_over_edges<'py>(
     py: Python<'py>,
@@ -247,7 +247,7 @@ fn smooth_over_edges<'py>(
         .map(|r| [r[0], r[1]].map(|x| u32::try_from(x).unwrap_or(u32::MAX)))
         .collect();
     let out = run(py, "smooth_over_edges", || {
-        cvp_core::cross::refine::smooth_over_edges(&vals, dims, &pairs, iterations)
+        cvp_core::cross::reproject::smooth_over_edges(&vals, dims, &pairs, iterations)
     })?;
     arr2(py, out, dims)
 }

@@ -5,17 +5,18 @@
 //! - [`path_network`]: matching networks of paths between corresponding features.
 //! - [`base_domain`]: the base triangles and their charts across shared sides.
 //! - [`patch_map`]: mean value maps of the patches onto the base triangles.
-//! - [`smoothing`]: Gauss–Seidel smoothing of those maps with vertex migration across patches.
+//! - [`migration_smoothing`]: Gauss–Seidel smoothing of those maps with vertex migration across
+//!   patches.
 //! - [`surface_map`]: point location in the base domain and composition of the two maps.
 //! - [`parameterize`]: the whole stage, [`cross_parameterize`].
-//! - [`refine`]: the map refinement by local closest points after a smoothed alignment.
+//! - [`reproject`]: the map's reprojection by local closest points after a smoothed alignment.
 
 pub mod base_domain;
+pub mod migration_smoothing;
 pub mod parameterize;
 pub mod patch_map;
 pub mod path_network;
-pub mod refine;
-pub mod smoothing;
+pub mod reproject;
 pub mod surface_map;
 
 pub use parameterize::{cross_parameterize, BaseShape, CrossMap, CrossParamOptions, SurfacePoints};

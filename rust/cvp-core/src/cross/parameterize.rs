@@ -1,6 +1,6 @@
 //! Cross-parameterization of two genus-0 surfaces through matching path networks.
 //!
-//! Pipeline: prepared main surfaces (holes capped) → working copies refined until there is room
+//! Pipeline: prepared main surfaces (holes capped) → working copies subdivided until there is room
 //! for the paths → [`crate::cross::path_network`] → [`crate::cross::patch_map`] on both → point location
 //! ([`crate::cross::surface_map`]) composed both ways. Results are reported on the files' own vertices
 //! and faces.
@@ -10,9 +10,9 @@ use std::time::Instant;
 use glam::DVec3;
 
 use crate::cross::base_domain::BaseDomain;
+use crate::cross::migration_smoothing::{initial_points, smooth, SmoothingStats};
 use crate::cross::patch_map::{parameterize, PatchLayout};
 use crate::cross::path_network::{build_networks, NetworkMesh, NetworkStats};
-use crate::cross::smoothing::{initial_points, smooth, SmoothingStats};
 use crate::cross::surface_map::{map_vertices, Locator, WorkingPoint};
 use crate::error::{CvpError, Result};
 use crate::mesh::surface::PreparedSurface;
@@ -28,11 +28,11 @@ pub struct CrossParamOptions {
     /// Shape of the base triangles.
     pub base_shape: BaseShape,
     /// Gauss–Seidel sweeps of smoothing with vertex migration (0, the default, disables it: on
-    /// the shared remeshing test it does not yet lower the map error; see `smoothing`).
+    /// the shared remeshing test it does not yet lower the map error; see [`crate::cross::migration_smoothing`]).
     pub smoothing_iterations: usize,
-    /// Local refinement rounds allowed per path and mesh before the network gives up with an
+    /// Local split rounds allowed per path and mesh before the network gives up with an
     /// error naming the two features.
-    pub refinement_rounds: usize,
+    pub split_rounds: usize,
 }
 
 impl Default for CrossParamOptions {
@@ -42,7 +42,7 @@ impl Default for CrossParamOptions {
             max_subdivisions: 3,
             smoothing_iterations: 0,
             base_shape: BaseShape::Equilateral,
-            refinement_rounds: crate::cross::path_network::REFINEMENT_ROUNDS,
+            split_rounds: crate::cross::path_network::SPLIT_ROUNDS,
         }
     }
 }
@@ -354,7 +354,7 @@ fn raw_face_patch(surf: &PreparedSurface, mesh: &WorkingMesh, layout: &PatchLayo
 /// `source_features[i]` and `target_features[i]` are main-surface vertex indices of pair `i`,
 /// named `names[i]`. Errors: fewer than 4 pairs, features that coincide, a main surface that is
 /// not a 2-manifold, different genera or a genus other than 0, and a configuration for which no
-/// consistent network is found within the refinement budget.
+/// consistent network is found within the local split budget.
 pub fn cross_parameterize(
     source: &PreparedSurface,
     target: &PreparedSurface,
@@ -452,7 +452,7 @@ pub fn cross_parameterize(
 
     let t = Instant::now();
     for n in nets.iter_mut() {
-        n.refinement_rounds = opts.refinement_rounds;
+        n.split_rounds = opts.split_rounds;
     }
     let (comb, net_stats) = build_networks(&mut nets, names)?;
     let regions = comb.regions();

@@ -9,7 +9,7 @@ use glam::{DVec2, DVec3};
 use rayon::prelude::*;
 
 use crate::cross::base_domain::{BaseDomain, DomainPoint};
-use crate::cross::smoothing::vertex_position;
+use crate::cross::migration_smoothing::vertex_position;
 use crate::mesh::triangle::barycentric;
 use crate::mesh::working_mesh::WorkingMesh;
 

@@ -35,8 +35,8 @@ pub struct NetworkStats {
     pub rejected_no_consistent_path: usize,
     /// Candidates judged valid on both meshes but passed over for a straighter one.
     pub rejected_detour: usize,
-    /// Traces that found no way through and triggered refinement, per mesh.
-    pub refinements: [usize; 2],
+    /// Traces that found no way through and triggered local splits, per mesh.
+    pub local_splits: [usize; 2],
     /// Chords split after the network was complete (so every patch triangle has a free vertex).
     pub final_chords_split: [usize; 2],
 }
@@ -44,11 +44,11 @@ pub struct NetworkStats {
 /// Builds matching networks on `meshes[0]` (source) and `meshes[1]` (target).
 ///
 /// `names` label features in error messages. Errors: features not connected on a surface, a
-/// feature pair that cannot be joined within the refinement budget
-/// (`NetworkMesh::refinement_rounds` per path and mesh, by default [`REFINEMENT_ROUNDS`]), a
+/// feature pair that cannot be joined within the local split budget
+/// (`NetworkMesh::split_rounds` per path and mesh, by default [`SPLIT_ROUNDS`]), a
 /// configuration with no valid diagonal, or a failed final check of the path order.
 ///
-/// [`REFINEMENT_ROUNDS`]: super::REFINEMENT_ROUNDS
+/// [`SPLIT_ROUNDS`]: super::SPLIT_ROUNDS
 pub fn build_networks(
     meshes: &mut [NetworkMesh; 2],
     names: &[String],
@@ -285,7 +285,7 @@ impl Builder<'_> {
             let shared = &*meshes;
             // The geodesic distance bounds the target's path length only while the target has
             // no local splits (a split edge can open a shortcut).
-            let unsplit = self.stats.refinements[1] == 0;
+            let unsplit = self.stats.local_splits[1] == 0;
             let (comb, frames, geodesic) = (&self.comb, &self.frames, &self.order.geodesic);
             let traced: Vec<_> = todo
                 .par_iter()
@@ -349,8 +349,8 @@ impl Builder<'_> {
                     let [r0, r1] = on_both(meshes, |_, m| trace_fixed(m, comb, ca, cb, names));
                     let (p0, n0) = r0?;
                     let (p1, n1) = r1?;
-                    self.stats.refinements[0] += n0;
-                    self.stats.refinements[1] += n1;
+                    self.stats.local_splits[0] += n0;
+                    self.stats.local_splits[1] += n1;
                     // Local splits may have changed the meshes anywhere: no trace is known
                     // valid.
                     traces.clear();

@@ -4,8 +4,8 @@
 use super::combinatorics::Combinatorics;
 use super::network_mesh::NetworkMesh;
 
-/// Refinement rounds allowed by default for one path on one mesh before giving up.
-pub const REFINEMENT_ROUNDS: usize = 4;
+/// Local split rounds allowed by default for one path on one mesh before giving up.
+pub const SPLIT_ROUNDS: usize = 4;
 
 impl NetworkMesh {
     /// Makes room at feature `f` in sector `after`: a free neighbour in that sector.
@@ -50,7 +50,7 @@ impl NetworkMesh {
         chords.len()
     }
 
-    pub(super) fn refine_for(
+    pub(super) fn split_for(
         &mut self,
         comb: &Combinatorics,
         a: u32,

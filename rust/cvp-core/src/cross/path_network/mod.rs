@@ -35,15 +35,15 @@
 //! a search stops once the best end slot of every sector its caller wants is settled; traces are
 //! kept between steps while nothing they depend on has changed (split phase: the region's
 //! corners; tree phase: no new path takes a vertex the trace's searches reached; both dropped
-//! after a refinement); a tree candidate skips a sector's target search when the source path plus
+//! after a local split); a tree candidate skips a sector's target search when the source path plus
 //! the target's geodesic distance cannot beat the best pair found.
 //!
 //! Paths run along mesh edges; they own their interior vertices, so two paths never cross or
 //! touch, and no path passes through a feature. When a trace finds no way through, the mesh is
-//! refined locally (a face split where a feature's sector has no edge, spoke splits where the
+//! split locally (a face split where a feature's sector has no edge, spoke splits where the
 //! sector's neighbours are taken, and splits of every *chord*: a non-path edge between two taken
 //! vertices). After one such round every region's free vertices are connected (a chord-free disk
-//! triangulation has a connected free subgraph), so the refinement budget is a guard, not a hope.
+//! triangulation has a connected free subgraph), so the local split budget is a guard, not a hope.
 //!
 //! The combinatorial structure ([`Combinatorics`]) is shared; each mesh has its own
 //! [`NetworkMesh`] with the geometric realisation.
@@ -62,5 +62,5 @@ mod tests;
 pub use build::{build_networks, NetworkStats};
 pub use combinatorics::{Combinatorics, Corner, Region};
 pub use guide::{affine_fit, affine_fit_weighted, Frames, Guide};
-pub use local_splits::REFINEMENT_ROUNDS;
+pub use local_splits::SPLIT_ROUNDS;
 pub use network_mesh::{path_polyline, NetworkMesh};

@@ -9,7 +9,7 @@ use glam::DVec3;
 use super::candidates::CELL_PENALTY;
 use super::combinatorics::{Combinatorics, Corner};
 use super::guide::Guide;
-use super::local_splits::REFINEMENT_ROUNDS;
+use super::local_splits::SPLIT_ROUNDS;
 use crate::mesh::working_mesh::{edge_key, WorkingMesh};
 use rustc_hash::FxHashMap;
 
@@ -31,10 +31,10 @@ pub struct NetworkMesh {
     /// it, so equal paths tie exactly and ties break by vertex index, not by rounding noise: an
     /// affine copy of a mesh, pulled back, gets exactly the same paths.
     pub unit: f64,
-    /// Refinement rounds allowed for one path on this mesh before giving up.
-    pub refinement_rounds: usize,
+    /// Local split rounds allowed for one path on this mesh before giving up.
+    pub split_rounds: usize,
     /// Geodesic Voronoi cell (nearest feature) of every vertex present when the network started;
-    /// vertices added by refinement have none. Empty until [`build_networks`] fills it.
+    /// vertices added by local splits have none. Empty until [`build_networks`] fills it.
     pub(super) cell: Vec<u32>,
 }
 
@@ -108,7 +108,7 @@ impl NetworkMesh {
             path_edges: FxHashMap::default(),
             scratch: Scratch::default(),
             unit: 0.0,
-            refinement_rounds: REFINEMENT_ROUNDS,
+            split_rounds: SPLIT_ROUNDS,
             cell: Vec::new(),
         }
     }

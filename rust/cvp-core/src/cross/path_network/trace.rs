@@ -49,7 +49,7 @@ pub(super) fn try_tree_path(
     let mut best: Option<(f64, usize, [Vec<u32>; 2])> = None;
     for (l0, k, p0) in firsts.into_iter().take(3) {
         // No target path is shorter than the features' geodesic distance (while the target is
-        // unrefined: refinement can open shortcuts), so a sector whose source path alone leaves
+        // without local splits: a split can open shortcuts), so a sector whose source path alone leaves
         // no room below the best pair cannot win: its target search is skipped.
         if let (Some(lb), Some(b)) = (target_lower_bound, best.as_ref()) {
             if scale_free(meshes, l0, lb) >= b.0 {
@@ -101,7 +101,7 @@ pub(super) fn trace_tree_path(
     } else {
         comb.rot[anchor as usize].iter().map(|&q| Some(q)).collect()
     };
-    for _round in 0..=meshes[0].refinement_rounds {
+    for _round in 0..=meshes[0].split_rounds {
         // Per mesh, per sector: the best (length, path) into that sector.
         let mut options: [Vec<Candidate>; 2] = on_both(meshes, |_, m| {
             m.warm_all_rings();
@@ -128,24 +128,24 @@ pub(super) fn trace_tree_path(
             let p1 = options[1][k].take().expect("checked").1;
             return Ok((sectors[k], [p0, p1]));
         }
-        // Refine every mesh on which no sector was reachable (or both when each reaches
+        // Split locally on every mesh on which no sector was reachable (or both when each reaches
         // different sectors).
         let any = |m: usize| options[m].iter().any(Option::is_some);
-        let refine = [0, 1].map(|m| !any(m) || (any(0) && any(1)));
+        let split = [0, 1].map(|m| !any(m) || (any(0) && any(1)));
         on_both(meshes, |k, m| {
-            if refine[k] {
-                m.refine_for(comb, leaf, None, anchor, None);
+            if split[k] {
+                m.split_for(comb, leaf, None, anchor, None);
             }
         });
-        for (count, refined) in stats.refinements.iter_mut().zip(refine) {
-            *count += usize::from(refined);
+        for (count, split) in stats.local_splits.iter_mut().zip(split) {
+            *count += usize::from(split);
         }
     }
     Err(no_path_error(meshes, leaf, anchor, names))
 }
 
 /// The path between two fixed corners on one mesh, refining the mesh (at most
-/// `refinement_rounds` times) until one exists; returns it with the number of refinements.
+/// `split_rounds` times) until one exists; returns it with the number of local split rounds.
 pub(super) fn trace_fixed(
     m: &mut NetworkMesh,
     comb: &Combinatorics,
@@ -153,7 +153,7 @@ pub(super) fn trace_fixed(
     cb: Corner,
     names: &[String],
 ) -> Result<(Vec<u32>, usize)> {
-    for round in 0..=m.refinement_rounds {
+    for round in 0..=m.split_rounds {
         m.warm_all_rings();
         let mut sc = std::mem::take(&mut m.scratch);
         let found = m.best_between(&mut sc, comb, ca, cb, None);
@@ -161,7 +161,7 @@ pub(super) fn trace_fixed(
         if let Some((_, path)) = found {
             return Ok((path, round));
         }
-        m.refine_for(comb, ca.feature, ca.after, cb.feature, cb.after);
+        m.split_for(comb, ca.feature, ca.after, cb.feature, cb.after);
     }
     Err(CvpError::mesh(
         &m.name,
@@ -171,7 +171,7 @@ pub(super) fn trace_fixed(
         ),
         format!(
             "no consistent path found within the refinement budget ({} rounds)",
-            m.refinement_rounds
+            m.split_rounds
         ),
     ))
 }
@@ -185,7 +185,7 @@ fn no_path_error(meshes: &[NetworkMesh; 2], a: u32, b: u32, names: &[String]) ->
         ),
         format!(
             "no consistent path found within the refinement budget ({} rounds)",
-            meshes[0].refinement_rounds
+            meshes[0].split_rounds
         ),
     )
 }

@@ -1,9 +1,11 @@
-//! Map refinement support: closest points on a mesh, searched only near a known surface point.
+//! Reprojection of the surface map: closest points on a mesh, searched only near a known surface
+//! point, and [`reproject_map`], which uses them.
 //!
 //! The surface map composed from two patch parameterizations is consistent but carries the
 //! discretization noise of both networks (paths are edge paths on different triangulations).
-//! The refinement stage (Python `cvp_rs.cross`) aligns one surface onto the other with a smooth
-//! displacement field and re-projects each vertex onto the other surface. The projection must
+//! [`reproject_map`] (called from Python `cvp_rs.cross` as `_core.refine_map`) aligns one surface
+//! onto the other with a smooth displacement field and re-projects each vertex onto the other
+//! surface. The projection must
 //! stay *local*, on the sheet of surface the map already chose (two fingers or two legs are
 //! close in space but far along the surface), so it searches the faces reachable from the
 //! current image face through shared vertices, within a radius of the current image point.
@@ -270,9 +272,9 @@ impl<'a> SurfaceWalker<'a> {
     }
 }
 
-/// The result of [`refine_map`].
+/// The result of [`reproject_map`].
 #[derive(Debug, Clone)]
-pub struct RefinedMap {
+pub struct ReprojectedMap {
     /// Per vertex of the mapped surface, its image: a face of the surface mapped onto...
     pub face: Vec<u32>,
     /// ...and barycentrics in it.
@@ -298,7 +300,7 @@ pub fn mesh_edges(faces: &[[u32; 3]]) -> Vec<[u32; 2]> {
     e
 }
 
-/// The map refinement: re-projects the images of one surface's vertices onto the other,
+/// The map's reprojection: re-projects the images of one surface's vertices onto the other,
 /// locally, `rounds` times.
 ///
 /// The composed surface map is consistent but carries the discretization noise of both path
@@ -316,7 +318,7 @@ pub fn mesh_edges(faces: &[[u32; 3]]) -> Vec<[u32; 2]> {
 /// Errors (`CvpError::Argument`) for mismatched lengths, indices out of range, a radius that is
 /// not positive and finite, or a surface whose vertices are affinely degenerate (all on a plane).
 #[allow(clippy::too_many_arguments)]
-pub fn refine_map(
+pub fn reproject_map(
     frm: &[DVec3],
     frm_faces: &[[u32; 3]],
     onto: &[DVec3],
@@ -327,8 +329,9 @@ pub fn refine_map(
     rounds: usize,
     smoothing: usize,
     radius: f64,
-) -> Result<RefinedMap> {
+) -> Result<ReprojectedMap> {
     let n = frm.len();
+    // The item keeps the Python function's name, which callers see in the message.
     let bad = |what: String| CvpError::argument("refine_map", what);
     if face.len() != n || bary.len() != n || fixed.len() != n {
         return Err(bad(format!(
@@ -430,7 +433,7 @@ pub fn refine_map(
         }
         round_max_move.push(max_move);
     }
-    Ok(RefinedMap {
+    Ok(ReprojectedMap {
         face,
         bary,
         round_max_move,
@@ -613,7 +616,7 @@ mod tests {
     fn refine_map_keeps_an_exact_map() {
         let (p, f, face, bary) = sphere_onto_itself();
         let fixed = vec![false; p.len()];
-        let r = refine_map(&p, &f, &p, &f, &face, &bary, &fixed, 4, 5, 0.3).unwrap();
+        let r = reproject_map(&p, &f, &p, &f, &face, &bary, &fixed, 4, 5, 0.3).unwrap();
         let got = image(&p, &f, &r.face, &r.bary);
         let worst = got
             .iter()
@@ -655,7 +658,7 @@ mod tests {
         let mut fixed = vec![false; p.len()];
         fixed[40] = true;
         let before = image(&p, &f, &face, &bary);
-        let r = refine_map(&p, &f, &p, &f, &face, &bary, &fixed, 6, 5, 0.3).unwrap();
+        let r = reproject_map(&p, &f, &p, &f, &face, &bary, &fixed, 6, 5, 0.3).unwrap();
         let after = image(&p, &f, &r.face, &r.bary);
         eprintln!(
             "mean image error {} -> {}",
@@ -672,14 +675,14 @@ mod tests {
     fn refine_map_rejects_bad_arguments() {
         let (p, f, face, bary) = sphere_onto_itself();
         let fixed = vec![false; p.len()];
-        assert!(refine_map(&p, &f, &p, &f, &face[1..], &bary, &fixed, 1, 1, 0.3).is_err());
-        assert!(refine_map(&p, &f, &p, &f, &face, &bary, &fixed, 1, 1, 0.0).is_err());
+        assert!(reproject_map(&p, &f, &p, &f, &face[1..], &bary, &fixed, 1, 1, 0.3).is_err());
+        assert!(reproject_map(&p, &f, &p, &f, &face, &bary, &fixed, 1, 1, 0.0).is_err());
         let mut far = face.clone();
         far[3] = f.len() as u32;
-        assert!(refine_map(&p, &f, &p, &f, &far, &bary, &fixed, 1, 1, 0.3).is_err());
+        assert!(reproject_map(&p, &f, &p, &f, &far, &bary, &fixed, 1, 1, 0.3).is_err());
         // All mapped vertices on a plane: no affine fit.
         let flat: Vec<DVec3> = p.iter().map(|q| DVec3::new(q.x, q.y, 0.0)).collect();
-        let e = refine_map(&flat, &f, &p, &f, &face, &bary, &fixed, 1, 1, 0.3).unwrap_err();
+        let e = reproject_map(&flat, &f, &p, &f, &face, &bary, &fixed, 1, 1, 0.3).unwrap_err();
         assert!(e.to_string().contains("plane"), "{e}");
     }
 
