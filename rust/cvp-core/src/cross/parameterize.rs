@@ -355,6 +355,33 @@ fn raw_face_patch(surf: &PreparedSurface, mesh: &WorkingMesh, layout: &PatchLayo
 /// named `names[i]`. Errors: fewer than 4 pairs, features that coincide, a main surface that is
 /// not a 2-manifold, different genera or a genus other than 0, and a configuration for which no
 /// consistent network is found within the local split budget.
+///
+/// ```
+/// use cvp_core::cross::{cross_parameterize, CrossParamOptions};
+/// use cvp_core::mesh::{MainComponent, PreparedSurface, TriMesh, DEFAULT_WELD_TOLERANCE};
+/// use glam::DVec3;
+/// let positions = vec![DVec3::X, -DVec3::X, DVec3::Y, -DVec3::Y, DVec3::Z, -DVec3::Z];
+/// let faces = vec![
+///     [0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4],
+///     [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5],
+/// ];
+/// let prepare = |name: &str, scale: f64| {
+///     let p = positions.iter().map(|&x| x * scale).collect();
+///     let mesh = TriMesh::new(name, p, faces.clone())?;
+///     PreparedSurface::new(&mesh, DEFAULT_WELD_TOLERANCE, MainComponent::LargestArea)
+/// };
+/// let (source, target) = (prepare("source", 1.0)?, prepare("target", 2.0)?);
+/// // Every vertex is a feature, matched to the same vertex of the scaled copy.
+/// let features: Vec<u32> = (0..6).collect();
+/// let names: Vec<String> = (0..6).map(|i| format!("f{i}")).collect();
+/// let opts = CrossParamOptions::default();
+/// let map = cross_parameterize(&source, &target, &features, &features, &names, &opts)?;
+/// // Six features on a sphere: 2·6 − 4 base triangles joined by 3·6 − 6 paths.
+/// assert_eq!(map.base_triangles.len(), 8);
+/// assert_eq!(map.path_ends.len(), 12);
+/// assert_eq!(map.target_to_source.face.len(), 6);
+/// # Ok::<(), cvp_core::CvpError>(())
+/// ```
 pub fn cross_parameterize(
     source: &PreparedSurface,
     target: &PreparedSurface,

@@ -59,6 +59,21 @@ impl PreparedSurface {
     /// Welds `mesh` (tolerance relative to its bbox diagonal), analyses it and extracts the main
     /// component. Never fails for a valid [`TriMesh`] except when no non-degenerate face is left or
     /// `main` names a component that does not exist.
+    ///
+    /// ```
+    /// use cvp_core::mesh::{MainComponent, PreparedSurface, TriMesh, DEFAULT_WELD_TOLERANCE};
+    /// use glam::DVec3;
+    /// let positions = vec![DVec3::X, -DVec3::X, DVec3::Y, -DVec3::Y, DVec3::Z, -DVec3::Z];
+    /// let faces = vec![
+    ///     [0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4],
+    ///     [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5],
+    /// ];
+    /// let mesh = TriMesh::new("octahedron", positions, faces)?;
+    /// let surface = PreparedSurface::new(&mesh, DEFAULT_WELD_TOLERANCE, MainComponent::LargestArea)?;
+    /// assert_eq!(surface.main_positions.len(), 6);
+    /// assert_eq!(surface.main_faces.len(), 8);
+    /// # Ok::<(), cvp_core::CvpError>(())
+    /// ```
     pub fn new(mesh: &TriMesh, relative_weld_tolerance: f64, main: MainComponent) -> Result<Self> {
         let tol = relative_weld_tolerance.max(0.0) * mesh.bbox_diagonal();
         let weld = weld_by_position(&mesh.positions, tol);

@@ -18,6 +18,21 @@ pub struct TriMesh {
 
 impl TriMesh {
     /// Builds a mesh after checking its invariants; the error names the first offending item.
+    ///
+    /// ```
+    /// use cvp_core::mesh::TriMesh;
+    /// use glam::DVec3;
+    /// let positions = vec![DVec3::X, -DVec3::X, DVec3::Y, -DVec3::Y, DVec3::Z, -DVec3::Z];
+    /// let faces = vec![
+    ///     [0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4],
+    ///     [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5],
+    /// ];
+    /// let mesh = TriMesh::new("octahedron", positions.clone(), faces)?;
+    /// assert_eq!(mesh.faces.len(), 8);
+    /// // A face index out of range is an error that names the mesh and the face.
+    /// assert!(TriMesh::new("bad", positions, vec![[0, 1, 6]]).is_err());
+    /// # Ok::<(), cvp_core::CvpError>(())
+    /// ```
     pub fn new(
         name: impl Into<String>,
         positions: Vec<DVec3>,

@@ -154,6 +154,26 @@ impl Cage {
     /// Checks that `vertices`/`faces` form a closed, consistently oriented, connected 2-manifold
     /// with finite positions and no zero-area face, and builds the per-face tables; the error
     /// (`CvpError::Mesh` named `name`) names the first offending item.
+    ///
+    /// ```
+    /// use cvp_core::volume::Cage;
+    /// use glam::DVec3;
+    /// let positions = vec![DVec3::X, -DVec3::X, DVec3::Y, -DVec3::Y, DVec3::Z, -DVec3::Z];
+    /// let faces = vec![
+    ///     [0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4],
+    ///     [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5],
+    /// ];
+    /// let cage = Cage::new("cage", &positions, &faces)?;
+    /// // Linear precision: the weights reproduce the point, inside the cage and outside.
+    /// let points = [DVec3::new(0.1, -0.2, 0.3), DVec3::new(2.0, 1.0, -0.5)];
+    /// let w = cage.weights(&points)?;
+    /// for (x, row) in points.iter().zip(w.chunks(positions.len())) {
+    ///     let y: DVec3 = row.iter().zip(&positions).map(|(&l, &p)| l * p).sum();
+    ///     assert!((y - *x).length() < 1e-12);
+    ///     assert!((row.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+    /// }
+    /// # Ok::<(), cvp_core::CvpError>(())
+    /// ```
     pub fn new(name: &str, vertices: &[DVec3], faces: &[[u32; 3]]) -> Result<Self> {
         check_triangle_mesh(name, vertices, faces)?;
         let (lo, hi) = bounding_box(vertices);
@@ -629,6 +649,20 @@ const POINT_BLOCK: usize = 256;
 
 /// Mean value coordinates of `points` with respect to the closed cage `vertices`/`faces`: a dense
 /// row-major P × V matrix whose rows sum to 1 and reproduce the points (Σ_i λ_i p_i = x).
+///
+/// ```
+/// use cvp_core::volume::mvc_weights;
+/// use glam::DVec3;
+/// let positions = vec![DVec3::X, -DVec3::X, DVec3::Y, -DVec3::Y, DVec3::Z, -DVec3::Z];
+/// let faces = vec![
+///     [0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4],
+///     [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5],
+/// ];
+/// // At a cage vertex the weights are that vertex's unit row.
+/// let w = mvc_weights(&positions, &faces, &[DVec3::Z])?;
+/// assert_eq!(w, vec![0.0, 0.0, 0.0, 0.0, 1.0, 0.0]);
+/// # Ok::<(), cvp_core::CvpError>(())
+/// ```
 ///
 /// Errors: `CvpError::Mesh` ("cage") for an unusable cage (see [`Cage::new`]),
 /// `CvpError::Argument` ("points") for no points or a non-finite point.

@@ -24,7 +24,7 @@ pub struct VolumeMap {
 /// Maps `points` through the cage (`cage_vertices`/`cage_faces`, vertex i going to
 /// `cage_images[i]`) and locates the images relative to the target mesh.
 ///
-/// Errors: as [`mvc_interpolate`]; `CvpError::Argument` ("cage_images") when the images are not
+/// Errors: as [`mvc_interpolate`](super::mvc_interpolate); `CvpError::Argument` ("cage_images") when the images are not
 /// one finite position per cage vertex; `CvpError::Mesh` ("target") for an empty target, a
 /// non-finite target position or an out-of-range target face index.
 pub fn volume_map(

@@ -2,7 +2,7 @@
 //!
 //! Bounds are checked here, not trusted to the file: every accessor is read by
 //! [`GltfFile::read_accessor`], which validates offsets, strides and counts against the buffer it
-//! reads from, so a malformed file gives a [`CvpError::Format`] naming the item, never a panic.
+//! reads from, so a malformed file gives a [`CvpError::Format`](crate::CvpError::Format) naming the item, never a panic.
 //!
 //! The bind pose comes from the inverse bind matrices (IBM), not from the scene's node pose. All
 //! geometry is returned in *skin space*: the space of the first skin's POSITION data, in which

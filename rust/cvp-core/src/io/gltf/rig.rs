@@ -102,6 +102,12 @@ pub struct Rig {
 
 /// Loads the rig of a glTF file. See the module docs for the coordinate conventions.
 ///
+/// ```no_run
+/// let rig = cvp_core::io::load_rig(std::path::Path::new("character.glb"))?;
+/// println!("{} joints, {} clips", rig.skeleton.len(), rig.clips.len());
+/// # Ok::<(), cvp_core::CvpError>(())
+/// ```
+///
 /// Errors: [`CvpError::Io`] when the file cannot be read, [`CvpError::Format`] naming the item for
 /// malformed content, a file without a skin, or a skinned primitive without JOINTS_0/WEIGHTS_0.
 ///
