@@ -1,12 +1,12 @@
-//! Binding of the consistent surface parameterization (`cvp_core::cross_param`).
+//! Binding of the consistent surface parameterization (`cvp_core::cross`).
 
-use cvp_core::cross_param::{
+use cvp_core::cross::map_reprojection::{MapReprojectionStats, ReprojectionOptions};
+use cvp_core::cross::{
     cross_parameterize as core_cross, BaseShape, CrossParamOptions, SurfacePoints,
 };
-use cvp_core::map_reprojection::{MapReprojectionStats, ReprojectionOptions};
 use std::sync::Arc;
 
-use cvp_core::surface::PreparedSurface;
+use cvp_core::mesh::PreparedSurface;
 use numpy::PyReadonlyArray1;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
@@ -89,7 +89,7 @@ fn reprojection_dict<'py>(
 #[pyfunction]
 #[pyo3(signature = (source, target, source_features, target_features, names,
     min_working_vertices=1500, max_subdivisions=3, migration_smoothing_sweeps=0, base_shape="equilateral",
-    split_rounds=cvp_core::path_network::REFINEMENT_ROUNDS, reproject_rounds=6,
+    split_rounds=cvp_core::cross::path_network::SPLIT_ROUNDS, reproject_rounds=6,
     reproject_lowpass_steps=5, reproject_radius=0.03))]
 #[allow(clippy::too_many_arguments)]
 pub fn cross_parameterize<'py>(
@@ -124,7 +124,7 @@ pub fn cross_parameterize<'py>(
         min_working_vertices,
         max_subdivisions,
         smoothing_iterations: migration_smoothing_sweeps,
-        refinement_rounds: split_rounds,
+        split_rounds,
         reprojection: ReprojectionOptions {
             rounds: reproject_rounds,
             lowpass_steps: reproject_lowpass_steps,
@@ -178,7 +178,7 @@ pub fn cross_parameterize<'py>(
     s.set_item("rejected_same_feature", n.rejected_same_feature)?;
     s.set_item("rejected_no_consistent_path", n.rejected_no_consistent_path)?;
     s.set_item("rejected_detour", n.rejected_detour)?;
-    s.set_item("local_splits", n.refinements.to_vec())?;
+    s.set_item("local_splits", n.local_splits.to_vec())?;
     s.set_item("final_chords_split", n.final_chords_split.to_vec())?;
     s.set_item("subdivisions", st.subdivisions.to_vec())?;
     s.set_item("working_vertices", st.working_vertices.to_vec())?;

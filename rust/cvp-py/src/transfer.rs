@@ -1,7 +1,9 @@
-//! Binding of the feature snapping (`cvp_core::features`) and the transfer (`cvp_core::transfer`).
+//! Binding of the feature snapping (`cvp_core::io::features`) and the transfer (`cvp_core::transfer`).
 
-use cvp_core::cross_param::SurfacePoints;
-use cvp_core::features::{snap_feature_pairs as core_snap, Endpoint, FeaturePairs, FeatureSide};
+use cvp_core::cross::SurfacePoints;
+use cvp_core::io::features::{
+    snap_feature_pairs as core_snap, Endpoint, FeaturePairs, FeatureSide,
+};
 use cvp_core::transfer::{
     transfer as core_transfer, SurfaceMaps, TransferOptions, TransferSource, TransferTarget,
 };
@@ -44,7 +46,7 @@ fn mat4(name: &str, a: &PyReadonlyArray2<'_, f64>) -> PyResult<DMat4> {
     Ok(DMat4::from_cols_slice(&v).transpose())
 }
 
-/// Checks the pairs and snaps them onto the two main surfaces (`cvp_core::features`).
+/// Checks the pairs and snaps them onto the two main surfaces (`cvp_core::io::features`).
 #[pyfunction]
 #[allow(clippy::too_many_arguments)]
 pub fn snap_feature_pairs<'py>(

@@ -16,12 +16,12 @@ pub use weights::{interpolate_weights, source_weights, top_k, SparseWeights};
 
 use glam::{DMat4, DVec2, DVec3};
 
-use crate::cross_param::{CrossMap, SurfacePoints};
+use crate::cross::{CrossMap, SurfacePoints};
 use crate::error::{CvpError, Result};
-use crate::features::{raw_of_main_vertex, FeaturePairs};
-use crate::gltf_rig::Rig;
-use crate::mvc::Cage;
-use crate::surface::PreparedSurface;
+use crate::io::features::FeaturePairs;
+use crate::io::Rig;
+use crate::mesh::PreparedSurface;
+use crate::volume::Cage;
 
 /// The rigged source as the transfer reads it: its raw (file-order) mesh in skin space, the
 /// skinning, the skeleton's inverse bind matrices and its first UV set.
@@ -222,7 +222,7 @@ fn cage_images(
     let raw_images = image_positions(cross.source_to_target, target.positions, target.faces);
     let n_main = source.surface.main_positions.len();
     let mut images = Vec::with_capacity(cv.len());
-    for (m, r) in raw_of_main_vertex(source.surface).into_iter().enumerate() {
+    for (m, r) in source.surface.raw_of_main_vertex().into_iter().enumerate() {
         images.push(raw_images[r as usize].ok_or_else(|| {
             CvpError::mesh(
                 &source.surface.name,

@@ -3,7 +3,7 @@
 
 use glam::{DVec2, DVec3};
 
-use crate::cross_param::SurfacePoints;
+use crate::cross::SurfacePoints;
 
 /// UV chart of every source face: faces that share a file vertex are in one chart (render meshes
 /// duplicate vertices along UV seams, so charts are the components of the raw faces). A chart's

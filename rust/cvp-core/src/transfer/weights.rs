@@ -2,7 +2,7 @@
 
 use glam::DVec3;
 
-use crate::cross_param::SurfacePoints;
+use crate::cross::SurfacePoints;
 
 /// A vertex's weights as (joint, weight) in increasing joint order, summing to 1 (or empty).
 pub type SparseWeights = Vec<(u16, f64)>;

@@ -1,23 +1,25 @@
 //! Cross-parameterization of two genus-0 surfaces through matching path networks.
 //!
-//! Pipeline: prepared main surfaces (holes capped) → working copies refined until there is room
-//! for the paths → [`crate::path_network`] → [`crate::patch_map`] on both → point location
-//! ([`crate::surface_map`]) composed both ways. Results are reported on the files' own vertices
+//! Pipeline: prepared main surfaces (holes capped) → working copies subdivided until there is room
+//! for the paths → [`crate::cross::path_network`] → [`crate::cross::patch_map`] on both → point location
+//! ([`crate::cross::surface_map`]) composed both ways. Results are reported on the files' own vertices
 //! and faces.
 
 use std::time::Instant;
 
 use glam::DVec3;
 
-use crate::base_domain::BaseDomain;
+use crate::cross::base_domain::BaseDomain;
+use crate::cross::map_reprojection::{
+    reproject_cross_map, MapReprojectionStats, ReprojectionOptions,
+};
+use crate::cross::migration_smoothing::{initial_points, smooth, SmoothingStats};
+use crate::cross::patch_map::{parameterize, PatchLayout};
+use crate::cross::path_network::{build_networks, NetworkMesh, NetworkStats};
+use crate::cross::surface_map::{map_vertices, Locator, WorkingPoint};
 use crate::error::{CvpError, Result};
-use crate::map_reprojection::{reproject_cross_map, MapReprojectionStats, ReprojectionOptions};
-use crate::patch_map::{parameterize, PatchLayout};
-use crate::path_network::{build_networks, NetworkMesh, NetworkStats};
-use crate::smoothing::{initial_points, smooth, SmoothingStats};
-use crate::surface::PreparedSurface;
-use crate::surface_map::{map_vertices, Locator, WorkingPoint};
-use crate::working_mesh::{WorkingMesh, CAP_FACE};
+use crate::mesh::surface::PreparedSurface;
+use crate::mesh::working_mesh::{WorkingMesh, CAP_FACE};
 
 /// Tunables of the construction.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -29,13 +31,13 @@ pub struct CrossParamOptions {
     /// Shape of the base triangles.
     pub base_shape: BaseShape,
     /// Gauss–Seidel sweeps of smoothing with vertex migration (0, the default, disables it: on
-    /// the shared remeshing test it does not yet lower the map error; see `smoothing`).
+    /// the shared remeshing test it does not yet lower the map error; see [`crate::cross::migration_smoothing`]).
     pub smoothing_iterations: usize,
-    /// Local refinement rounds allowed per path and mesh before the network gives up with an
+    /// Local split rounds allowed per path and mesh before the network gives up with an
     /// error naming the two features.
-    pub refinement_rounds: usize,
+    pub split_rounds: usize,
     /// The last stage: reprojection of the composed map and its inverse
-    /// ([`crate::map_reprojection`]); `rounds: 0` returns the maps as composed.
+    /// ([`crate::cross::map_reprojection`]); `rounds: 0` returns the maps as composed.
     pub reprojection: ReprojectionOptions,
 }
 
@@ -46,7 +48,7 @@ impl Default for CrossParamOptions {
             max_subdivisions: 3,
             smoothing_iterations: 0,
             base_shape: BaseShape::Equilateral,
-            refinement_rounds: crate::path_network::REFINEMENT_ROUNDS,
+            split_rounds: crate::cross::path_network::SPLIT_ROUNDS,
             reprojection: ReprojectionOptions::default(),
         }
     }
@@ -58,18 +60,18 @@ pub enum BaseShape {
     /// All equilateral.
     Equilateral,
     /// Side lengths from the mean over both meshes of the paths' lengths (each mesh's lengths
-    /// normalized by their sum; see [`crate::base_domain::triangle_from_sides`]). The patch maps
+    /// normalized by their sum; see [`crate::cross::base_domain::triangle_from_sides`]). The patch maps
     /// are affine-invariant, so this changes only smoothing.
     PathLengths,
 }
 
 fn base_shapes(
     nets: &[NetworkMesh; 2],
-    regions: &[crate::path_network::Region],
+    regions: &[crate::cross::path_network::Region],
     shape: BaseShape,
 ) -> Vec<[glam::DVec2; 3]> {
     if shape == BaseShape::Equilateral {
-        return vec![crate::base_domain::EQUILATERAL; regions.len()];
+        return vec![crate::cross::base_domain::EQUILATERAL; regions.len()];
     }
     let n_paths = nets[0].paths.len();
     let mut len = vec![0.0f64; n_paths];
@@ -94,7 +96,7 @@ fn base_shapes(
         .iter()
         .map(|r| {
             let [a, b, c] = [0, 1, 2].map(|k| len[r.sides[k].0 as usize]);
-            crate::base_domain::triangle_from_sides(a, b, c)
+            crate::cross::base_domain::triangle_from_sides(a, b, c)
         })
         .collect()
 }
@@ -361,7 +363,34 @@ fn raw_face_patch(surf: &PreparedSurface, mesh: &WorkingMesh, layout: &PatchLayo
 /// `source_features[i]` and `target_features[i]` are main-surface vertex indices of pair `i`,
 /// named `names[i]`. Errors: fewer than 4 pairs, features that coincide, a main surface that is
 /// not a 2-manifold, different genera or a genus other than 0, and a configuration for which no
-/// consistent network is found within the refinement budget.
+/// consistent network is found within the local split budget.
+///
+/// ```
+/// use cvp_core::cross::{cross_parameterize, CrossParamOptions};
+/// use cvp_core::mesh::{MainComponent, PreparedSurface, TriMesh, DEFAULT_WELD_TOLERANCE};
+/// use glam::DVec3;
+/// let positions = vec![DVec3::X, -DVec3::X, DVec3::Y, -DVec3::Y, DVec3::Z, -DVec3::Z];
+/// let faces = vec![
+///     [0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4],
+///     [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5],
+/// ];
+/// let prepare = |name: &str, scale: f64| {
+///     let p = positions.iter().map(|&x| x * scale).collect();
+///     let mesh = TriMesh::new(name, p, faces.clone())?;
+///     PreparedSurface::new(&mesh, DEFAULT_WELD_TOLERANCE, MainComponent::LargestArea)
+/// };
+/// let (source, target) = (prepare("source", 1.0)?, prepare("target", 2.0)?);
+/// // Every vertex is a feature, matched to the same vertex of the scaled copy.
+/// let features: Vec<u32> = (0..6).collect();
+/// let names: Vec<String> = (0..6).map(|i| format!("f{i}")).collect();
+/// let opts = CrossParamOptions::default();
+/// let map = cross_parameterize(&source, &target, &features, &features, &names, &opts)?;
+/// // Six features on a sphere: 2·6 − 4 base triangles joined by 3·6 − 6 paths.
+/// assert_eq!(map.base_triangles.len(), 8);
+/// assert_eq!(map.path_ends.len(), 12);
+/// assert_eq!(map.target_to_source.face.len(), 6);
+/// # Ok::<(), cvp_core::CvpError>(())
+/// ```
 pub fn cross_parameterize(
     source: &PreparedSurface,
     target: &PreparedSurface,
@@ -425,7 +454,7 @@ pub fn cross_parameterize(
         .iter()
         .map(|&v| target.main_positions[v as usize])
         .collect();
-    let fit = crate::path_network::affine_fit(&src_pts, &tgt_pts);
+    let fit = crate::cross::path_network::affine_fit(&src_pts, &tgt_pts);
     let near_identity = (fit.matrix3 - glam::DMat3::IDENTITY)
         .abs()
         .to_cols_array()
@@ -459,7 +488,7 @@ pub fn cross_parameterize(
 
     let t = Instant::now();
     for n in nets.iter_mut() {
-        n.refinement_rounds = opts.refinement_rounds;
+        n.split_rounds = opts.split_rounds;
     }
     let (comb, net_stats) = build_networks(&mut nets, names)?;
     let regions = comb.regions();
@@ -587,14 +616,15 @@ pub fn cross_parameterize(
         path_ends: comb.ends.clone(),
         paths: [
             (0..comb.ends.len() as u32)
-                .map(|p| crate::path_network::path_polyline(&nets[0], p))
+                .map(|p| crate::cross::path_network::path_polyline(&nets[0], p))
                 .collect(),
             (0..comb.ends.len() as u32)
                 .map(|p| {
-                    let mut line: Vec<DVec3> = crate::path_network::path_polyline(&nets[1], p)
-                        .into_iter()
-                        .map(|x| align.transform_point3(x))
-                        .collect();
+                    let mut line: Vec<DVec3> =
+                        crate::cross::path_network::path_polyline(&nets[1], p)
+                            .into_iter()
+                            .map(|x| align.transform_point3(x))
+                            .collect();
                     // The ends are features: exactly the target's own positions.
                     let [a, b] = comb.ends[p as usize];
                     let n = line.len();

@@ -3,17 +3,16 @@
 //!
 //! The map composed through the base domain is consistent but carries the discretization noise
 //! of both path networks. The target → source direction is reprojected (see
-//! [`crate::refine::refine_map`]: a smoothed alignment, then local closest points); the source →
+//! [`crate::cross::reproject::reproject_map`]: a smoothed alignment, then local closest points); the source →
 //! target direction is then recomputed as the inverse of the reprojected map (each source vertex
 //! located on the target laid onto the source), so both directions agree.
 
 use glam::DVec3;
 
-use crate::cross_param::SurfacePoints;
+use crate::cross::reproject::{local_closest_points, reproject_map};
+use crate::cross::SurfacePoints;
 use crate::error::Result;
-use crate::features::{main_bbox_diagonal, raw_of_main_vertex};
-use crate::refine::{local_closest_points, refine_map};
-use crate::surface::PreparedSurface;
+use crate::mesh::PreparedSurface;
 
 /// Tunables of the reprojection.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -80,7 +79,7 @@ fn main_images(
     onto: &PreparedSurface,
     points: &SurfacePoints,
 ) -> Option<MainImages> {
-    let raw = raw_of_main_vertex(frm);
+    let raw = frm.raw_of_main_vertex();
     let mut face = Vec::with_capacity(raw.len());
     let mut bary = Vec::with_capacity(raw.len());
     for &r in &raw {
@@ -152,12 +151,12 @@ pub fn reproject_cross_map(
     else {
         return Ok((target_to_source.clone(), source_to_target.clone(), stats));
     };
-    let diag_s = main_bbox_diagonal(source);
+    let diag_s = source.main_bbox_diagonal();
     let mut fixed = vec![false; target.main_positions.len()];
     for &f in target_features {
         fixed[f as usize] = true;
     }
-    let refined = refine_map(
+    let refined = reproject_map(
         &target.main_positions,
         &target.main_faces,
         &source.main_positions,
@@ -232,7 +231,7 @@ fn invert(
     let start_pt: Vec<DVec3> = (0..prev.face.len())
         .map(|m| on_laid(prev.face[m], prev.bary[m]))
         .collect();
-    let reach = radius * main_bbox_diagonal(source);
+    let reach = radius * source.main_bbox_diagonal();
     let found = local_closest_points(
         &laid,
         &target.main_faces,
@@ -261,7 +260,7 @@ fn invert(
         }
     }
     let kept = fixed.iter().filter(|&&x| x).count();
-    let diag_t = main_bbox_diagonal(target);
+    let diag_t = target.main_bbox_diagonal();
     let on_target =
         |f: u32, b: [f64; 3]| point_on(&target.main_positions, &target.main_faces, f, b);
     let (moved_mean, moved_max) = mean_max((0..inv.face.len()).map(|m| {

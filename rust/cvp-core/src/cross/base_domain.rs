@@ -6,11 +6,12 @@
 //! near patch borders). Around a feature whose valence is not 6 the domain is a cone and
 //! unfolding depends on the way around; charts take the shortest chain of triangles.
 
-use crate::fast_hash::FastMap;
+use crate::mesh::triangle::barycentric;
+use rustc_hash::FxHashMap;
 
 use glam::{DVec2, DVec3};
 
-use crate::path_network::Region;
+use crate::cross::path_network::Region;
 
 /// A point of the base domain.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -34,7 +35,7 @@ pub struct BaseDomain {
     pub neighbor: Vec<[(u32, u8); 3]>,
     /// For every triangle t, the corner positions of nearby triangles in t's plane, in BFS order.
     charts: Vec<Vec<(u32, [DVec2; 3])>>,
-    chart_index: Vec<FastMap<u32, usize>>,
+    chart_index: Vec<FxHashMap<u32, usize>>,
 }
 
 impl BaseDomain {
@@ -46,7 +47,7 @@ impl BaseDomain {
             .iter()
             .map(|r| [0, 1, 2].map(|k| r.corners[k].feature))
             .collect();
-        let mut by_path: FastMap<u32, Vec<(u32, u8)>> = FastMap::default();
+        let mut by_path: FxHashMap<u32, Vec<(u32, u8)>> = FxHashMap::default();
         for (t, r) in regions.iter().enumerate() {
             for (k, &(p, _)) in r.sides.iter().enumerate() {
                 by_path.entry(p).or_default().push((t as u32, k as u8));
@@ -194,14 +195,3 @@ pub const EQUILATERAL: [DVec2; 3] = [
     DVec2::new(1.0, 0.0),
     DVec2::new(0.5, 0.866_025_403_784_438_6),
 ];
-
-/// Barycentric coordinates of `p` in triangle (a, b, c); −∞ for a degenerate triangle.
-pub fn barycentric(p: DVec2, a: DVec2, b: DVec2, c: DVec2) -> DVec3 {
-    let area = (b - a).perp_dot(c - a);
-    if area.abs() < 1e-300 {
-        return DVec3::splat(f64::NEG_INFINITY);
-    }
-    let l0 = (b - p).perp_dot(c - p) / area;
-    let l1 = (c - p).perp_dot(a - p) / area;
-    DVec3::new(l0, l1, 1.0 - l0 - l1)
-}

@@ -7,7 +7,7 @@
 use glam::{DMat4, DVec3};
 
 use crate::error::{CvpError, Result};
-use crate::surface::PreparedSurface;
+use crate::mesh::PreparedSurface;
 
 /// A position endpoint must lie within this fraction of the main surface's bbox diagonal of one
 /// of its vertices.
@@ -46,7 +46,7 @@ pub struct FeaturePairs {
     pub names: Vec<String>,
     /// Raw (file-order) vertex of each end, `[source, target]`.
     pub raw_vertex: [Vec<u32>; 2],
-    /// The same vertices as main-surface indices (what [`crate::cross_param::cross_parameterize`]
+    /// The same vertices as main-surface indices (what [`crate::cross::cross_parameterize`]
     /// takes).
     pub main_vertex: [Vec<u32>; 2],
     /// How far a position endpoint was from the vertex it snapped to (0 for vertex endpoints).
@@ -128,8 +128,8 @@ type Snapped = (Vec<u32>, Vec<u32>, Vec<f64>);
 fn snap_side(file: &str, names: &[String], side: &FeatureSide<'_>) -> Result<Snapped> {
     let surf = side.surface;
     let main_of_raw = surf.main_vertex_of_raw();
-    let raw_of_main = raw_of_main_vertex(surf);
-    let tol = SNAP_TOLERANCE * main_bbox_diagonal(surf);
+    let raw_of_main = surf.raw_of_main_vertex();
+    let tol = SNAP_TOLERANCE * surf.main_bbox_diagonal();
     let n_raw = surf.raw_vertex_count;
     let mesh = &surf.name;
     let (mut raw, mut main, mut dist) = (Vec::new(), Vec::new(), Vec::new());
@@ -212,21 +212,6 @@ fn nearest_vertex(positions: &[DVec3], x: DVec3) -> (usize, f64) {
     best
 }
 
-/// Per main-surface vertex, the first raw vertex (file order) welded into it.
-pub fn raw_of_main_vertex(surf: &PreparedSurface) -> Vec<u32> {
-    surf.welded_of_main_vertex
-        .iter()
-        .map(|&w| surf.weld.raw_of_welded[w as usize])
-        .collect()
-}
-
-/// The diagonal of the main surface's bounding box (the scale every relative tolerance uses).
-pub fn main_bbox_diagonal(surf: &PreparedSurface) -> f64 {
-    let (lo, hi) = crate::mesh::bounding_box(&surf.main_positions);
-    let d = hi - lo;
-    (d.x * d.x + d.y * d.y + d.z * d.z).sqrt()
-}
-
 /// A point as the JSON wrote it: `[x, y, z]` with Rust's shortest round-trip formatting.
 fn fmt_point(p: DVec3) -> String {
     format!("[{:?}, {:?}, {:?}]", p.x, p.y, p.z)
@@ -235,8 +220,8 @@ fn fmt_point(p: DVec3) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::mesh::MainComponent;
     use crate::mesh::TriMesh;
-    use crate::surface::MainComponent;
 
     fn octahedron() -> PreparedSurface {
         let p = vec![
@@ -293,7 +278,7 @@ mod tests {
         .unwrap();
         assert_eq!(fp.raw_vertex[0], vec![0, 1, 2, 4]);
         assert_eq!(fp.raw_vertex[1], vec![0, 1, 2, 5]);
-        let raw_of_main = raw_of_main_vertex(&s);
+        let raw_of_main = s.raw_of_main_vertex();
         for k in 0..2 {
             let back: Vec<u32> = fp.main_vertex[k]
                 .iter()

@@ -6,9 +6,9 @@
 use glam::DVec3;
 
 use crate::error::{CvpError, Result};
+use crate::mesh::topology::{fill_holes, ComponentInfo, Topology};
+use crate::mesh::weld::{weld_by_position, Weld};
 use crate::mesh::TriMesh;
-use crate::topology::{fill_holes, ComponentInfo, Topology};
-use crate::weld::{weld_by_position, Weld};
 
 /// Default weld tolerance, relative to the bounding-box diagonal.
 pub const DEFAULT_WELD_TOLERANCE: f64 = 1e-6;
@@ -59,6 +59,21 @@ impl PreparedSurface {
     /// Welds `mesh` (tolerance relative to its bbox diagonal), analyses it and extracts the main
     /// component. Never fails for a valid [`TriMesh`] except when no non-degenerate face is left or
     /// `main` names a component that does not exist.
+    ///
+    /// ```
+    /// use cvp_core::mesh::{MainComponent, PreparedSurface, TriMesh, DEFAULT_WELD_TOLERANCE};
+    /// use glam::DVec3;
+    /// let positions = vec![DVec3::X, -DVec3::X, DVec3::Y, -DVec3::Y, DVec3::Z, -DVec3::Z];
+    /// let faces = vec![
+    ///     [0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4],
+    ///     [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5],
+    /// ];
+    /// let mesh = TriMesh::new("octahedron", positions, faces)?;
+    /// let surface = PreparedSurface::new(&mesh, DEFAULT_WELD_TOLERANCE, MainComponent::LargestArea)?;
+    /// assert_eq!(surface.main_positions.len(), 6);
+    /// assert_eq!(surface.main_faces.len(), 8);
+    /// # Ok::<(), cvp_core::CvpError>(())
+    /// ```
     pub fn new(mesh: &TriMesh, relative_weld_tolerance: f64, main: MainComponent) -> Result<Self> {
         let tol = relative_weld_tolerance.max(0.0) * mesh.bbox_diagonal();
         let weld = weld_by_position(&mesh.positions, tol);
@@ -67,7 +82,7 @@ impl PreparedSurface {
         let mut duplicate_faces = Vec::new();
         let mut faces = Vec::with_capacity(welded_faces.len());
         let mut raw_face_of_topology_face = Vec::with_capacity(welded_faces.len());
-        let mut seen = crate::fast_hash::FastSet::default();
+        let mut seen = rustc_hash::FxHashSet::default();
         seen.reserve(welded_faces.len());
         for (f, face) in welded_faces.iter().enumerate() {
             let [a, b, c] = *face;
@@ -175,6 +190,21 @@ impl PreparedSurface {
 
     pub fn main_info(&self) -> &ComponentInfo {
         &self.topology.components[self.main_component]
+    }
+
+    /// Per main-surface vertex, the first raw vertex (file order) welded into it.
+    pub fn raw_of_main_vertex(&self) -> Vec<u32> {
+        self.welded_of_main_vertex
+            .iter()
+            .map(|&w| self.weld.raw_of_welded[w as usize])
+            .collect()
+    }
+
+    /// The diagonal of the main surface's bounding box: the scale of every relative tolerance.
+    pub fn main_bbox_diagonal(&self) -> f64 {
+        let (lo, hi) = crate::mesh::bounding_box(&self.main_positions);
+        let d = hi - lo;
+        (d.x * d.x + d.y * d.y + d.z * d.z).sqrt()
     }
 
     /// Main-surface vertex of each raw vertex (`-1` outside the main surface).
