@@ -3,8 +3,14 @@ colours, and optionally a strip of posed frames next to another rig posed the sa
 
 Rendered headless with matplotlib's Agg canvas (no display, no GPU): triangles are projected
 orthographically, sorted back to front (painter's algorithm) and filled as one PolyCollection per
-panel; bones are drawn on top, so the skeleton shows through the surface like an X-ray. glTF is
-Y-up and characters face +Z, so the front view looks down −Z and the side view down −X.
+panel; bones are drawn on top, so the skeleton shows through the surface like an X-ray.
+
+Every character is drawn upright and facing the viewer, whatever its file's axes (a transfer onto
+a Z-up OBJ is Z-up; glTF says Y-up but is not always obeyed). :func:`character_frame` decides up
+and facing; the front view looks at the character's front, the side view at its left side. With
+a `source`, the source's frame is carried over through the two rigs' skin frames (a transfer's
+skin frame is the source's, placed by the armature similarity), so both strips show the same
+motion from the same side.
 
 Colours: by default every vertex takes the colour of its dominant joint from a fixed 60-colour
 palette indexed by joint index, so a transferred rig and its source (same joints, same order)
@@ -16,6 +22,7 @@ from __future__ import annotations
 
 import io
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -33,12 +40,11 @@ BONE_WIDTH_PX = 3.0
 CULL_ABOVE_FACES = 30000  # faces turned away are not drawn for meshes larger than this
 NO_EDGES_ABOVE_FACES = 30000  # nor the crack-closing edge strokes
 AMBIENT = 0.45  # shading = AMBIENT + (1 − AMBIENT)·|n·view|: dark palette colours stay visible
-VIEWS = {
-    # name: (screen x axis, screen y axis, towards the viewer), all in world coordinates
-    "front": (np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), np.array([0, 0, 1.0])),
-    "side": (np.array([0, 0, -1.0]), np.array([0, 1.0, 0]), np.array([1.0, 0, 0])),
-    "back": (np.array([-1.0, 0, 0]), np.array([0, 1.0, 0]), np.array([0, 0, -1.0])),
-}
+VIEWS = ("front", "side", "back")
+GLTF_UP, GLTF_FACING = np.array([0, 1.0, 0]), np.array([0, 0, 1.0])  # glTF 2.0 §3.4
+#: A decided up or facing this close (degrees) to a world axis is taken as that axis: files stand
+#: their characters along an axis, and the armature fit or the cues are off by a degree or two.
+SNAP_DEGREES = 10.0
 
 
 def joint_palette(count: int) -> np.ndarray:
@@ -50,6 +56,205 @@ def joint_palette(count: int) -> np.ndarray:
         [colormaps[n](np.linspace(0, 1, 20))[:, :3] for n in ("tab20", "tab20b", "tab20c")]
     )
     return table[(np.arange(count) * 7) % len(table)]
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v)
+
+
+def parse_axis(value: str | np.ndarray | list, what: str) -> np.ndarray:
+    """A direction given as ``x``, ``+y``, ``-z`` (world axes) or as a 3-vector, made unit length."""
+    if isinstance(value, str):
+        m = re.fullmatch(r"\s*([+-]?)([xyz])\s*", value.lower())
+        if not m:
+            raise ArgumentError(f"{what}: must be one of x, y, z, -x, -y, -z, not {value!r}")
+        v = np.zeros(3)
+        v["xyz".index(m.group(2))] = -1.0 if m.group(1) == "-" else 1.0
+        return v
+    v = np.asarray(value, dtype=np.float64)
+    if v.shape != (3,) or not np.isfinite(v).all() or np.linalg.norm(v) < 1e-12:
+        raise ArgumentError(f"{what}: must be an axis name or a non-zero 3-vector, not {value!r}")
+    return _unit(v)
+
+
+def view_basis(view: str, up: np.ndarray, facing: np.ndarray) -> np.ndarray:
+    """(3, 3) rows: screen x, screen y, towards the viewer, for a character standing along `up`
+    and facing `facing`. Front: its left side on the screen's right, as a person facing you.
+    Side: its left side towards the viewer. Back: its back. Always right-handed (no mirror)."""
+    u = _unit(np.asarray(up, dtype=np.float64))
+    f = _unit(facing - (facing @ u) * u)
+    left = np.cross(u, f)  # a glTF character (Y up, facing +Z) has its left at +X
+    if view == "front":
+        return np.stack([left, u, f])
+    if view == "side":
+        return np.stack([-f, u, left])
+    if view == "back":
+        return np.stack([-left, u, -f])
+    raise ArgumentError(f"view: must be one of {', '.join(VIEWS)}, not {view!r}")
+
+
+_TOKEN = re.compile(r"[A-Z]?[a-z0-9]+|[A-Z]+(?![a-z])")
+FOOT_WORDS = ("foot", "toe", "paw", "ankle", "ball", "heel")
+NOT_FOOT_WORDS = {"ik", "pole", "target", "ctrl", "control"}  # IK handles may float anywhere
+
+
+def _tokens(name: str) -> list[str]:
+    """`b_LeftFoot01_017` → b, left, foot01, 017; `UpperArmL` → upper, arm, l; `thigh.l` → thigh, l."""
+    return [t.lower() for part in re.split(r"[^A-Za-z0-9]+", name) for t in _TOKEN.findall(part)]
+
+
+def _side(name: str) -> int:
+    """+1 for a joint named as the character's left, −1 for its right, 0 otherwise."""
+    t = set(_tokens(name))
+    left, right = bool(t & {"l", "left"}), bool(t & {"r", "right"})
+    return int(left) - int(right)
+
+
+def foot_joints(rig: Rig) -> list[int]:
+    """Joints named foot, toe, paw, ankle, ball or heel (not IK handles); without any, the leaf
+    joints of chains named leg (quadruped rigs often end their legs without a foot joint)."""
+    tokens = [_tokens(n) for n in rig.joint_names]
+    feet = [
+        j
+        for j, t in enumerate(tokens)
+        if any(w.startswith(FOOT_WORDS) for w in t) and not NOT_FOOT_WORDS & set(t)
+    ]
+    if feet:
+        return feet
+    has_child = np.zeros(rig.joint_count, dtype=bool)
+    has_child[rig.joint_parents[rig.joint_parents >= 0]] = True
+    return [
+        j
+        for j, t in enumerate(tokens)
+        if not has_child[j] and any("leg" in w for w in t) and not NOT_FOOT_WORDS & set(t)
+    ]
+
+
+def _axes(rig: Rig) -> tuple[np.ndarray, np.ndarray]:
+    """The six signed world axes, and the six signed axes of the rig's skin frame in world
+    coordinates (a rig turned by an odd angle still stands along its skin frame's axes)."""
+    world = np.concatenate([np.eye(3), -np.eye(3)])
+    m = rig.skin_to_world[:3, :3]
+    skin = (m / np.linalg.norm(m, axis=0)).T
+    return world, np.concatenate([skin, -skin])
+
+
+def _snap(v: np.ndarray, rig: Rig, perpendicular_to: np.ndarray | None = None) -> np.ndarray:
+    """`v`, or the world axis (else skin axis) within SNAP_DEGREES of it; with
+    `perpendicular_to`, only axes perpendicular to that direction are candidates."""
+    for axes in _axes(rig):
+        if perpendicular_to is not None:
+            axes = axes - np.outer(axes @ perpendicular_to, perpendicular_to)
+            keep = np.linalg.norm(axes, axis=1) > 0.5
+            if not keep.any():
+                continue
+            axes = axes[keep] / np.linalg.norm(axes[keep], axis=1, keepdims=True)
+        cos = axes @ v
+        if cos.max() >= np.cos(np.radians(SNAP_DEGREES)):
+            return axes[int(np.argmax(cos))]
+    return v
+
+
+def _up_from_feet(rig: Rig, verts: np.ndarray, joints: np.ndarray, across: np.ndarray | None):
+    """The axis (world or skin, perpendicular to `across` if given) along which the feet are
+    lowest: feet stand at the bottom of a character, biped or quadruped, while along its length
+    or width they sit in the middle (measured: feet at 0–18 % of the height, 33–50 % of the
+    length for the shared sources). The feet are the skin their joints dominate; None without
+    feet."""
+    feet = foot_joints(rig)
+    if not feet:
+        return None
+    dominant = rig.joints[np.arange(len(rig.weights)), np.argmax(rig.weights, axis=1)]
+    on_feet = np.isin(dominant, feet)
+    feet_at = verts[on_feet].mean(0) if on_feet.any() else joints[feet].mean(0)
+    axes = np.concatenate(_axes(rig))
+    if across is not None:
+        axes = axes[np.abs(axes @ across) < 1e-6]
+    if not len(axes):
+        return None
+    proj = verts @ axes.T
+    lo, span = proj.min(0), np.maximum(np.ptp(proj, axis=0), 1e-30)
+    return axes[int(np.argmin((feet_at @ axes.T - lo) / span))]
+
+
+def _facing_from_skeleton(rig: Rig, verts: np.ndarray, joints: np.ndarray, up: np.ndarray):
+    """Facing perpendicular to `up`: from the joints named left and right (a character faces
+    left × up), else from where toes point (a foot joint's offset from its foot-joint parent),
+    else from where the head sits off the body's centre (quadrupeds); None without any cue."""
+    flat = lambda v: v - (v @ up) * up  # noqa: E731
+    size = float(np.ptp(verts, axis=0).max()) or 1.0
+    side = np.array([_side(n) for n in rig.joint_names])
+    if (side > 0).any() and (side < 0).any():
+        left = flat(joints[side > 0].mean(0) - joints[side < 0].mean(0))
+        if np.linalg.norm(left) > 0.01 * size:
+            return _unit(np.cross(left, up))
+    feet = set(foot_joints(rig))
+    toes = [j for j in feet if rig.joint_parents[j] in feet]
+    if toes:
+        ahead = flat((joints[toes] - joints[rig.joint_parents[toes]]).mean(0))
+        if np.linalg.norm(ahead) > 0.01 * size:
+            return _unit(ahead)
+    heads = [j for j, n in enumerate(rig.joint_names) if "head" in _tokens(n)]
+    if heads:
+        ahead = flat(joints[heads[0]] - verts.mean(0))
+        if np.linalg.norm(ahead) > 0.05 * size:
+            return _unit(ahead)
+    return None
+
+
+def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking unit `a` to unit `b` (half a turn about an axis
+    perpendicular to `a` when they are opposite)."""
+    v, c = np.cross(a, b), float(a @ b)
+    if c < -1 + 1e-9:
+        p = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+        p = _unit(p)
+        return 2 * np.outer(p, p) - np.eye(3)
+    k = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    return np.eye(3) + k + k @ k / (1 + c)
+
+
+def character_frame(
+    rig: Rig, up: str | np.ndarray | None = None, facing: str | np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """(up, facing): unit directions in `rig`'s world coordinates, perpendicular.
+
+    Up is the axis along which the feet are lowest (:func:`foot_joints`); facing is left × up
+    from the joints named left and right, else where the toes or the head point. Both are
+    snapped to a world axis within SNAP_DEGREES. Without feet, up is glTF's +Y; without a facing
+    cue, facing is glTF's +Z turned as +Y was turned onto up (Blender's −Y for a Z-up rig).
+    `up` and `facing` (``"x"``, ``"-z"``, … or vectors) override either.
+    """
+    u = None if up is None else parse_axis(up, "up")
+    f = None if facing is None else parse_axis(facing, "facing")
+    if u is not None and f is not None and abs(u @ f) > 1e-3:
+        raise ArgumentError(f"facing: must be perpendicular to up ({up!r}), not {facing!r}")
+    verts, joints = _bind_state(rig)
+    if u is None:
+        u = _up_from_feet(rig, verts, joints, f)
+        if u is None:
+            g = GLTF_UP if f is None else GLTF_UP - (GLTF_UP @ f) * f
+            # Facing ±Y leaves glTF's up nowhere to go: take +Z (Blender's up).
+            u = _unit(g) if np.linalg.norm(g) > 1e-6 else np.array([0, 0, 1.0])
+        u = _snap(u, rig, f)
+    if f is None:
+        f = _facing_from_skeleton(rig, verts, joints, u)
+        if f is None:
+            f = _rotation_between(GLTF_UP, u) @ GLTF_FACING
+        f = _snap(_unit(f - (f @ u) * u), rig, u)
+    return u, f
+
+
+def carry_frame(frame: tuple[np.ndarray, np.ndarray], src: Rig, dst: Rig) -> tuple[np.ndarray, np.ndarray]:
+    """`src`'s (up, facing) in `dst`'s world, through their skin frames: a transfer's skin frame
+    is its source's (same joints, same bind orientations), placed in the target by the armature
+    similarity, so this is where the source's up and facing went. Snapped as in
+    :func:`character_frame`."""
+    to_skin = np.linalg.inv(src.skin_to_world[:3, :3])
+    m = dst.skin_to_world[:3, :3] @ to_skin
+    u = _snap(_unit(m @ frame[0]), dst)
+    f = m @ frame[1]
+    return u, _snap(_unit(f - (f @ u) * u), dst, u)
 
 
 @dataclass
@@ -73,12 +278,18 @@ class Panel:
     # Extra polylines drawn on top (the network's paths), and whether colours are per face.
     lines: list[np.ndarray] = field(default_factory=list)
     face_colours: bool = False
+    # The character's up and facing directions in world coordinates (the screen's up is `up`).
+    up: np.ndarray = field(default_factory=lambda: GLTF_UP.copy())
+    facing: np.ndarray = field(default_factory=lambda: GLTF_FACING.copy())
+
+    @property
+    def basis(self) -> np.ndarray:
+        """(3, 3) rows: screen x, screen y and towards the viewer, in world coordinates."""
+        return view_basis(self.view, self.up, self.facing)
 
     def screen(self, points: np.ndarray) -> np.ndarray:
         """(P, 2) screen coordinates (world units) of world points in this panel's view."""
-        ax_x, ax_y, _ = VIEWS[self.view]
-        p = np.asarray(points, dtype=np.float64)
-        return np.stack([p @ ax_x, p @ ax_y], axis=1)
+        return np.asarray(points, dtype=np.float64) @ self.basis[:2].T
 
     def pixels(self, points: np.ndarray) -> np.ndarray:
         """(P, 2) image pixel coordinates (column, row; row 0 at the top) of world points."""
@@ -112,10 +323,22 @@ def _bones(rig: Rig) -> list[tuple[int, int]]:
     return [(int(p), j) for j, p in enumerate(rig.joint_parents) if p >= 0]
 
 
-def _posed_panel(rig: Rig, clip: Clip, t: float, title: str) -> Panel:
+def _posed_panel(rig: Rig, clip: Clip, t: float, title: str, frame) -> Panel:
     glob = forward_kinematics(trs_to_matrix(*local_pose(rig, clip, t)), rig.joint_parents)
     verts, joints = rig.to_world(posed_positions(rig, clip, t)), rig.to_world(glob[:, :3, 3])
-    return Panel(title, rig.path, clip.name, t, "front", verts, rig.faces, joints, _bones(rig))
+    return Panel(
+        title,
+        rig.path,
+        clip.name,
+        t,
+        "front",
+        verts,
+        rig.faces,
+        joints,
+        _bones(rig),
+        up=frame[0],
+        facing=frame[1],
+    )
 
 
 def vertex_colours(rig: Rig, joint: str | None = None) -> np.ndarray:
@@ -171,9 +394,9 @@ def frame_times(clip: Clip, frames: int) -> list[float]:
 
 
 def _shaded_faces(
-    verts: np.ndarray, faces: np.ndarray, colours: np.ndarray, view: str, per_face: bool = False
+    verts: np.ndarray, faces: np.ndarray, colours: np.ndarray, basis: np.ndarray, per_face: bool = False
 ):
-    ax_x, ax_y, towards = VIEWS[view]
+    ax_x, ax_y, towards = basis
     tri = verts[faces]  # (F, 3, 3)
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     ln = np.linalg.norm(n, axis=1)
@@ -196,7 +419,7 @@ def _draw_panel(ax, panel: Panel, colours: np.ndarray) -> None:
     from matplotlib import patheffects
     from matplotlib.collections import LineCollection, PolyCollection
 
-    poly, rgb = _shaded_faces(panel.vertices, panel.faces, colours, panel.view, panel.face_colours)
+    poly, rgb = _shaded_faces(panel.vertices, panel.faces, colours, panel.basis, panel.face_colours)
     # Edges in the face colour close the hairline cracks Agg leaves between filled triangles; on
     # large meshes the triangles are about a pixel and the strokes only cost time.
     edges = len(panel.faces) <= NO_EDGES_ABOVE_FACES
@@ -251,6 +474,8 @@ def render_preview(
     frames: int = 0,
     clip: str | None = None,
     panel_width: int = 360,
+    up: str | np.ndarray | None = None,
+    facing: str | np.ndarray | None = None,
 ) -> Preview:
     """Renders a preview of `rig` (typically a transfer's output glb).
 
@@ -259,6 +484,11 @@ def render_preview(
     whose name contains "walk", else "run", else the first);
     with `source`, a second row with the source posed by its own clip of the same name at the same
     times, coloured by the same palette. Each row shares one scale, so motion and size compare.
+
+    Characters are drawn upright, facing the viewer: `rig` by :func:`character_frame` (`up` and
+    `facing`, e.g. ``"z"`` and ``"-y"``, override it in `rig`'s world axes), the source by the
+    same frame carried through the armature (:func:`carry_frame`), so the strips line up. An
+    unrelated source (other joints) gets its own frame.
     """
     rig = rig if isinstance(rig, Rig) else load_rig(rig)
     src = None if source is None else (source if isinstance(source, Rig) else load_rig(source))
@@ -270,6 +500,14 @@ def render_preview(
         raise ArgumentError(f"panel_width: must be from 120 to 1200 pixels, not {panel_width!r}")
     colours = vertex_colours(rig, joint)
     bones = _bones(rig)
+    related = src is not None and src.joint_names == rig.joint_names
+    if related and up is None and facing is None:
+        # The source's own frame, carried into the rig: the armature fit says where it went.
+        s_frame = character_frame(src)
+        frame = carry_frame(s_frame, src, rig)
+    else:
+        frame = character_frame(rig, up, facing)
+        s_frame = None if src is None else carry_frame(frame, rig, src) if related else character_frame(src)
     name = os.path.basename(rig.path)
     mode = f"weights of {joint}" if joint else "colour = dominant joint"
     rows: list[list[tuple[Panel, np.ndarray]]] = []
@@ -278,7 +516,17 @@ def render_preview(
         [
             (
                 Panel(
-                    f"{name}: bind pose, {view} ({mode})", rig.path, None, None, view, v, rig.faces, jp, bones
+                    f"{name}: bind pose, {view} ({mode})",
+                    rig.path,
+                    None,
+                    None,
+                    view,
+                    v,
+                    rig.faces,
+                    jp,
+                    bones,
+                    up=frame[0],
+                    facing=frame[1],
                 ),
                 colours,
             )
@@ -289,7 +537,7 @@ def render_preview(
         c = _find_clip(rig, clip)
         times = frame_times(c, frames)
         label = [f"{name}: {c.name} t={times[0]:.2f}s"] + [f"t={t:.2f}s" for t in times[1:]]
-        rows.append([(_posed_panel(rig, c, t, lb), colours) for t, lb in zip(times, label)])
+        rows.append([(_posed_panel(rig, c, t, lb, frame), colours) for t, lb in zip(times, label)])
         if src is not None:
             if src.joint_names != rig.joint_names:
                 raise ArgumentError(
@@ -299,7 +547,7 @@ def render_preview(
             s_col = vertex_colours(src, joint)
             s_name = os.path.basename(src.path)
             label = [f"source {s_name}: {sc.name} t={times[0]:.2f}s"] + [f"t={t:.2f}s" for t in times[1:]]
-            rows.append([(_posed_panel(src, sc, t, lb), s_col) for t, lb in zip(times, label)])
+            rows.append([(_posed_panel(src, sc, t, lb, s_frame), s_col) for t, lb in zip(times, label)])
     return _compose(rows, panel_width)
 
 
