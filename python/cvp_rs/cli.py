@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -112,17 +113,36 @@ def _cmd_preview(args: argparse.Namespace) -> int:
         frames=args.frames,
         clip=args.clip,
         panel_width=args.panel_width,
+        up=args.up,
+        facing=args.facing,
     )
     pv.save(out)
     log(f"wrote preview {out} ({pv.image.shape[1]}x{pv.image.shape[0]}, {len(pv.panels)} panels)")
     return 0
 
 
+#: What the demo writes into its folder (``cvp-rs demo -o DIR``).
+DEMO_NAME = "knight_on_smpl"
+DEMO_FILES = tuple(DEMO_NAME + ext for ext in (".glb", ".png", ".report.json"))
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
+    from .errors import FileFormatError
     from .examples import example_path
 
-    out = Path(args.output)
-    report = out.with_suffix(".report.json")
+    folder = Path(args.output)
+    if folder.suffix.lower() == ".glb":
+        raise FileFormatError(
+            f"{folder}: -o names the demo's folder (it writes {', '.join(DEMO_FILES)} into it), not a .glb"
+        )
+    if folder.exists() and not folder.is_dir():
+        raise FileFormatError(f"{folder}: cannot write the demo there: it is a file, not a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise FileFormatError(f"{folder}: cannot create the demo folder: {e.strerror}") from None
+    out = folder / DEMO_FILES[0]
+    report = folder / DEMO_FILES[2]
     code = _run_transfer(
         example_path("source"),
         example_path("target"),
@@ -134,9 +154,11 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         quiet=args.quiet,
         preview=True,
     )
-    print(f"demo: {out} (the SMPL body rigged and animated with the knight's skeleton and 12 clips)")
-    print(f"      preview: {out.with_suffix('.png')}; report: {report}")
-    print(f"      models and licences: {example_path('attribution')}")
+    print(f"demo: wrote {folder}{os.sep}")
+    print(f"  {out}  the SMPL body rigged and animated with the knight's skeleton and 12 clips")
+    print(f"  {out.with_suffix('.png')}  preview: weights, bones, 4 walk frames, the knight below")
+    print(f"  {report}  timings, joints outside the target, stage statistics")
+    print(f"  models and licences: {example_path('attribution')}")
     return code
 
 
@@ -180,10 +202,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames", type=int, default=0, help="add a strip of N posed frames (0-24, default 0)")
     p.add_argument("--clip", help="clip to pose (default: a walk, else a run, else the first clip)")
     p.add_argument("--panel-width", type=int, default=360, help="pixels per frame panel (120-1200)")
+    p.add_argument(
+        "--up",
+        help="the rig's up axis in its file: x, y, z, -x, -y or -z (default: the axis its feet are "
+        "lowest along)",
+    )
+    p.add_argument(
+        "--facing",
+        help="the axis the rig faces: x, y, z, -x, -y or -z, perpendicular to up (default: from its "
+        "joints named left and right)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(run=_cmd_preview)
     p = sub.add_parser("demo", help="transfer the bundled knight onto the bundled SMPL body")
-    p.add_argument("-o", "--output", default="cvp-demo.glb", help="output .glb (default: cvp-demo.glb)")
+    p.add_argument(
+        "-o",
+        "--output",
+        default="cvp-demo",
+        metavar="DIR",
+        help=f"folder to write {', '.join(DEMO_FILES)} into, created if missing (default: cvp-demo)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(run=_cmd_demo)
     return ap
