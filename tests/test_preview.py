@@ -9,7 +9,7 @@ import pytest
 from cvp_rs.cli import main
 from cvp_rs.preview import BACKGROUND, render_preview
 from PIL import Image
-from shared_data import SOURCES, pair_files
+from shared_data import PAIRS, SOURCES, pair_files
 
 PAIR = "CesiumMan__SMPL_human_man.json"
 
@@ -164,6 +164,8 @@ def test_cli_preview_and_transfer_preview(transferred, tmp_path, capsys):
         (["--frames", "2", "--clip", "Dance"], "clip 'Dance' not found"),
         (["--frames", "99"], "frames: must be an integer from 0 to 24"),
         (["--panel-width", "5"], "panel_width: must be from 120 to 1200"),
+        (["--up", "w"], "up: must be one of x, y, z, -x, -y, -z, not 'w'"),
+        (["--up", "y", "--facing", "-y"], "facing: must be perpendicular to up"),
     ],
 )
 def test_cli_preview_bad_options(transferred, tmp_path, capsys, args, message):
@@ -239,3 +241,179 @@ def test_culling_draws_the_same_picture(transferred, monkeypatch, inward):
     culled = render_preview(rig).image
     same = (np.abs(full.astype(int) - culled.astype(int)).max(axis=-1) <= 8).mean()
     assert same >= 0.995, same
+
+
+# --- Upright: every character stands with its up axis up and faces the viewer ---------------------
+
+
+def _angle(a, b) -> float:
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return float(np.degrees(np.arccos(np.clip(a @ b / np.linalg.norm(a) / np.linalg.norm(b), -1, 1))))
+
+
+def _anatomy(names, positions) -> tuple[np.ndarray, np.ndarray]:
+    """(up, forward) from a feature file's named points, independent of the skeleton the preview
+    reads: head top minus heels and face minus back of the head (humans), back minus belly and
+    nose minus rump (quadrupeds)."""
+    p = dict(zip(names, positions))
+    mean = lambda *keys: np.mean([p[k] for k in keys], axis=0)  # noqa: E731
+    if "face_front" in p:
+        up, ahead = p["head_top"] - mean("l_heel", "r_heel"), p["face_front"] - p["head_back"]
+    else:
+        up, ahead = p["back_mid"] - p["belly_mid"], p["nose"] - p["rump"]
+    up = up / np.linalg.norm(up)
+    return up, ahead - (ahead @ up) * up
+
+
+@pytest.fixture(scope="module")
+def pair_outputs(tmp_path_factory):
+    d = tmp_path_factory.mktemp("pairs")
+    out = {}
+    for name in PAIRS:
+        tr = cvp_rs.transfer(*pair_files(name))
+        out[name] = (tr, tr.save(d / (name[: -len(".json")] + ".glb")))
+    return out
+
+
+def test_views_are_right_handed_rotations():
+    from cvp_rs.preview import VIEWS, view_basis
+
+    for up, facing in [("y", "z"), ("z", "-y"), ("-x", "y")]:
+        u, f = cvp_rs.preview.parse_axis(up, "up"), cvp_rs.preview.parse_axis(facing, "facing")
+        for view in VIEWS:
+            b = view_basis(view, u, f)
+            np.testing.assert_allclose(b @ b.T, np.eye(3), atol=1e-12)
+            assert np.linalg.det(b) == pytest.approx(1.0)  # no mirror image
+            np.testing.assert_allclose(b[1], u)
+        np.testing.assert_allclose(view_basis("front", u, f)[2], f)  # the front view sees the face
+
+
+@pytest.mark.parametrize("pair", PAIRS)
+def test_both_strips_stand_upright_and_face_the_viewer(pair_outputs, pair):
+    """For the four shared pairs, Y-up and Z-up targets alike, the drawn up and facing agree with
+    the feature points' anatomy (not used by the preview) on the target and on the source strip.
+    Before the fix the Z-up Husky was drawn 90° off (seen from above)."""
+    tr, glb = pair_outputs[pair]
+    pv = render_preview(glb, source=tr.source, frames=1)
+    target_panel, source_panel = pv.panels[2], pv.panels[3]
+    p = tr.pairs
+    up, ahead = _anatomy(p.names, tr.target.positions[p.target_vertex])
+    # Measured 1.2–3.3°: the anatomy is not quite axis-aligned; a wrong axis is 90° or 180° off.
+    assert _angle(target_panel.up, up) < 6
+    assert _angle(target_panel.facing, ahead) < 6
+    s_up, s_ahead = _anatomy(p.names, tr.source.to_world(tr.source.positions[p.source_vertex]))
+    assert _angle(source_panel.up, s_up) < 15  # measured 3.3–8.7°
+    if not pair.startswith("Quaternius_KnightCharacter"):
+        # The knight's shared points put face_front, toes and kneecaps on its back (z < 0), while
+        # its rig faces +Z (pole targets before the knees, knees flexing to +Z in the walk).
+        assert _angle(source_panel.facing, s_ahead) < 15  # measured 3.3–10.9°
+    # And the picture agrees: the head (or back) is drawn above the feet (or belly).
+    top, bottom = (
+        ("head_top", "l_heel") if "head_top" in p.names and "l_heel" in p.names else ("back_mid", "belly_mid")
+    )
+    rows = target_panel.pixels(
+        tr.target.positions[p.target_vertex[[p.names.index(top), p.names.index(bottom)]]]
+    )[:, 1]
+    assert rows[0] < rows[1]
+
+
+def test_z_up_husky_is_drawn_standing(pair_outputs):
+    """The Husky OBJ is Z-up and faces −Y; the fox above it keeps glTF's Y-up, +Z."""
+    tr, glb = pair_outputs["Fox__Quaternius_Husky_static.json"]
+    pv = render_preview(glb, source=tr.source, frames=1)
+    np.testing.assert_allclose(pv.panels[0].up, [0, 0, 1], atol=1e-12)
+    np.testing.assert_allclose(pv.panels[0].facing, [0, -1, 0], atol=1e-12)
+    np.testing.assert_allclose(pv.panels[3].up, [0, 1, 0], atol=1e-12)
+    np.testing.assert_allclose(pv.panels[3].facing, [0, 0, 1], atol=1e-12)
+    # Without the source, the target's own skeleton gives the same frame.
+    alone = render_preview(glb).panels[0]
+    np.testing.assert_allclose(alone.up, [0, 0, 1], atol=1e-12)
+    np.testing.assert_allclose(alone.facing, [0, -1, 0], atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def z_up_human(tmp_path_factory):
+    """CesiumMan on SMPL turned Z-up (a real Z-up file: the transfer is redone on the turned mesh)."""
+    import dataclasses
+
+    s, t, f = pair_files(PAIR)
+    src, tgt = cvp_rs.load_rig(s), cvp_rs.load_mesh(t)
+    pairs = cvp_rs.load_features(f, src, tgt)
+    x, y, z = tgt.positions.T
+    turned = dataclasses.replace(tgt, positions=np.stack([x, -z, y], axis=1))  # +Y → +Z, +Z → −Y
+    out = tmp_path_factory.mktemp("zup") / "zup.glb"
+    tr = cvp_rs.transfer(src, turned, pairs)
+    tr.save(out)
+    return tr, out
+
+
+@pytest.mark.parametrize("axis", ["y", "z"])
+def test_view_up_is_head_minus_feet_in_y_up_and_z_up_files(transferred, z_up_human, axis):
+    tr, glb = z_up_human
+    if axis == "y":
+        s, t, f = pair_files(PAIR)
+        tgt = cvp_rs.load_mesh(t)
+        pairs, glb = cvp_rs.load_features(f, cvp_rs.load_rig(s), tgt), transferred
+    else:
+        tgt, pairs = tr.target, tr.pairs
+    panel = render_preview(glb).panels[0]
+    up, ahead = _anatomy(pairs.names, tgt.positions[pairs.target_vertex])
+    assert _angle(panel.up, up) < 5  # measured 3.0°
+    assert _angle(panel.facing, ahead) < 5
+    np.testing.assert_allclose(panel.up, np.eye(3)["xyz".index(axis)], atol=1e-12)
+
+
+def _turn(rig, rot):
+    import dataclasses
+
+    m = np.eye(4)
+    m[:3, :3] = rot
+    return dataclasses.replace(rig, skin_to_world=m @ rig.skin_to_world)
+
+
+def _rotation(axis, degrees):
+    a = np.asarray(axis, float) / np.linalg.norm(axis)
+    k = np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+    t = np.radians(degrees)
+    return np.eye(3) + np.sin(t) * k + (1 - np.cos(t)) * k @ k
+
+
+@pytest.mark.parametrize(
+    "which, axis, degrees",
+    [
+        ("transferred", [1, 0, 0], 90),  # a Z-up export
+        ("transferred", [0, 0, 1], 90),  # lying on its side
+        ("transferred", [0, 1, 0], 180),  # facing away
+        ("CesiumMan.glb", [1, 2, 3], 37),  # no world axis near: its skin frame's axes are used
+        ("Fox.glb", [1, 0, 0], 90),  # a Z-up quadruped source
+    ],
+)
+def test_a_turned_rig_previews_the_same_way_up(transferred, which, axis, degrees):
+    """Turning the whole character in its world turns its frame with it: the same picture. (An
+    odd angle is tested on sources, whose skin frames are axis-aligned with the character; a
+    transfer's skin frame is its armature fit, a degree or two off the target's axes.)"""
+    rig = cvp_rs.load_rig(transferred if which == "transferred" else SOURCES / which)
+    rot = _rotation(axis, degrees)
+    plain, turned = render_preview(rig, frames=0), render_preview(_turn(rig, rot), frames=0)
+    for a, b in zip(plain.panels, turned.panels):
+        np.testing.assert_allclose(b.up, rot @ a.up, atol=1e-6)
+        np.testing.assert_allclose(b.facing, rot @ a.facing, atol=1e-6)
+        np.testing.assert_allclose(b.screen(b.vertices), a.screen(a.vertices), atol=1e-6 * np.ptp(a.vertices))
+    same = (np.abs(plain.image.astype(int) - turned.image.astype(int)).max(axis=-1) <= 8).mean()
+    assert same >= 0.999, same
+
+
+def test_up_and_facing_override(transferred, tmp_path):
+    rig = cvp_rs.load_rig(transferred)
+    panel = render_preview(rig, up="x", facing="-z").panels[0]
+    np.testing.assert_allclose(panel.up, [1, 0, 0])
+    np.testing.assert_allclose(panel.facing, [0, 0, -1])
+    # Only `up` given: facing still comes from the skeleton, as left × up, so an upside-down
+    # character keeps its left side on the left of the picture (no mirror image): it faces −Z.
+    panel = render_preview(rig, up="-y").panels[0]
+    np.testing.assert_allclose(panel.facing, [0, 0, -1], atol=1e-12)
+    # The CLI takes the same words; giving the found frame changes nothing.
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    assert main(["preview", str(transferred), "-o", str(a), "--quiet"]) == 0
+    assert main(["preview", str(transferred), "-o", str(b), "--quiet", "--up", "+y", "--facing", "z"]) == 0
+    assert a.read_bytes() == b.read_bytes()

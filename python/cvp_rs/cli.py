@@ -227,8 +227,19 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _join_negative_axes(argv: list[str]) -> list[str]:
+    """`--up -z` → `--up=-z`: argparse takes a lone `-z` for an option and refuses the value."""
+    out: list[str] = []
+    for a in argv:
+        if out and out[-1] in ("--up", "--facing") and a.lower() in ("-x", "-y", "-z"):
+            out[-1] = f"{out[-1]}={a}"
+        else:
+            out.append(a)
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    args = build_parser().parse_args(_join_negative_axes(list(sys.argv[1:] if argv is None else argv)))
     try:
         return int(args.run(args))
     except CvpError as e:
