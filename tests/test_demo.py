@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
+import os
+import shutil
+import subprocess
+from pathlib import Path
 
 import cvp_rs
 import numpy as np
@@ -133,3 +137,63 @@ def test_shared_features_bleed_the_left_arm_and_compress_the_legs():
     # The transfer points at the loose spot itself.
     loose = {frozenset(m["features"]) for m in tr.report["patch_area_mismatch"]}
     assert frozenset({"l_elbow", "belly", "l_shoulder"}) in loose
+
+
+# --- `cvp-rs demo`: one folder, nothing left beside it ---------------------------------------------
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_demo_writes_one_folder(tmp_path, monkeypatch, capsys):
+    from cvp_rs.cli import DEMO_FILES, main
+
+    monkeypatch.chdir(tmp_path)
+    assert DEMO_FILES == ("knight_on_smpl.glb", "knight_on_smpl.png", "knight_on_smpl.report.json")
+    assert main(["demo", "--quiet"]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cvp-demo"]
+    assert sorted(p.name for p in (tmp_path / "cvp-demo").iterdir()) == sorted(DEMO_FILES)
+    out = capsys.readouterr().out
+    assert "cvp-demo/knight_on_smpl.glb" in out and "cvp-demo/knight_on_smpl.png" in out
+    rig = cvp_rs.load_rig(tmp_path / "cvp-demo" / "knight_on_smpl.glb")
+    assert rig.joint_count == 31 and len(rig.clips) == 12
+    # -o DIR: created with its parents; run again over it, the same three files.
+    nested = tmp_path / "a" / "b"
+    assert main(["demo", "-o", str(nested), "--quiet"]) == 0
+    assert main(["demo", "-o", str(nested), "--quiet"]) == 0
+    assert sorted(p.name for p in nested.iterdir()) == sorted(DEMO_FILES)
+
+
+@pytest.mark.parametrize(
+    "name, message",
+    [("x.glb", "-o names the demo's folder"), ("afile", "it is a file, not a folder")],
+)
+def test_demo_bad_output(tmp_path, capsys, name, message):
+    from cvp_rs.cli import main
+
+    (tmp_path / "afile").write_text("")
+    assert main(["demo", "-o", str(tmp_path / name), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("cvp-rs: error: ") and message in err and "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
+
+
+@pytest.mark.skipif(shutil.which("git") is None, reason="needs git")
+def test_demo_leaves_a_clone_clean(tmp_path):
+    """Run where a user runs it, the root of a clone: `git status` shows nothing. The clone is a
+    fresh repository holding this checkout's .gitignore (committed or not), so the check is of the
+    file under test."""
+    from cvp_rs.cli import main
+
+    git = lambda *a: subprocess.run(["git", *a], cwd=tmp_path, check=True, capture_output=True, text=True)  # noqa: E731
+    git("init", "-q")
+    shutil.copy(ROOT / ".gitignore", tmp_path / ".gitignore")
+    git("add", ".gitignore")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "-m", "ignore")
+    cwd = os.getcwd()
+    os.chdir(tmp_path)
+    try:
+        assert main(["demo", "--quiet"]) == 0
+    finally:
+        os.chdir(cwd)
+    assert (tmp_path / "cvp-demo" / "knight_on_smpl.glb").is_file()
+    assert git("status", "--porcelain", "--untracked-files=all").stdout == ""
