@@ -50,7 +50,7 @@ def _run_transfer(source, target, features, out, *, max_influences, clips, repor
     path = tr.save(out)
     log(f"wrote {path} ({path.stat().st_size} bytes)")
     if report:
-        from .transfer import write_atomic
+        from .atomic import write_atomic
 
         write_atomic(report, report_json(tr).encode())
         log(f"wrote report {report}")

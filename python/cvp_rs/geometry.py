@@ -115,3 +115,11 @@ def linear_blend_skinning(
         m = skin[joints[:, k]]
         out += w[:, k : k + 1] * np.einsum("nab,nb->na", m[:, :3, :], hom)
     return out
+
+
+def local_bind_trs(bind: np.ndarray, parents: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Local TRS of each joint from bind matrices (parents' frames; roots relative to identity)."""
+    local = np.empty_like(bind)
+    for j, p in enumerate(parents):
+        local[j] = bind[j] if p < 0 else np.linalg.inv(bind[p]) @ bind[j]
+    return matrix_to_trs(local)

@@ -197,8 +197,7 @@ def _map_values(
 
 
 def write_transfer(tr: Transfer) -> bytes:
-    from .geometry import matrix_to_quat
-    from .transfer import local_bind_trs
+    from .geometry import local_bind_trs, matrix_to_quat
 
     src, tgt = tr.source, tr.target
     doc = gl.GLTF2(asset=gl.Asset(generator="cvp-rs", version="2.0"))

@@ -307,7 +307,7 @@ class Preview:
 
     def save(self, path: str | os.PathLike) -> Path:
         """Writes the PNG atomically (temporary file + rename)."""
-        from .transfer import write_atomic
+        from .atomic import write_atomic
 
         p = Path(path)
         if p.suffix.lower() != ".png":

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -21,10 +20,11 @@ from pathlib import Path
 import numpy as np
 
 from . import _core
+from .atomic import write_atomic
 from .cross import CrossMap, cross_parameterize
 from .errors import ArgumentError, FileFormatError
 from .features import FeaturePairs, load_features
-from .geometry import matrix_to_trs
+from .gltf_writer import write_transfer
 from .rig import Mesh, Rig, load_mesh, load_rig
 
 Progress = Callable[[str], None]
@@ -54,8 +54,6 @@ class Transfer:
 
     def save(self, path: str | os.PathLike) -> Path:
         """Writes a binary glTF atomically (temporary file + rename): a failure leaves nothing."""
-        from .gltf_writer import write_transfer
-
         _check_output_path(path)
         return write_atomic(path, write_transfer(self))
 
@@ -168,36 +166,8 @@ def transfer(
     )
 
 
-def local_bind_trs(bind: np.ndarray, parents: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Local TRS of each joint from bind matrices (parents' frames; roots relative to identity)."""
-    local = np.empty_like(bind)
-    for j, p in enumerate(parents):
-        local[j] = bind[j] if p < 0 else np.linalg.inv(bind[p]) @ bind[j]
-    return matrix_to_trs(local)
-
-
 def report_json(tr: Transfer) -> str:
     return json.dumps(tr.report, indent=2, sort_keys=True, default=float)
-
-
-def write_atomic(path: str | os.PathLike, data: bytes) -> Path:
-    """Writes `data` to a temporary file beside `path`, then renames it into place."""
-    out = Path(path)
-    if not out.parent.exists():
-        raise FileFormatError(f"{out}: cannot write: directory {out.parent} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; outputs are ordinary files
-        os.replace(tmp, out)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return out
 
 
 def _check_output_path(path: str | os.PathLike) -> None:
