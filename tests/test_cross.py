@@ -132,7 +132,7 @@ def test_round_trip(pair):
 def test_round_trip_is_at_the_resampling_floor(pair):
     """Between different characters the round trip measures resampling, not inconsistency.
 
-    Without the map refinement both directions are composed through one common base domain, so
+    Without the reprojection both directions are composed through one common base domain, so
     they are exact inverses as maps; sampled at the vertices and interpolated linearly across
     the other mesh's faces they still lose 0.81 / 1.65 / 1.03 / 2.81 % (CesiumMan, Fox, Husky,
     Knight): a coarse face's corner images span a curved, unevenly stretched region (a quarter of
@@ -193,7 +193,7 @@ def remeshed_copy(v, f, keep, rng, amount=0.15):
 
 def test_remeshed_copy_of_cesium_man():
     """A mesh mapped to a remeshed copy of itself. Measured: mean 0.18 %, max 0.90 % of the bbox
-    diagonal with the map refinement, 0.24 % / 2.48 % without (the issue's goal: ≤ 0.5 % mean,
+    diagonal with the reprojection, 0.24 % / 2.48 % without (the issue's goal: ≤ 0.5 % mean,
     ≤ 2 % max)."""
     rig = cvp_rs.load_rig(SOURCES / "CesiumMan.glb")
     s, t, f = pair_files("CesiumMan__SMPL_human_man.json")
@@ -355,9 +355,9 @@ def test_bad_inputs_are_named_errors():
         cvp_rs.cross_parameterize(fin, sphere, _pairs_on(names, fmain, main))
 
 
-def test_exhausted_refinement_budget_is_a_named_error():
-    """A network that needs local refinement (CesiumMan → SMPL: 5–7 refinements over its paths),
-    given no refinement budget, fails fast with an error naming the mesh and both features."""
+def test_exhausted_split_budget_is_a_named_error():
+    """A network that needs local splits (CesiumMan → SMPL: 5–7 split rounds over its paths),
+    given no split budget, fails fast with an error naming the mesh and both features."""
     s, t, f = pair_files("CesiumMan__SMPL_human_man.json")
     src, tgt = cvp_rs.load_rig(s), cvp_rs.load_mesh(t)
     pairs = cvp_rs.load_features(f, src, tgt)
@@ -366,7 +366,7 @@ def test_exhausted_refinement_budget_is_a_named_error():
         with pytest.raises(cvp_rs.MeshError) as e:
             cvp_rs.cross_parameterize(src, tgt, pairs, split_rounds=rounds)
         msg = str(e.value)
-        assert f"refinement budget ({rounds} rounds)" in msg
+        assert f"local split budget ({rounds} rounds)" in msg
         assert "CesiumMan.glb" in msg or "SMPL_human_man.obj" in msg
         named = [n for n in pairs.names if f"'{n}'" in msg]
         assert len(named) == 2, msg
@@ -413,8 +413,8 @@ def numpy_smooth(values: np.ndarray, edges: np.ndarray, iterations: int) -> np.n
     return v
 
 
-def numpy_refine(x, x_faces, onto, onto_faces, face, bary, fixed, rounds, smoothing, radius):
-    """The map refinement's rounds in numpy (the reference for `cvp_core::refine::refine_map`)."""
+def numpy_reproject(x, x_faces, onto, onto_faces, face, bary, fixed, rounds, smoothing, radius):
+    """The reprojection rounds in numpy (the reference for `cvp_core::cross::reproject::reproject_map`)."""
     edges = numpy_mesh_edges(x_faces)
     corners = onto[onto_faces]
     hom = np.c_[x - x.mean(axis=0), np.ones(len(x))]
@@ -457,8 +457,8 @@ def test_refinement_in_rust_matches_the_numpy_formulation(pair):
     fixed[fs.main_vertex_of_raw[cm.pairs.target_vertex]] = True
     args = (fs.main_positions, fs.main_faces, ts.main_positions, ts.main_faces, face, bary, fixed)
     radius = 0.03 * ts.bbox_diagonal
-    f_rust, b_rust, moves = cvp_rs._core.refine_map(*args, 3, 5, radius)
-    f_np, b_np = numpy_refine(*args, 3, 5, radius)
+    f_rust, b_rust, moves = cvp_rs._core.reproject_map(*args, 3, 5, radius)
+    f_np, b_np = numpy_reproject(*args, 3, 5, radius)
     corners = ts.main_positions[ts.main_faces]
     p_rust = np.einsum("nk,nkd->nd", b_rust, corners[f_rust])
     p_np = np.einsum("nk,nkd->nd", b_np, corners[f_np])

@@ -110,7 +110,7 @@ def local_closest_points(
     """(face (N,), bary (N,3)): per query, the closest point found by a best-first walk from
     start_face over faces within `radius` of start_point (see cvp_core::refine)."""
 
-def refine_map(
+def reproject_map(
     frm: npt.NDArray[np.float64],
     frm_faces: npt.NDArray[np.int64],
     onto: npt.NDArray[np.float64],

@@ -187,11 +187,11 @@ fn local_closest_points<'py>(
     surface_points_to_numpy(py, out)
 }
 
-/// The map refinement (`cvp_core::cross::reproject::reproject_map`): (face (N,), bary (N, 3), per-round
+/// The reprojection kernel (`cvp_core::cross::reproject::reproject_map`): (face (N,), bary (N, 3), per-round
 /// largest move (rounds,)).
 #[pyfunction]
 #[allow(clippy::too_many_arguments)]
-fn refine_map<'py>(
+fn reproject_map<'py>(
     py: Python<'py>,
     frm: PyReadonlyArray2<'py, f64>,
     frm_faces: PyReadonlyArray2<'py, i64>,
@@ -204,17 +204,17 @@ fn refine_map<'py>(
     smoothing: usize,
     radius: f64,
 ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>)> {
-    let x = points_from_numpy("refine_map", "frm", &frm)?;
-    let xf = faces_from_numpy("refine_map", &frm_faces, x.len())?;
-    let v = points_from_numpy("refine_map", "onto", &onto)?;
-    let vf = faces_from_numpy("refine_map", &onto_faces, v.len())?;
+    let x = points_from_numpy("reproject_map", "frm", &frm)?;
+    let xf = faces_from_numpy("reproject_map", &frm_faces, x.len())?;
+    let v = points_from_numpy("reproject_map", "onto", &onto)?;
+    let vf = faces_from_numpy("reproject_map", &onto_faces, v.len())?;
     let f = indices_from_numpy(&face);
-    let b: Vec<[f64; 3]> = points_from_numpy("refine_map", "bary", &bary)?
+    let b: Vec<[f64; 3]> = points_from_numpy("reproject_map", "bary", &bary)?
         .into_iter()
         .map(|p| p.to_array())
         .collect();
     let fx: Vec<bool> = fixed.as_array().iter().copied().collect();
-    let out = run(py, "refine_map", || {
+    let out = run(py, "reproject_map", || {
         cvp_core::cross::reproject::reproject_map(
             &x, &xf, &v, &vf, &f, &b, &fx, rounds, smoothing, radius,
         )
@@ -254,7 +254,7 @@ fn smooth_over_edges<'py>(
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(smooth_over_edges, m)?)?;
-    m.add_function(wrap_pyfunction!(refine_map, m)?)?;
+    m.add_function(wrap_pyfunction!(reproject_map, m)?)?;
     m.add_class::<PyMvcCage>()?;
     m.add_function(wrap_pyfunction!(local_closest_points, m)?)?;
     m.add_function(wrap_pyfunction!(mvc_weights, m)?)?;

@@ -3,7 +3,7 @@
 //!
 //! The surface map composed from two patch parameterizations is consistent but carries the
 //! discretization noise of both networks (paths are edge paths on different triangulations).
-//! [`reproject_map`] (called from Python `cvp_rs.cross` as `_core.refine_map`) aligns one surface
+//! [`reproject_map`] (exposed to Python as `_core.reproject_map`; the whole stage is `cross::map_reprojection`) aligns one surface
 //! onto the other with a smooth displacement field and re-projects each vertex onto the other
 //! surface. The projection must
 //! stay *local*, on the sheet of surface the map already chose (two fingers or two legs are
@@ -332,7 +332,7 @@ pub fn reproject_map(
 ) -> Result<ReprojectedMap> {
     let n = frm.len();
     // The item keeps the Python function's name, which callers see in the message.
-    let bad = |what: String| CvpError::argument("refine_map", what);
+    let bad = |what: String| CvpError::argument("reproject_map", what);
     if face.len() != n || bary.len() != n || fixed.len() != n {
         return Err(bad(format!(
             "{n} vertices but {} image faces, {} barycentrics and {} fixed flags",
@@ -613,7 +613,7 @@ mod tests {
     }
 
     #[test]
-    fn refine_map_keeps_an_exact_map() {
+    fn reproject_map_keeps_an_exact_map() {
         let (p, f, face, bary) = sphere_onto_itself();
         let fixed = vec![false; p.len()];
         let r = reproject_map(&p, &f, &p, &f, &face, &bary, &fixed, 4, 5, 0.3).unwrap();
@@ -628,7 +628,7 @@ mod tests {
     }
 
     #[test]
-    fn refine_map_removes_most_of_a_noisy_offset_and_keeps_fixed_images() {
+    fn reproject_map_removes_most_of_a_noisy_offset_and_keeps_fixed_images() {
         let (p, f, _, _) = sphere_onto_itself();
         // Each image pushed off its vertex into one of its faces, picked at random with random
         // weights (noise, not an affine offset): a fixed LCG, so the test is reproducible.
@@ -672,7 +672,7 @@ mod tests {
     }
 
     #[test]
-    fn refine_map_rejects_bad_arguments() {
+    fn reproject_map_rejects_bad_arguments() {
         let (p, f, face, bary) = sphere_onto_itself();
         let fixed = vec![false; p.len()];
         assert!(reproject_map(&p, &f, &p, &f, &face[1..], &bary, &fixed, 1, 1, 0.3).is_err());

@@ -170,7 +170,7 @@ pub(super) fn trace_fixed(
             names[ca.feature as usize], names[cb.feature as usize]
         ),
         format!(
-            "no consistent path found within the refinement budget ({} rounds)",
+            "no consistent path found within the local split budget ({} rounds)",
             m.split_rounds
         ),
     ))
@@ -184,7 +184,7 @@ fn no_path_error(meshes: &[NetworkMesh; 2], a: u32, b: u32, names: &[String]) ->
             names[a as usize], names[b as usize]
         ),
         format!(
-            "no consistent path found within the refinement budget ({} rounds)",
+            "no consistent path found within the local split budget ({} rounds)",
             meshes[0].split_rounds
         ),
     )
