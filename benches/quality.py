@@ -1,6 +1,6 @@
 """Ground-truth quality benchmark (issue 6; METHOD.md §7): cvp-rs against the everyday baseline.
 
-For each single-part shared source S, a case builds a target with a known answer:
+For each single-part test-data source S, a case builds a target with a known answer:
 
 1. a real remesh of S's main surface (midpoint subdivision ×2, then quadric decimation by
    fast-simplification to 1.3× the face count: different vertices, density and connectivity);
@@ -45,8 +45,8 @@ from cvp_rs.pose import posed_positions
 from cvp_rs.transfer import top_k_weights
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from data_paths import SOURCES, require_data  # noqa: E402
 from mesh_ops import midpoint_subdivide  # noqa: E402
-from shared_data import SOURCES  # noqa: E402
 
 SINGLE_PART_SOURCES = ["CesiumMan.glb", "Fox.glb", "Quaternius_KnightCharacter.glb", "Quaternius_Husky.glb"]
 FEATURE_COUNT = 20
@@ -531,6 +531,7 @@ def main(argv: list[str] | None = None) -> int:
         help="JSON keyword arguments for cross_parameterize, for ablations (e.g. '{\"refine_rounds\": 0}')",
     )
     args = ap.parse_args(argv)
+    require_data()
     options = json.loads(args.cross_options)
     if options:
         import functools

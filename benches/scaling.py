@@ -3,7 +3,7 @@
 Run: python benches/scaling.py [--max-vertices N] [--out benches/results/scaling.md]
 
 For each size N (~5k, 20k, 50k, 100k, 200k main-surface vertices) the source rig and the target
-mesh of a shared pair are refined to N vertices each by longest-edge bisection (the surface does not
+mesh of a test-data pair are refined to N vertices each by longest-edge bisection (the surface does not
 move; skin weights, normals and UVs are interpolated at the edge midpoints, UV seams stay seams),
 written to a temporary directory (target as OBJ, source arrays as .npz beside the original .glb),
 and the whole pipeline runs in a fresh subprocess: load, surface preparation (weld, components,
@@ -12,7 +12,7 @@ and ``Transfer.save``. The child reports the stage times (the transfer report's 
 ``cross_parameterization["times"]``) and its peak resident memory (VmHWM) at the end of the
 pipeline. After that it times, outside the pipeline, the MVC of the joints against the cage with
 ``cvp_rs.mvc_interpolate`` and with the vectorized numpy reference of benches/test_bench_mvc.py,
-and one ``cross_parameterize`` with smoothing on. The four shared pairs run the same way,
+and one ``cross_parameterize`` with smoothing on. The four test-data pairs run the same way,
 unrefined, next to the paper's Table 1. The markdown table goes to ``--out`` and to stdout.
 
 The helpers (``refine_rig``, ``refine_mesh``, ``load_inputs``, ...) are shared with
@@ -43,7 +43,7 @@ for _p in (str(ROOT / "tests"), str(HERE)):
         sys.path.insert(0, _p)
 
 import cvp_rs  # noqa: E402
-from shared_data import PAIRS, pair_files  # noqa: E402
+from data_paths import PAIRS, pair_files, require_data  # noqa: E402
 
 SIZES = (5_000, 20_000, 50_000, 100_000, 200_000)
 #: Refined pairs: CesiumMan (textured: UV seams) onto SMPL, and the Husky (49 joints) onto the koala.
@@ -631,10 +631,10 @@ def render(meta: dict, series: dict, pairs: dict, smoothing_iterations: int) -> 
                 f"| {name} | {n} | {fmt_s(sm['smoothing_s'])} | {fmt_s(sm['cross_parameterize_s'])} | "
                 f"{sm['migrated']} | {sm['reverted']} |"
             )
-    # Shared pairs against the paper.
+    # Test-data pairs against the paper.
     if pairs:
         L.append("")
-        L.append("## Shared pairs against the paper (Chang et al., Table 1)")
+        L.append("## Test-data pairs against the paper (Chang et al., Table 1)")
         L.append("")
         L.append(
             "The paper: "
@@ -707,7 +707,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--series", action="append", choices=PAIRS, help="refined pair (repeatable)")
     ap.add_argument("--repeat", type=int, default=2, help="fresh runs per size (per-stage minimum)")
     ap.add_argument("--smoothing-iterations", type=int, default=SMOOTHING_ITERATIONS, help="0: skip")
-    ap.add_argument("--skip-pairs", action="store_true", help="skip the unrefined shared pairs")
+    ap.add_argument("--skip-pairs", action="store_true", help="skip the unrefined test-data pairs")
     ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per child")
     ap.add_argument(
         "--no-snapshot",
@@ -719,6 +719,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--child", help=argparse.SUPPRESS)
     raw = sys.argv[1:] if argv is None else argv
     args = ap.parse_args(raw)
+    require_data()
     if args.child:
         child_main(args.child)
         return 0

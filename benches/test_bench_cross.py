@@ -1,4 +1,4 @@
-"""Cross-parameterization speed: the four shared pairs and subdivided targets.
+"""Cross-parameterization speed: the four test-data pairs and subdivided targets.
 
 Run: python -m pytest benches/test_bench_cross.py --benchmark-enable --benchmark-group-by=group -s
 The per-stage split (from CrossMap.stats["times"]) is printed for each case.
@@ -9,11 +9,14 @@ from __future__ import annotations
 import cvp_rs
 import numpy as np
 import pytest
+from data_paths import PAIRS, pair_files
 from mesh_ops import midpoint_subdivide
-from shared_data import PAIRS, pair_files
+
+# Every bench here reads the real models (data_checks.py fails them with one message without).
+pytestmark = pytest.mark.needs_data
 
 
-@pytest.mark.benchmark(group="cross_parameterize: shared pairs")
+@pytest.mark.benchmark(group="cross_parameterize: test-data pairs")
 @pytest.mark.parametrize("name", PAIRS)
 def test_cross_parameterize_pair(benchmark, name):
     s, t, f = pair_files(name)

@@ -10,7 +10,10 @@ import numpy as np
 import pygltflib
 import pytest
 import trimesh
-from shared_data import SOURCES, TARGETS
+from data_paths import SOURCES, TARGETS
+
+# Every bench here reads the real models (data_checks.py fails them with one message without).
+pytestmark = pytest.mark.needs_data
 
 RIG = SOURCES / "CesiumMan.glb"
 OBJ = TARGETS / "SMPL_human_man.obj"

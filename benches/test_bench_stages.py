@@ -1,4 +1,4 @@
-"""Every pipeline stage versus mesh size: the four shared pairs and CesiumMan → SMPL refined to
+"""Every pipeline stage versus mesh size: the four test-data pairs and CesiumMan → SMPL refined to
 ~5k–200k vertices per surface (issue 6).
 
 Run: python -m pytest benches/test_bench_stages.py --benchmark-enable --benchmark-group-by=group -s
@@ -15,8 +15,11 @@ import importlib
 import cvp_rs
 import numpy as np
 import pytest
+from data_paths import PAIRS
 from scaling import load_inputs, make_inputs
-from shared_data import PAIRS
+
+# Every bench here reads the real models (data_checks.py fails them with one message without).
+pytestmark = pytest.mark.needs_data
 
 SERIES = "CesiumMan__SMPL_human_man.json"
 SIZES = (5_000, 20_000, 50_000, 100_000, 200_000)

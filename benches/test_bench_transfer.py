@@ -1,4 +1,4 @@
-"""End to end `cvp-rs transfer` (process start to file written) for every shared pair (issue 5).
+"""End to end `cvp-rs transfer` (process start to file written) for every test-data pair (issue 5).
 
 Run: python -m pytest benches/test_bench_transfer.py --benchmark-enable --benchmark-group-by=group -s
 
@@ -12,7 +12,7 @@ import subprocess
 import sys
 
 import pytest
-from shared_data import PAIRS, pair_files
+from data_paths import PAIRS, pair_files
 
 
 def _run(args: list[str]) -> None:
@@ -27,6 +27,7 @@ def test_baseline_process_start_and_import(benchmark):
 
 @pytest.mark.benchmark(group="cvp-rs transfer, process start to file written")
 @pytest.mark.parametrize("name", PAIRS)
+@pytest.mark.needs_data
 def test_transfer_command(benchmark, tmp_path, name):
     s, t, f = pair_files(name)
     out = tmp_path / "out.glb"

@@ -1,9 +1,15 @@
-"""Session fixtures over the real shared data."""
+"""Session fixtures over the real test data, and the loud failure when it is missing."""
 
 from __future__ import annotations
 
 import pytest
-from shared_data import DATA, SOURCE_TABLE, SOURCES, TARGET_TABLE, TARGETS
+from data_paths import DATA, SOURCE_TABLE, SOURCES, TARGET_TABLE, TARGETS
+
+
+def pytest_configure(config):
+    # Registered once even when tests/ and benches/ run together (both conftests ask for it).
+    if not config.pluginmanager.has_plugin("data_checks"):
+        config.pluginmanager.import_plugin("data_checks")
 
 
 @pytest.fixture(scope="session")
@@ -21,8 +27,9 @@ def meshes():
 
 
 @pytest.fixture(scope="session", autouse=True)
-def shared_data_stays_untouched():
-    """Tests write only to temporary folders: fail the run if anything appears in or changes under shared/."""
+def data_stays_untouched():
+    """Tests write only to temporary folders: fail the run if anything appears in or changes under
+    the test data folder (tests/data, or CVP_TEST_DATA)."""
 
     def listing():
         return {p: (p.stat().st_size, p.stat().st_mtime_ns) for p in DATA.rglob("*")}
@@ -30,4 +37,4 @@ def shared_data_stays_untouched():
     before = listing()
     yield
     after = listing()
-    assert after == before, f"shared data changed: {sorted(set(after) ^ set(before))}"
+    assert after == before, f"test data changed: {sorted(set(after) ^ set(before))}"

@@ -3,6 +3,7 @@ a panic, a segfault or a traceback from deep inside."""
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import struct
@@ -11,14 +12,18 @@ import sys
 
 import cvp_rs
 import pytest
+from data_paths import DATA, SOURCES
 from gltf_edit import accessor_offset, join_glb, split_glb
-from shared_data import DATA, SOURCES
 
-FOX = (SOURCES / "Fox.glb").read_bytes()
+
+@functools.cache
+def fox() -> bytes:
+    # Read on first use, not at import: without the data the cases that need none still run.
+    return (SOURCES / "Fox.glb").read_bytes()
 
 
 def fox_edit(fn):
-    doc, blob = split_glb(FOX)
+    doc, blob = split_glb(fox())
     blob = bytearray(blob)
     fn(doc, blob)
     return join_glb(doc, bytes(blob))
@@ -99,7 +104,7 @@ GLB_CASES = {
     "skin_without_joints": (lambda: fox_edit(_skin_without_joints), "skin 0: has no joints"),
     "empty": (lambda: b"", "not a valid glTF"),
     "garbage": (lambda: bytes(range(256)) * 4, "not a valid glTF"),
-    "truncated": (lambda: FOX[: len(FOX) // 2], "glTF"),
+    "truncated": (lambda: fox()[: len(fox()) // 2], "glTF"),
     "nan_position": (lambda: fox_edit(_nan_position), "POSITION (accessor"),
     "joint_beyond_skin": (lambda: fox_edit(_bad_joint), "uses joint 200 but skin 0 has 24 joints"),
     "accessor_out_of_range": (lambda: fox_edit(_count_huge), "reads bytes up to"),
@@ -114,7 +119,14 @@ GLB_CASES = {
 }
 
 
-@pytest.mark.parametrize("case", sorted(GLB_CASES))
+# Every other case edits the Fox from the test data.
+WITHOUT_DATA = {"empty", "garbage"}
+
+
+@pytest.mark.parametrize(
+    "case",
+    [pytest.param(c, marks=() if c in WITHOUT_DATA else pytest.mark.needs_data) for c in sorted(GLB_CASES)],
+)
 def test_bad_glb(tmp_path, case):
     make, expected = GLB_CASES[case]
     path = tmp_path / f"bad_{case}.glb"
@@ -126,8 +138,9 @@ def test_bad_glb(tmp_path, case):
     assert f"bad_{case}.glb" in msg and expected in msg, msg
 
 
+@pytest.mark.needs_data
 def test_gltf_missing_external_buffer(tmp_path):
-    doc, _ = split_glb(FOX)
+    doc, _ = split_glb(fox())
     doc["buffers"][0]["uri"] = "nowhere.bin"
     p = tmp_path / "fox.gltf"
     p.write_text(json.dumps(doc))
@@ -135,8 +148,9 @@ def test_gltf_missing_external_buffer(tmp_path):
         cvp_rs.load_rig(p)
 
 
+@pytest.mark.needs_data
 def test_remote_uri_is_never_downloaded(tmp_path):
-    doc, _ = split_glb(FOX)
+    doc, _ = split_glb(fox())
     doc["buffers"][0]["uri"] = "https://example.com/fox.bin"
     p = tmp_path / "fox.gltf"
     p.write_text(json.dumps(doc))
@@ -173,6 +187,7 @@ def test_bad_mesh_files(tmp_path, case):
     assert case in msg and expected in msg, msg
 
 
+@pytest.mark.needs_data
 def test_missing_file_and_directory(tmp_path):
     with pytest.raises(cvp_rs.FileFormatError, match=r"nope\.glb: cannot read: no such file"):
         cvp_rs.load_rig(tmp_path / "nope.glb")
@@ -197,9 +212,10 @@ def test_surface_argument_errors():
         cvp_rs.Surface.from_arrays("m", np.eye(3), [[0, 1, 2]], main_component=5)
 
 
+@pytest.mark.needs_data
 def test_cli_exit_code_2_and_one_line(tmp_path):
     bad = tmp_path / "broken.glb"
-    bad.write_bytes(FOX[:1000])
+    bad.write_bytes(fox()[:1000])
     r = subprocess.run([sys.executable, "-m", "cvp_rs", "info", str(bad)], capture_output=True, text=True)
     assert r.returncode == 2
     assert r.stderr.startswith("cvp-rs: error:") and "broken.glb" in r.stderr
@@ -214,6 +230,7 @@ def test_cli_exit_code_2_and_one_line(tmp_path):
     assert r.returncode == 2
 
 
+@pytest.mark.needs_data
 def test_inputs_are_never_modified(tmp_path):
     files = sorted(DATA.rglob("*.*"))
     before = {f: hashlib.sha256(f.read_bytes()).hexdigest() for f in files}

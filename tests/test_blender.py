@@ -16,7 +16,7 @@ import numpy as np
 import pygltflib
 import pytest
 from cvp_rs.pose import posed_positions
-from shared_data import PAIRS, ROOT, pair_files
+from data_paths import PAIRS, ROOT, pair_files
 
 
 def _bpy_python() -> str | None:
@@ -27,9 +27,13 @@ def _bpy_python() -> str | None:
 
 
 BPY = _bpy_python()
-pytestmark = pytest.mark.skipif(
-    BPY is None, reason="Blender's bpy is not installed: set CVP_BPY_PYTHON to a python with bpy==5.0.1"
-)
+pytestmark = [
+    # Every test here reads the real models (conftest.py fails them with one message without).
+    pytest.mark.needs_data,
+    pytest.mark.skipif(
+        BPY is None, reason="Blender's bpy is not installed: set CVP_BPY_PYTHON to a python with bpy==5.0.1"
+    ),
+]
 
 
 def _key_frames(clip, fps: float) -> str:

@@ -1,4 +1,4 @@
-"""Consistent surface parameterization on the real shared pairs: invariants, exactness, bounds."""
+"""Consistent surface parameterization on the real test-data pairs: invariants, exactness, bounds."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import sys
 import cvp_rs
 import numpy as np
 import pytest
-from shared_data import PAIRS, ROOT, SOURCES, TARGETS, pair_files
+from data_paths import PAIRS, ROOT, SOURCES, TARGETS, pair_files
 
 
 @pytest.fixture(scope="module", params=PAIRS)
@@ -21,6 +21,7 @@ def pair(request):
     return request.param, src, tgt, cvp_rs.cross_parameterize(src, tgt, f)
 
 
+@pytest.mark.needs_data
 def test_networks_are_identical_triangulations_of_the_sphere(pair):
     _, src, tgt, cm = pair
     u = len(cm.pairs)
@@ -44,6 +45,7 @@ def test_networks_are_identical_triangulations_of_the_sphere(pair):
             np.testing.assert_array_equal(paths[k][-1], obj.positions[verts[b]])
 
 
+@pytest.mark.needs_data
 def test_network_statistics_add_up(pair):
     """Every path is either a judged candidate that won or a fallback trace after refinement."""
     st = pair[3].stats
@@ -55,6 +57,7 @@ def test_network_statistics_add_up(pair):
     assert st["rejected_no_consistent_path"] >= 0 and st["rejected_detour"] >= 0
 
 
+@pytest.mark.needs_data
 def test_every_main_face_in_exactly_one_patch_and_no_flips(pair):
     _, src, tgt, cm = pair
     st = cm.stats
@@ -70,6 +73,7 @@ def test_every_main_face_in_exactly_one_patch_and_no_flips(pair):
         assert seen <= set(range(len(cm.base_triangles))) and len(seen) >= 0.8 * len(cm.base_triangles)
 
 
+@pytest.mark.needs_data
 def test_path_length_shaped_base_triangles_keep_maps_bijective():
     s, t, f = pair_files("Quaternius_Husky__koala_low_resolution.json")
     cm = cvp_rs.cross_parameterize(s, t, f, base_shape="path_lengths", smoothing_iterations=10)
@@ -77,6 +81,7 @@ def test_path_length_shaped_base_triangles_keep_maps_bijective():
     assert all(x["flipped_after"] == 0 or x["reverted"] for x in cm.stats["smoothing"])
 
 
+@pytest.mark.needs_data
 def test_features_map_exactly_onto_their_partners(pair):
     _, src, tgt, cm = pair
     p = cm.pairs
@@ -88,6 +93,7 @@ def test_features_map_exactly_onto_their_partners(pair):
     )
 
 
+@pytest.mark.needs_data
 def test_images_lie_on_the_other_surface(pair):
     """Every main-surface vertex has an image on a main face of the other mesh, barycentrics valid."""
     _, src, tgt, cm = pair
@@ -116,6 +122,7 @@ def round_trip_error(cm, tgt):
     return np.linalg.norm(back - tgt.positions, axis=1) / tgt.surface().bbox_diagonal
 
 
+@pytest.mark.needs_data
 def test_round_trip(pair):
     """target → source → target: measured on the real pairs (different characters).
 
@@ -129,6 +136,7 @@ def test_round_trip(pair):
     assert err.mean() < ROUND_TRIP_MEAN_BOUND[name]
 
 
+@pytest.mark.needs_data
 def test_round_trip_is_at_the_resampling_floor(pair):
     """Between different characters the round trip measures resampling, not inconsistency.
 
@@ -149,6 +157,7 @@ def test_round_trip_is_at_the_resampling_floor(pair):
 
 
 @pytest.mark.parametrize("name", ["CesiumMan.glb", "Fox.glb", "Quaternius_KnightCharacter.glb"])
+@pytest.mark.needs_data
 def test_identity(name):
     rig = cvp_rs.load_rig(SOURCES / name)
     s, t, f = pair_files(next(p for p in PAIRS if p.startswith(name[:-4] + "__")))
@@ -191,6 +200,7 @@ def remeshed_copy(v, f, keep, rng, amount=0.15):
     return nv + off, nf
 
 
+@pytest.mark.needs_data
 def test_remeshed_copy_of_cesium_man():
     """A mesh mapped to a remeshed copy of itself. Measured: mean 0.18 %, max 0.90 % of the bbox
     diagonal with the map refinement, 0.24 % / 2.48 % without (the issue's goal: ≤ 0.5 % mean,
@@ -235,6 +245,7 @@ def test_remeshed_copy_of_cesium_man():
     assert errors[6].mean() < 0.9 * errors[0].mean() and errors[6].max() < errors[0].max()
 
 
+@pytest.mark.needs_data
 def test_inputs_and_results_pickle_for_worker_processes():
     """A crowd pipeline sends rigs, meshes and results between processes: they pickle (the
     Rust-side halves are caches, rebuilt on use) and give the same maps after the round trip."""
@@ -274,6 +285,7 @@ print(h.hexdigest())
 @pytest.mark.parametrize(
     "name", ["Fox__Quaternius_Husky_static.json", "Quaternius_KnightCharacter__SMPL_human_man.json"]
 )
+@pytest.mark.needs_data
 def test_deterministic_across_runs_and_thread_counts(name):
     s, t, f = pair_files(name)
     out = []
@@ -355,6 +367,7 @@ def test_bad_inputs_are_named_errors():
         cvp_rs.cross_parameterize(fin, sphere, _pairs_on(names, fmain, main))
 
 
+@pytest.mark.needs_data
 def test_exhausted_refinement_budget_is_a_named_error():
     """A network that needs local refinement (CesiumMan → SMPL: 5–7 refinements over its paths),
     given no refinement budget, fails fast with an error naming the mesh and both features."""
@@ -372,6 +385,7 @@ def test_exhausted_refinement_budget_is_a_named_error():
         assert len(named) == 2, msg
 
 
+@pytest.mark.needs_data
 def test_map_points_reproduces_identity_and_reports_inside():
     s, t, f = pair_files("Fox__Quaternius_Husky_static.json")
     rig = cvp_rs.load_rig(s)
@@ -432,6 +446,7 @@ def numpy_refine(x, x_faces, onto, onto_faces, face, bary, fixed, rounds, smooth
     return face, bary
 
 
+@pytest.mark.needs_data
 def test_refinement_smoothing_in_rust_gives_the_numpy_bits():
     s = cvp_rs.load_mesh(TARGETS / "SMPL_human_man.obj").surface()
     edges = numpy_mesh_edges(s.main_faces)
@@ -446,6 +461,7 @@ def test_refinement_smoothing_in_rust_gives_the_numpy_bits():
         cvp_rs._core.smooth_over_edges(values, edges[:, :1], 1)
 
 
+@pytest.mark.needs_data
 def test_refinement_in_rust_matches_the_numpy_formulation(pair):
     """The same rounds as numpy: only the 4×4 affine solve rounds differently."""
     _, src, tgt, cm = pair
@@ -470,6 +486,7 @@ def test_refinement_in_rust_matches_the_numpy_formulation(pair):
     assert np.array_equal(f_rust[fixed], face[fixed]) and np.array_equal(b_rust[fixed], bary[fixed])
 
 
+@pytest.mark.needs_data
 def test_patch_area_shares_cover_each_surface_once(pair):
     _, src, tgt, cm = pair
     shares = [np.asarray(x) for x in cm.stats["patch_area_share"]]
@@ -484,6 +501,7 @@ def test_patch_area_shares_cover_each_surface_once(pair):
         assert m["ratio"] == pytest.approx(big / small)
 
 
+@pytest.mark.needs_data
 def test_paths_run_nearly_straight(pair):
     """Paths are taken straight first (path_network's STRAIGHT rule): length over the straight
     distance between the two features, per path. Measured medians 1.18–1.43 and 90th

@@ -8,7 +8,7 @@ import cvp_rs
 import numpy as np
 import pytest
 from cvp_rs.examples import example_path
-from shared_data import pair_files
+from data_paths import pair_files
 
 ARM_PARTS = ("Shoulder", "UpperArm", "LowerArm", "Palm", "MiddleHand", "Thumb", "Thumb2")
 # SMPL stands in a T-pose, y up, armpits at y ≈ 1.41: skin below 1.30 and within the torso
@@ -34,7 +34,7 @@ def demo():
 
 @pytest.mark.parametrize("side", ["L", "R"])
 def test_demo_arm_weights_stay_off_the_torso(demo, side):
-    # Measured 0.079 (L) and 0.091 (R); with the shared 21-pair file (no armpits) the left arm
+    # Measured 0.079 (L) and 0.091 (R); with the test data's 21-pair file (no armpits) the left arm
     # carries 0.240 of its weight on the chest and flank, which walks as a "wing".
     assert arm_weight_on_torso(demo, side) < 0.2
 
@@ -56,7 +56,7 @@ ADDED = ["l_armpit", "r_armpit", "l_knee_back", "r_knee_back"]
 
 
 def test_demo_hip_joints_land_at_the_targets_hips(demo):
-    # Measured 0.83 (R) and 0.94 (L); with the shared file's leg points 0.59 and 0.56 (below).
+    # Measured 0.83 (R) and 0.94 (L); with the test data file's leg points 0.59 and 0.56 (below).
     names = demo.source.joint_names
     for side in "LR":
         y = demo.joints[names.index(f"UpperLeg.{side}")][1]
@@ -93,35 +93,37 @@ def test_without_the_knee_backs_a_knee_lands_at_the_ankle(demo):
     assert left < 0.3 and KNEE_JOINTS_Y[0] < right < KNEE_JOINTS_Y[1]  # measured 0.21, 0.61
 
 
-def test_demo_features_extend_the_shared_file(demo):
-    """The shared 21 pairs, the knight's four leg points re-placed at its leg joints
+@pytest.mark.needs_data
+def test_demo_features_extend_the_test_data_file(demo):
+    """The test data's 21 pairs, the knight's four leg points re-placed at its leg joints
     (tools/place_leg_features.py), plus two armpits (tools/place_armpits.py) and the backs of
     the knees (tools/place_knee_backs.py)."""
     s, t, f = pair_files("Quaternius_KnightCharacter__SMPL_human_man.json")
-    shared = cvp_rs.load_features(f, demo.source, demo.target)
+    given = cvp_rs.load_features(f, demo.source, demo.target)
     bundled = demo.pairs
-    n = len(shared.names)
-    assert list(bundled.names[:n]) == list(shared.names)
+    n = len(given.names)
+    assert list(bundled.names[:n]) == list(given.names)
     assert list(bundled.names[n:]) == ADDED
-    # The target's points are the shared ones; so are the source's but for the leg points.
-    np.testing.assert_array_equal(bundled.target_vertex[:n], shared.target_vertex)
-    moved = np.isin(shared.names, LEG_POINTS)
-    np.testing.assert_array_equal(bundled.source_vertex[:n][~moved], shared.source_vertex[~moved])
+    # The target's points are the given ones; so are the source's but for the leg points.
+    np.testing.assert_array_equal(bundled.target_vertex[:n], given.target_vertex)
+    moved = np.isin(given.names, LEG_POINTS)
+    np.testing.assert_array_equal(bundled.source_vertex[:n][~moved], given.source_vertex[~moved])
     # Each re-placed point is at its joint's height (skin space is z up), within 0.1 leg length.
     rig, names = demo.source, list(demo.source.joint_names)
     bind = rig.bind_positions
     for k in np.flatnonzero(moved):
-        side, kind = shared.names[k].split("_")
+        side, kind = given.names[k].split("_")
         joint = bind[names.index(("LowerLeg." if kind == "knee" else "UpperLeg.") + side.upper())]
         length = (
             bind[names.index("UpperLeg." + side.upper())][2] - bind[names.index("Foot." + side.upper())][2]
         )
         z = rig.positions[bundled.source_vertex[k]][2]
-        assert abs(z - joint[2]) < 0.1 * length, shared.names[k]
-        assert bundled.source_vertex[k] != shared.source_vertex[k]
+        assert abs(z - joint[2]) < 0.1 * length, given.names[k]
+        assert bundled.source_vertex[k] != given.source_vertex[k]
 
 
-def test_shared_features_bleed_the_left_arm_and_compress_the_legs():
+@pytest.mark.needs_data
+def test_test_data_features_bleed_the_left_arm_and_compress_the_legs():
     """The reasons for the demo's own file (armpits, leg points), kept as measured facts."""
     s, t, f = pair_files("Quaternius_KnightCharacter__SMPL_human_man.json")
     tr = cvp_rs.transfer(s, t, f)

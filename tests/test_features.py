@@ -1,4 +1,4 @@
-"""Feature-point files: the four shared pairs, and every error a user can make."""
+"""Feature-point files: the four test-data pairs, and every error a user can make."""
 
 from __future__ import annotations
 
@@ -7,18 +7,21 @@ import json
 import cvp_rs
 import numpy as np
 import pytest
-from shared_data import PAIRS, SOURCES, TARGETS, pair_files
+from data_paths import FEATURE_TABLE, FEATURES, PAIRS, SOURCES, TARGETS, pair_files
+
+# Every test here reads the real models (conftest.py fails them with one message without).
+pytestmark = pytest.mark.needs_data
 
 
 @pytest.mark.parametrize("name", PAIRS)
-def test_shared_pairs_snap_onto_vertices(name):
+def test_test_data_pairs_snap_onto_vertices(name):
     s, t, f = pair_files(name)
     src, tgt = cvp_rs.load_rig(s), cvp_rs.load_mesh(t)
     pairs = cvp_rs.load_features(f, src, tgt)
     data = json.loads(f.read_text())
-    assert len(pairs) == len(data["pairs"]) >= 14
+    assert len(pairs) == len(data["pairs"]) == FEATURE_TABLE[name]
     assert pairs.names == [p["name"] for p in data["pairs"]]
-    # Endpoints lie on vertices (shared/data/README.md): snapping moves them by float noise only.
+    # Endpoints lie on vertices (tests/data/README.md): snapping moves them by float noise only.
     assert pairs.source_snap_distance.max() <= 1e-6 * src.surface().bbox_diagonal
     assert pairs.target_snap_distance.max() <= 1e-6 * tgt.surface().bbox_diagonal
     # Raw and main indices agree and point at the given positions.
@@ -31,6 +34,12 @@ def test_shared_pairs_snap_onto_vertices(name):
             given = given @ obj.mesh_to_skin[:3, :3].T + obj.mesh_to_skin[:3, 3]
         np.testing.assert_allclose(obj.positions[raw], given, atol=1e-6 * obj.surface().bbox_diagonal)
     assert len(set(pairs.source_main.tolist())) == len(pairs)
+
+
+def test_feature_folder_holds_exactly_the_table():
+    # The tests parametrize over the table, not the folder: a file added to or missing from the
+    # folder shows up here.
+    assert sorted(p.name for p in FEATURES.iterdir()) == PAIRS
 
 
 @pytest.fixture(scope="module")

@@ -11,8 +11,8 @@ import numpy as np
 import pygltflib
 import pytest
 import trimesh
+from data_paths import SOURCES, TARGETS
 from gltf_edit import split_glb
-from shared_data import SOURCES, TARGETS
 
 
 @pytest.fixture(scope="module")
@@ -21,6 +21,7 @@ def spot():
 
 
 @pytest.mark.parametrize("fmt", ["ply", "off", "glb"])
+@pytest.mark.needs_data
 def test_exported_formats_round_trip(tmp_path, spot, fmt):
     out = tmp_path / f"spot.{fmt}"
     trimesh.Trimesh(spot.positions, spot.faces, process=False).export(out)
@@ -29,6 +30,7 @@ def test_exported_formats_round_trip(tmp_path, spot, fmt):
     np.testing.assert_array_equal(m.faces, spot.faces)
 
 
+@pytest.mark.needs_data
 def test_stl_is_not_merged_but_welds_back(tmp_path, spot):
     out = tmp_path / "spot.stl"
     trimesh.Trimesh(spot.positions, spot.faces, process=False).export(out)
@@ -54,6 +56,7 @@ def test_obj_with_uvs_normals_quads_keeps_file_order(tmp_path):
     assert s.main.closed and s.genus == 0 and s.main.consistently_oriented
 
 
+@pytest.mark.needs_data
 def test_static_gltf_in_world_coordinates(tmp_path, spot):
     """A node transform (translation + uniform scale) is applied: glTF meshes come in world space."""
     out = tmp_path / "spot.glb"
@@ -70,6 +73,7 @@ def test_static_gltf_in_world_coordinates(tmp_path, spot):
 
 
 @pytest.mark.parametrize("kind", ["datauri", "binfile"])
+@pytest.mark.needs_data
 def test_gltf_with_external_or_data_uri_buffers(tmp_path, kind):
     src = SOURCES / "Fox.glb"
     doc, blob = split_glb(src.read_bytes())
@@ -93,6 +97,7 @@ def test_gltf_with_external_or_data_uri_buffers(tmp_path, kind):
             cvp_rs.load_rig(out)
 
 
+@pytest.mark.needs_data
 def test_rigged_gltf_as_mesh_is_its_bind_pose(tmp_path):
     shutil.copy(SOURCES / "CesiumMan.glb", tmp_path / "c.glb")
     m = cvp_rs.load_mesh(tmp_path / "c.glb")

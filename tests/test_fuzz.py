@@ -7,17 +7,19 @@ A failure names the seed and mutation so it can be replayed with ``mutate(seed, 
 from __future__ import annotations
 
 import copy
+import functools
 import os
 import random
 
 import cvp_rs
 import numpy as np
 import pytest
+from data_paths import SOURCES
 from gltf_edit import join_glb, split_glb
-from shared_data import SOURCES
 
-BASE = (SOURCES / "Fox.glb").read_bytes()
-BASE_DOC, BASE_BIN = split_glb(BASE)
+# Every test here reads the real models (conftest.py fails them with one message without).
+pytestmark = pytest.mark.needs_data
+
 SEED = 20261213
 
 
@@ -33,7 +35,13 @@ def _paths(node, prefix=()):
             yield from _paths(v, (*prefix, i))
 
 
-DOC_PATHS = [p for p in _paths(BASE_DOC) if "images" not in p and p[:1] != ("asset",)]
+@functools.cache
+def _base() -> tuple[bytes, dict, bytes, list]:
+    """The Fox glb, its JSON and binary chunks, and the JSON places to mutate; read on first use,
+    not at import, so that collection works without the test data."""
+    raw = (SOURCES / "Fox.glb").read_bytes()
+    doc, blob = split_glb(raw)
+    return raw, doc, blob, [p for p in _paths(doc) if "images" not in p and p[:1] != ("asset",)]
 
 
 def _weird_value(rng: random.Random, old):
@@ -60,6 +68,7 @@ def _weird_value(rng: random.Random, old):
 
 
 def mutate(seed: int, i: int) -> bytes:
+    BASE, BASE_DOC, BASE_BIN, DOC_PATHS = _base()
     rng = random.Random(seed * 1_000_003 + i)
     kind = rng.random()
     if kind < 0.6:  # structural: edit the JSON chunk

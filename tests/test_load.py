@@ -1,4 +1,4 @@
-"""Loading the real shared models: counts, bind pose, and agreement with independent readers."""
+"""Loading the real test models: counts, bind pose, and agreement with independent readers."""
 
 from __future__ import annotations
 
@@ -8,7 +8,10 @@ import pygltflib
 import pytest
 import trimesh
 from cvp_rs.geometry import forward_kinematics, trs_to_matrix
-from shared_data import SOURCE_TABLE, SOURCES, TARGET_TABLE, TARGETS
+from data_paths import SOURCE_TABLE, SOURCES, TARGET_TABLE, TARGETS
+
+# Every test here reads the real models (conftest.py fails them with one message without).
+pytestmark = pytest.mark.needs_data
 
 
 @pytest.mark.parametrize("name", sorted(SOURCE_TABLE))

@@ -1,7 +1,8 @@
-"""3D mean value coordinates and the volume map on real closed meshes from the shared data."""
+"""3D mean value coordinates and the volume map on real closed meshes from the test data."""
 
 from __future__ import annotations
 
+import functools
 import os
 import subprocess
 import sys
@@ -9,12 +10,17 @@ import sys
 import cvp_rs
 import numpy as np
 import pytest
-from shared_data import SOURCES, TARGETS
+from data_paths import SOURCES, TARGETS
+
+# Every test here reads the real models (conftest.py fails them with one message without).
+pytestmark = pytest.mark.needs_data
 
 RNG_SEED = 20261213
 
 
+@functools.cache
 def _cages():
+    # Loaded on first use, not at import, so that collection works without the test data.
     spot = cvp_rs.load_mesh(TARGETS / "spot_low_resolution.obj")
     knight = cvp_rs.load_rig(SOURCES / "Quaternius_KnightCharacter.glb").surface()
     man = cvp_rs.load_mesh(TARGETS / "SMPL_human_man.obj").surface()
@@ -25,7 +31,7 @@ def _cages():
     }
 
 
-CAGES = _cages()
+CAGE_NAMES = ("knight", "smpl", "spot")
 
 
 def _diag(p):
@@ -64,9 +70,9 @@ def _point_sets(p, f, rng):
 LINEAR_BOUND = {"bbox": 1e-9, "near": 1e-9, "outside": 1e-9}
 
 
-@pytest.mark.parametrize("cage", sorted(CAGES))
+@pytest.mark.parametrize("cage", CAGE_NAMES)
 def test_linear_precision_and_partition_of_unity(cage):
-    p, f = CAGES[cage]
+    p, f = _cages()[cage]
     rng = np.random.default_rng(RNG_SEED)
     diag = _diag(p)
     for kind, x in _point_sets(p, f, rng).items():
@@ -78,9 +84,9 @@ def test_linear_precision_and_partition_of_unity(cage):
         assert unity <= 1e-12, (kind, unity)
 
 
-@pytest.mark.parametrize("cage", sorted(CAGES))
+@pytest.mark.parametrize("cage", CAGE_NAMES)
 def test_points_on_the_surface_give_the_linear_surface_interpolation(cage):
-    p, f = CAGES[cage]
+    p, f = _cages()[cage]
     rng = np.random.default_rng(RNG_SEED + 1)
     values = np.column_stack([np.sin(3 * p[:, 0]) + p[:, 1] ** 2, rng.normal(size=len(p))])
     scale = np.abs(values).max()
@@ -109,9 +115,9 @@ def _random_affine(rng):
             return a, rng.normal(size=3)
 
 
-@pytest.mark.parametrize("cage", sorted(CAGES))
+@pytest.mark.parametrize("cage", CAGE_NAMES)
 def test_volume_map_reproduces_affine_maps(cage):
-    p, f = CAGES[cage]
+    p, f = _cages()[cage]
     rng = np.random.default_rng(RNG_SEED + 2)
     a, t = _random_affine(rng)
     images = p @ a.T + t
@@ -163,7 +169,7 @@ def _numpy_mvc(p, f, x):
 
 @pytest.mark.parametrize("cage", ["spot", "knight"])
 def test_agrees_with_an_independent_numpy_implementation(cage):
-    p, f = CAGES[cage]
+    p, f = _cages()[cage]
     rng = np.random.default_rng(RNG_SEED + 3)
     lo, hi = p.min(0), p.max(0)
     x = lo + rng.random((200, 3)) * (hi - lo)
@@ -175,7 +181,7 @@ def test_agrees_with_an_independent_numpy_implementation(cage):
 
 
 def test_interpolate_equals_weights_times_values():
-    p, f = CAGES["knight"]
+    p, f = _cages()["knight"]
     rng = np.random.default_rng(RNG_SEED + 4)
     x = _point_sets(p, f, rng)["bbox"][:100]
     values = rng.normal(size=(len(p), 4))
@@ -191,7 +197,8 @@ def test_interpolate_equals_weights_times_values():
 _THREAD_SCRIPT = """
 import sys, numpy as np, cvp_rs
 sys.path.insert(0, {tests!r})
-from shared_data import TARGETS
+from data_paths import TARGETS
+
 m = cvp_rs.load_mesh(TARGETS / "SMPL_human_man.obj").surface()
 p, f = m.main_positions, m.main_faces
 rng = np.random.default_rng(5)
@@ -222,7 +229,7 @@ def test_results_are_bit_identical_for_one_and_two_threads(n_points):
 
 def test_few_and_many_points_give_the_same_bits():
     """The two parallel paths sum in the same fixed chunk order."""
-    p, f = CAGES["smpl"]
+    p, f = _cages()["smpl"]
     rng = np.random.default_rng(RNG_SEED + 5)
     x = p.min(0) + rng.random((40, 3)) * (p.max(0) - p.min(0))
     many = cvp_rs.mvc_interpolate(p, f, x, p)
@@ -234,7 +241,7 @@ def test_few_and_many_points_give_the_same_bits():
 @pytest.mark.parametrize("cage", ["knight", "smpl"])
 def test_a_kept_cage_gives_the_one_shot_bits(cage):
     """MvcCage checks once and is then reused: same bits as the functions, call after call."""
-    p, f = CAGES[cage]
+    p, f = _cages()[cage]
     rng = np.random.default_rng(RNG_SEED + 6)
     x = _point_sets(p, f, rng)["bbox"][:50]
     x[0] = p[f[3, 1]]  # on a vertex: the surface value, found by the near faces
@@ -253,7 +260,7 @@ def test_a_kept_cage_gives_the_one_shot_bits(cage):
 
 
 def test_a_kept_cage_maps_points_like_volume_map():
-    p, f = CAGES["smpl"]
+    p, f = _cages()["smpl"]
     rng = np.random.default_rng(RNG_SEED + 7)
     x = _point_sets(p, f, rng)["bbox"][:30]
     images = p * 1.1 + np.sin(p[:, [1, 2, 0]])
@@ -267,7 +274,7 @@ def test_a_kept_cage_maps_points_like_volume_map():
 
 
 def test_a_kept_cage_rejects_bad_input_by_name():
-    p, f = CAGES["spot"]
+    p, f = _cages()["spot"]
     with pytest.raises(cvp_rs.MeshError, match="not closed"):
         cvp_rs.MvcCage(p, f[1:])
     kept = cvp_rs.MvcCage(p, f)
@@ -286,7 +293,7 @@ def _octahedron():
 
 
 def _bad_inputs():
-    p, f = CAGES["spot"]
+    p, f = _cages()["spot"]
     x = np.zeros((2, 3)) + p.mean(0)
     fin_p = np.vstack([p, p[f[0]].mean(0) + 0.1])
     fin_f = np.vstack([f, [[f[0, 0], f[0, 1], len(p)], [f[0, 1], f[0, 0], len(p)]]])
@@ -346,9 +353,31 @@ def _two_octahedra():
     return np.vstack([p, p + 5.0]), np.vstack([f, f + 6])
 
 
-@pytest.mark.parametrize("case", _bad_inputs(), ids=lambda c: c[0])
-def test_bad_input_raises_a_named_error(case):
-    _, call, exc, fragment = case
+# The case names, so that collection does not load the spot cage the cases are built on.
+BAD_INPUTS = (
+    "open",
+    "non-manifold",
+    "misoriented",
+    "nan point",
+    "no points",
+    "no faces",
+    "no vertices",
+    "points (P,2)",
+    "points 1-D",
+    "face index",
+    "values rows",
+    "nan value",
+    "images rows",
+    "target index",
+    "two components",
+)
+
+
+@pytest.mark.parametrize("name", BAD_INPUTS)
+def test_bad_input_raises_a_named_error(name):
+    cases = {c[0]: c for c in _bad_inputs()}
+    assert sorted(cases) == sorted(BAD_INPUTS)
+    _, call, exc, fragment = cases[name]
     with pytest.raises(exc) as info:
         call()
     assert not isinstance(info.value, cvp_rs.InternalError)
@@ -357,7 +386,7 @@ def test_bad_input_raises_a_named_error(case):
 
 @pytest.mark.parametrize("cage", ["spot", "smpl"])
 def test_volume_map_inside_and_distance_through_the_identity(cage):
-    p, f = CAGES[cage]
+    p, f = _cages()[cage]
     diag = _diag(p)
     rng = np.random.default_rng(RNG_SEED + 6)
     on, nrm, _, _ = _surface_samples(p, f, 200, rng)

@@ -8,8 +8,11 @@ import numpy as np
 import pytest
 from cvp_rs.cli import main
 from cvp_rs.preview import BACKGROUND, render_preview
+from data_paths import SOURCES, pair_files
 from PIL import Image
-from shared_data import SOURCES, pair_files
+
+# Every test here reads the real models (conftest.py fails them with one message without).
+pytestmark = pytest.mark.needs_data
 
 PAIR = "CesiumMan__SMPL_human_man.json"
 

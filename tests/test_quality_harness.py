@@ -10,7 +10,10 @@ from pathlib import Path
 import cvp_rs
 import numpy as np
 import pytest
-from shared_data import SOURCES
+from data_paths import SOURCES
+
+# Every test here reads the real models (conftest.py fails them with one message without).
+pytestmark = pytest.mark.needs_data
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benches"))
 quality = pytest.importorskip("quality")
@@ -76,10 +79,10 @@ def test_closest_points_are_exact(fox):
 def test_ground_truth_variant_of_a_rig_poses_like_the_rig(tmp_path):
     rig = cvp_rs.load_rig(SOURCES / "Fox.glb")
     case_dir = tmp_path
-    from shared_data import TARGETS
+    from data_paths import TARGETS
 
     tgt = cvp_rs.load_mesh(TARGETS / "Quaternius_Husky_static.obj")
-    from shared_data import FEATURES
+    from data_paths import FEATURES
 
     pairs = cvp_rs.load_features(FEATURES / "Fox__Quaternius_Husky_static.json", rig, tgt)
     tr = cvp_rs.transfer(rig, tgt, pairs)

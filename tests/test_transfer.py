@@ -17,7 +17,10 @@ import numpy as np
 import pygltflib
 import pytest
 from cvp_rs.pose import posed_positions
-from shared_data import DATA, PAIRS, ROOT, SOURCES, pair_files
+from data_paths import DATA, PAIRS, ROOT, SOURCES, pair_files
+
+# Every test here reads the real models (conftest.py fails them with one message without).
+pytestmark = pytest.mark.needs_data
 
 
 @pytest.fixture(scope="module")
