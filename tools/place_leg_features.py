@@ -2,7 +2,7 @@
 
 python tools/place_leg_features.py SOURCE.glb FEATURES IN_PLACE_OR_OUT.json
 
-Why: in the shared Knight → SMPL file the knight's ``l_knee``/``r_knee`` points sit on the top of
+Why: in the test data's Knight → SMPL file the knight's ``l_knee``/``r_knee`` points sit on the top of
 the thigh (61 % UpperLeg weight, just under the hip joint) and ``l_hip``/``r_hip`` at the waist
 (77 % Abdomen), while SMPL's are at its knees and hips. Each base triangle is mapped onto its
 partner, so the knight's hip joints land at SMPL's knees (y ≈ 0.57 instead of ≈ 0.85) and the
@@ -13,7 +13,7 @@ the Foot joint to the UpperLeg joint, ``knee`` = among the vertices whose strong
 that side's UpperLeg or LowerLeg and that lie within 0.1 L of the LowerLeg joint's height, the
 most frontal one (towards ``face_front``): the kneecap; ``hip`` = among all vertices within 0.1 L
 of the UpperLeg joint's height, the most lateral one on that side: the side of the pelvis, where
-the shared file puts SMPL's hip points. Axes come from the features as in place_armpits.py.
+the test data's file puts SMPL's hip points. Axes come from the features as in place_armpits.py.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Feature-point pairs: the `cvp-features/1` JSON format of shared/data/README.md."""
+"""Feature-point pairs: the `cvp-features/1` JSON format of tests/data/README.md."""
 
 from __future__ import annotations
 

@@ -8,7 +8,7 @@ import numpy as np
 
 from . import _core
 
-#: Weld tolerance relative to the bounding-box diagonal (shared/data/README.md uses the same).
+#: Weld tolerance relative to the bounding-box diagonal (tests/data/README.md uses the same).
 DEFAULT_WELD_TOLERANCE = 1e-6
 
 
