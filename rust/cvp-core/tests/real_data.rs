@@ -1,4 +1,7 @@
-//! Loading the shared real models: counts must match `shared/data/README.md`.
+//! Loading the real test models: counts must match `tests/data/README.md`.
+//!
+//! The models are in the repository (`tests/data`); `CVP_TEST_DATA` points at another folder with
+//! the same `sources/` (the Python tests read the same variable).
 
 use std::path::PathBuf;
 
@@ -6,11 +9,27 @@ use cvp_core::gltf_rig::load_rig;
 use cvp_core::mesh::TriMesh;
 use cvp_core::surface::{MainComponent, PreparedSurface, DEFAULT_WELD_TOLERANCE};
 
-fn data_dir() -> Option<PathBuf> {
-    let d = std::env::var_os("CVP_SHARED_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"));
-    d.is_dir().then_some(d)
+/// The data folder; panics when it is missing, so that a run without the data fails instead of
+/// passing without having loaded anything.
+fn data_dir() -> PathBuf {
+    let (d, from) = match std::env::var_os("CVP_TEST_DATA").filter(|v| !v.is_empty()) {
+        Some(v) => {
+            let from = format!("CVP_TEST_DATA={}", v.to_string_lossy());
+            (PathBuf::from(v), from)
+        }
+        None => (
+            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/data"),
+            "the default (CVP_TEST_DATA unset)".to_string(),
+        ),
+    };
+    assert!(
+        d.join("sources").is_dir(),
+        "test data not found: {} lacks sources/ ({from}). The models are in the repository at \
+         tests/data; set CVP_TEST_DATA to a folder holding sources/, targets/ and features/, or \
+         unset it.",
+        d.display()
+    );
+    d
 }
 
 /// (file, raw vertices, welded, faces, parts, joints, clips)
@@ -36,10 +55,7 @@ const SOURCES: &[(&str, usize, usize, usize, usize, usize, usize)] = &[
 
 #[test]
 fn sources_match_the_data_readme() {
-    let Some(dir) = data_dir() else {
-        eprintln!("shared data not found; set CVP_SHARED_DATA");
-        return;
-    };
+    let dir = data_dir();
     for &(file, raw, welded, faces, parts, joints, clips) in SOURCES {
         let rig = load_rig(&dir.join("sources").join(file)).unwrap();
         let mesh = TriMesh::new(file, rig.positions.clone(), rig.faces.clone()).unwrap();
