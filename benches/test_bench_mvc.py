@@ -19,6 +19,9 @@ import pytest
 from data_paths import SOURCES, TARGETS
 from mesh_ops import midpoint_subdivide
 
+# Every bench here reads the real models (data_checks.py fails them with one message without).
+pytestmark = pytest.mark.needs_data
+
 SMPL = TARGETS / "SMPL_human_man.obj"
 
 
@@ -68,8 +71,6 @@ import sys, timeit, numpy as np, cvp_rs
 sys.path.insert(0, {tests!r})
 from test_bench_mvc import _smpl, _points
 
-# Every bench here reads the real models (data_checks.py fails them with one message without).
-pytestmark = pytest.mark.needs_data
 p, f = _smpl()
 x = _points(p, {n})
 t = min(timeit.repeat(lambda: cvp_rs.mvc_interpolate(p, f, x, p), number=1, repeat=5))

@@ -3,7 +3,7 @@
 The models are in the repository (``tests/data``); ``CVP_TEST_DATA`` points at another folder with
 the same ``sources/``, ``targets/`` and ``features/``. Nothing here reads a file at import, so that
 without the data pytest still collects and runs every test that needs none; tests that do carry
-the ``needs_data`` mark and fail with :func:`missing_message` (see ``conftest.py``).
+the ``needs_data`` mark and fail with one message (``data_checks.py``).
 """
 
 from __future__ import annotations

@@ -28,7 +28,7 @@ def _bpy_python() -> str | None:
 
 BPY = _bpy_python()
 pytestmark = [
-    # Every test here reads the real models (conftest.py fails them with one message without).
+    # Every test here reads the real models (data_checks.py fails them with one message without).
     pytest.mark.needs_data,
     pytest.mark.skipif(
         BPY is None, reason="Blender's bpy is not installed: set CVP_BPY_PYTHON to a python with bpy==5.0.1"

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from data_paths import FEATURE_TABLE, FEATURES, PAIRS, SOURCES, TARGETS, pair_files
 
-# Every test here reads the real models (conftest.py fails them with one message without).
+# Every test here reads the real models (data_checks.py fails them with one message without).
 pytestmark = pytest.mark.needs_data
 
 

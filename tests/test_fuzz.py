@@ -17,7 +17,7 @@ import pytest
 from data_paths import SOURCES
 from gltf_edit import join_glb, split_glb
 
-# Every test here reads the real models (conftest.py fails them with one message without).
+# Every test here reads the real models (data_checks.py fails them with one message without).
 pytestmark = pytest.mark.needs_data
 
 SEED = 20261213

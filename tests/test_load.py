@@ -10,7 +10,7 @@ import trimesh
 from cvp_rs.geometry import forward_kinematics, trs_to_matrix
 from data_paths import SOURCE_TABLE, SOURCES, TARGET_TABLE, TARGETS
 
-# Every test here reads the real models (conftest.py fails them with one message without).
+# Every test here reads the real models (data_checks.py fails them with one message without).
 pytestmark = pytest.mark.needs_data
 
 

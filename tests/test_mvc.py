@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from data_paths import SOURCES, TARGETS
 
-# Every test here reads the real models (conftest.py fails them with one message without).
+# Every test here reads the real models (data_checks.py fails them with one message without).
 pytestmark = pytest.mark.needs_data
 
 RNG_SEED = 20261213

@@ -11,7 +11,7 @@ from cvp_rs.preview import BACKGROUND, render_preview
 from data_paths import SOURCES, pair_files
 from PIL import Image
 
-# Every test here reads the real models (conftest.py fails them with one message without).
+# Every test here reads the real models (data_checks.py fails them with one message without).
 pytestmark = pytest.mark.needs_data
 
 PAIR = "CesiumMan__SMPL_human_man.json"

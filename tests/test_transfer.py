@@ -19,7 +19,7 @@ import pytest
 from cvp_rs.pose import posed_positions
 from data_paths import DATA, PAIRS, ROOT, SOURCES, pair_files
 
-# Every test here reads the real models (conftest.py fails them with one message without).
+# Every test here reads the real models (data_checks.py fails them with one message without).
 pytestmark = pytest.mark.needs_data
 
 
