@@ -1,4 +1,4 @@
-"""Where the real test models live, and the tables of their README (tests, benches and tools).
+"""Where the real test models live, and the tables of their README (tests and benches).
 
 The models are in the repository (``tests/data``); ``CVP_TEST_DATA`` points at another folder with
 the same ``sources/``, ``targets/`` and ``features/``. Nothing here reads a file at import, so that
