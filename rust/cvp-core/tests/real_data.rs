@@ -3,34 +3,12 @@
 //! The models are in the repository (`tests/data`); `CVP_TEST_DATA` points at another folder with
 //! the same `sources/` (the Python tests read the same variable).
 
-use std::path::PathBuf;
+mod common;
 
+use common::data_dir;
 use cvp_core::io::load_rig;
 use cvp_core::mesh::TriMesh;
 use cvp_core::mesh::{MainComponent, PreparedSurface, DEFAULT_WELD_TOLERANCE};
-
-/// The data folder; panics when it is missing, so that a run without the data fails instead of
-/// passing without having loaded anything.
-fn data_dir() -> PathBuf {
-    let (d, from) = match std::env::var_os("CVP_TEST_DATA").filter(|v| !v.is_empty()) {
-        Some(v) => {
-            let from = format!("CVP_TEST_DATA={}", v.to_string_lossy());
-            (PathBuf::from(v), from)
-        }
-        None => (
-            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../tests/data"),
-            "the default (CVP_TEST_DATA unset)".to_string(),
-        ),
-    };
-    assert!(
-        d.join("sources").is_dir(),
-        "test data not found: {} lacks sources/ ({from}). The models are in the repository at \
-         tests/data; set CVP_TEST_DATA to a folder holding sources/, targets/ and features/, or \
-         unset it.",
-        d.display()
-    );
-    d
-}
 
 /// (file, raw vertices, welded, faces, parts, joints, clips)
 const SOURCES: &[(&str, usize, usize, usize, usize, usize, usize)] = &[

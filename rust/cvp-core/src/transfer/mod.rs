@@ -119,7 +119,8 @@ pub struct TransferResult {
     /// Joint bind matrices in armature space: the source's bind rotation and scale, the mapped
     /// position.
     pub bind: Vec<DMat4>,
-    /// `max_influences` joints and weights per output vertex, row-major.
+    /// `max_influences` joints and weights per target vertex, row-major (a seam copy takes its
+    /// vertex's: see `vertex_of_output`).
     pub weight_joints: Vec<u16>,
     pub weights: Vec<f32>,
     pub max_influences: usize,
