@@ -47,12 +47,12 @@ def test_networks_are_identical_triangulations_of_the_sphere(pair):
 
 @pytest.mark.needs_data
 def test_network_statistics_add_up(pair):
-    """Every path is either a judged candidate that won or a fallback trace after refinement."""
+    """Every path is either a judged candidate that won or a fallback trace after local splits."""
     st = pair[3].stats
     assert st["tree_paths"] + st["split_paths"] == st["paths_traced"] == 3 * len(pair[3].pairs) - 6
     won = st["candidates_evaluated"] - st["rejected_detour"]
     fallbacks = st["paths_traced"] - won
-    # A fallback follows a window with no valid candidate, so it refines at least one mesh.
+    # A fallback follows a window with no valid candidate, so it splits at least one mesh locally.
     assert 0 <= fallbacks <= sum(st["local_splits"])
     assert st["rejected_no_consistent_path"] >= 0 and st["rejected_detour"] >= 0
 
@@ -230,18 +230,18 @@ def test_remeshed_copy_of_cesium_man():
         err = np.linalg.norm(cm.target_to_source.positions() - nv, axis=1) / surf.bbox_diagonal
         print(f"remesh, reproject_rounds={rounds}: mean {err.mean():.5f} max {err.max():.5f}")
         errors[rounds] = err
-        # Features stay exactly on their partners through the refinement.
+        # Features stay exactly on their partners through the reprojection.
         assert np.abs(cm.target_to_source.positions()[raw] - v[raw]).max() <= 1e-12 * surf.bbox_diagonal
         if rounds:
             # Here a map between the meshes is representable on both, so the round trip
             # measures consistency: the issue's goal is ≤ 0.5 % mean; measured 0.023 % mean,
-            # 0.22 % max (without the refinement 0.053 % / 2.19 %).
+            # 0.22 % max (without the reprojection 0.053 % / 2.19 %).
             rt = round_trip_error(cm, tgt) * tgt.surface().bbox_diagonal / surf.bbox_diagonal
             print(f"remesh round trip: mean {rt.mean():.5f} max {rt.max():.5f}")
             assert rt.mean() < 0.001 and rt.max() < 0.005
     # Issue goal: mean ≤ 0.5 %, max ≤ 2 %; measured 0.18 % / 0.90 %.
     assert errors[6].mean() < 0.005 and errors[6].max() < 0.02
-    # The refinement must pay for itself on a case with a known answer.
+    # The reprojection must pay for itself on a case with a known answer.
     assert errors[6].mean() < 0.9 * errors[0].mean() and errors[6].max() < errors[0].max()
 
 
@@ -280,7 +280,7 @@ print(h.hexdigest())
 """
 
 
-# Knight → SMPL refines both meshes during the network, so it exercises the kept traces being
+# Knight → SMPL splits both meshes locally during the network, so it exercises the kept traces being
 # dropped; Fox → Husky is the smallest pair.
 @pytest.mark.parametrize(
     "name", ["Fox__Quaternius_Husky_static.json", "Quaternius_KnightCharacter__SMPL_human_man.json"]
@@ -412,7 +412,7 @@ def numpy_mesh_edges(faces: np.ndarray) -> np.ndarray:
     return np.stack([key // n, key % n], axis=1)
 
 
-def numpy_smooth(values: np.ndarray, edges: np.ndarray, iterations: int) -> np.ndarray:
+def numpy_lowpass(values: np.ndarray, edges: np.ndarray, iterations: int) -> np.ndarray:
     """v ← v/2 + (mean of the neighbours)/2, `iterations` times: the reference formulation."""
     n = len(values)
     a, b = edges[:, 0], edges[:, 1]
@@ -437,7 +437,7 @@ def numpy_reproject(x, x_faces, onto, onto_faces, face, bary, fixed, rounds, smo
     for _ in range(rounds):
         p = np.einsum("nk,nkd->nd", bary, corners[face])
         ax = hom @ np.linalg.solve(gram, hom.T @ p)
-        query = ax - numpy_smooth(ax - p, edges, smoothing)
+        query = ax - numpy_lowpass(ax - p, edges, smoothing)
         nf, nb = cvp_rs._core.local_closest_points(onto, onto_faces, face, p, query, radius)
         move = np.linalg.norm(np.einsum("nk,nkd->nd", nb, corners[nf]) - p, axis=1)
         keep = fixed | (move > radius)
@@ -447,13 +447,13 @@ def numpy_reproject(x, x_faces, onto, onto_faces, face, bary, fixed, rounds, smo
 
 
 @pytest.mark.needs_data
-def test_refinement_smoothing_in_rust_gives_the_numpy_bits():
+def test_reprojection_lowpass_in_rust_gives_the_numpy_bits():
     s = cvp_rs.load_mesh(TARGETS / "SMPL_human_man.obj").surface()
     edges = numpy_mesh_edges(s.main_faces)
     rng = np.random.default_rng(11)
     values = rng.normal(size=(len(s.main_positions), 3))
     got = cvp_rs._core.smooth_over_edges(values, edges, 5)
-    assert np.array_equal(got, numpy_smooth(values, edges, 5))
+    assert np.array_equal(got, numpy_lowpass(values, edges, 5))
     assert np.abs(got).max() < np.abs(values).max()  # it does smooth
     with pytest.raises(cvp_rs.ArgumentError, match="out of range"):
         cvp_rs._core.smooth_over_edges(values[:10], edges, 1)
@@ -462,7 +462,7 @@ def test_refinement_smoothing_in_rust_gives_the_numpy_bits():
 
 
 @pytest.mark.needs_data
-def test_refinement_in_rust_matches_the_numpy_formulation(pair):
+def test_reprojection_in_rust_matches_the_numpy_formulation(pair):
     """The same rounds as numpy: only the 4×4 affine solve rounds differently."""
     _, src, tgt, cm = pair
     fs, ts = tgt.surface(), src.surface()  # target_to_source: tgt's vertices land on src
@@ -479,7 +479,7 @@ def test_refinement_in_rust_matches_the_numpy_formulation(pair):
     p_rust = np.einsum("nk,nkd->nd", b_rust, corners[f_rust])
     p_np = np.einsum("nk,nkd->nd", b_np, corners[f_np])
     gap = np.linalg.norm(p_rust - p_np, axis=1) / ts.bbox_diagonal
-    print(f"rust vs numpy refinement: max gap {gap.max():.2e}, {np.mean(gap > 1e-9):.2%} above 1e-9")
+    print(f"rust vs numpy reprojection: max gap {gap.max():.2e}, {np.mean(gap > 1e-9):.2%} above 1e-9")
     assert gap.max() < 1e-9  # measured ≤ 1.5e-15 on the four pairs
     assert len(moves) == 3 and (moves <= radius).all()
     # Features keep their images to the bit.

@@ -733,7 +733,7 @@ mod tests {
 ///
 /// Each vertex sums its neighbours in the order they appear in the directed list
 /// [a → b for every edge, then b → a], starting from 0, exactly as `numpy.bincount` does over
-/// that list; so this gives the bits of the numpy formulation (`cvp_rs.cross._smooth_numpy`),
+/// that list; so this gives the bits of the numpy formulation (`numpy_lowpass` in tests/test_cross.py),
 /// in parallel over vertices and whatever the thread count.
 ///
 /// Errors (`CvpError::Argument`) for a values length that is not `n · dims` or an edge end out
