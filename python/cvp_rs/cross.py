@@ -100,19 +100,12 @@ class CrossMap:
                 f"map_points: direction must be 'source_to_target' or 'target_to_source', not {direction!r}"
             )
         fs, ts = frm.surface(), to.surface()
-        if fs.closed_positions is None or ts.closed_positions is None:
-            raise MeshError(f"{frm.path}: main surface cannot be closed for the volume map")
-        images_raw = smap.positions()
-        n_main = len(fs.main_positions)
-        images = np.empty((len(fs.closed_positions), 3))
-        images[:n_main] = images_raw[fs.raw_of_main_vertex]
-        # Cap centres (filled holes) follow the mean image of their rim.
-        cap_faces = fs.closed_faces[len(fs.main_faces) :]
-        for c in range(n_main, len(fs.closed_positions)):
-            rim = np.unique(cap_faces[(cap_faces == c).any(axis=1)])
-            rim = rim[rim != c]
-            images[c] = images[rim].mean(axis=0)
-        return fs.closed_positions, fs.closed_faces, images, ts.closed_positions, ts.closed_faces
+        if ts.closed_positions is None:
+            raise MeshError(f"{to.path}: main surface cannot be closed for the volume map")
+        main_images = smap.positions()[fs.raw_of_main_vertex]
+        # Cap centres (filled holes) follow the mean image of their rim (in the core).
+        cv, cf, images = _core.surface_cage(fs.prepared, np.ascontiguousarray(main_images))
+        return cv, cf, images, ts.closed_positions, ts.closed_faces
 
     def patch_area_mismatch(self, min_ratio: float = 3.0, min_share: float = 0.01) -> list[dict]:
         """Base triangles whose patch is much larger on one mesh than on the other, worst first.

@@ -141,6 +141,24 @@ fn volume_map_dict(py: Python<'_>, m: volume::VolumeMap) -> PyResult<Py<PyDict>>
 
 /// Maps points through the cage (vertex i → cage_images[i]) and locates them on the target:
 /// dict with positions (P, 3), inside (P,) bool, distance (P,) f64.
+/// The cage a surface map gives the volume map (`cvp_core::volume::surface_cage`):
+/// (vertices, faces, images) of the closed main surface.
+#[pyfunction]
+fn surface_cage<'py>(
+    py: Python<'py>,
+    surface: &crate::cross::PreparedSurfaceHandle,
+    main_images: PyReadonlyArray2<'py, f64>,
+) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+    let images = points_from_numpy("surface_cage", "main_images", &main_images)?;
+    let s = surface.0.clone();
+    let c = run(py, "surface_cage", || volume::surface_cage(&s, &images))?;
+    Ok((
+        crate::convert::points_to_numpy(py, &c.vertices)?,
+        crate::convert::faces_to_numpy(py, &c.faces)?,
+        crate::convert::points_to_numpy(py, &c.images)?,
+    ))
+}
+
 #[pyfunction]
 fn volume_map<'py>(
     py: Python<'py>,
@@ -260,5 +278,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(mvc_weights, m)?)?;
     m.add_function(wrap_pyfunction!(mvc_interpolate, m)?)?;
     m.add_function(wrap_pyfunction!(volume_map, m)?)?;
+    m.add_function(wrap_pyfunction!(surface_cage, m)?)?;
     Ok(())
 }

@@ -21,7 +21,7 @@ use crate::error::{CvpError, Result};
 use crate::io::features::FeaturePairs;
 use crate::io::Rig;
 use crate::mesh::PreparedSurface;
-use crate::volume::Cage;
+use crate::volume::{surface_cage, Cage, SurfaceCage};
 
 /// The rigged source as the transfer reads it: its raw (file-order) mesh in skin space, the
 /// skinning, the skeleton's inverse bind matrices and its first UV set.
@@ -209,20 +209,15 @@ fn image_positions(
         .collect()
 }
 
-/// A closed cage (vertices, faces) and the image of each of its vertices.
-type ImagedCage = (Vec<DVec3>, Vec<[u32; 3]>, Vec<DVec3>);
-
 /// The volume map's cage: the source's closed main surface, each main vertex going to its
-/// surface-map image on the target and each cap centre to the mean image of its hole's rim.
-fn cage_images(
+/// surface-map image on the target.
+fn cage_of(
     source: &TransferSource<'_>,
     target: &TransferTarget<'_>,
-    cross: SurfaceMaps<'_>,
-) -> Result<ImagedCage> {
-    let (cv, cf) = source.surface.closed_main()?;
-    let raw_images = image_positions(cross.source_to_target, target.positions, target.faces);
-    let n_main = source.surface.main_positions.len();
-    let mut images = Vec::with_capacity(cv.len());
+    maps: SurfaceMaps<'_>,
+) -> Result<SurfaceCage> {
+    let raw_images = image_positions(maps.source_to_target, target.positions, target.faces);
+    let mut images = Vec::with_capacity(source.surface.main_positions.len());
     for (m, r) in source.surface.raw_of_main_vertex().into_iter().enumerate() {
         images.push(raw_images[r as usize].ok_or_else(|| {
             CvpError::mesh(
@@ -232,23 +227,7 @@ fn cage_images(
             )
         })?);
     }
-    let caps = &cf[source.surface.main_faces.len()..];
-    for c in n_main as u32..cv.len() as u32 {
-        let mut rim: Vec<u32> = caps
-            .iter()
-            .filter(|t| t.contains(&c))
-            .flatten()
-            .copied()
-            .filter(|&v| v != c)
-            .collect();
-        rim.sort_unstable();
-        rim.dedup();
-        let sum = rim
-            .iter()
-            .fold(DVec3::ZERO, |acc, &v| acc + images[v as usize]);
-        images.push(sum / rim.len() as f64);
-    }
-    Ok((cv, cf, images))
+    surface_cage(source.surface, &images)
 }
 
 /// Gives the target the source's joints, weights and UVs through `maps` (a cross map built on
@@ -281,10 +260,10 @@ pub fn transfer(
         .collect();
     let bind_positions: Vec<DVec3> = bind_src.iter().map(|m| m.w_axis.truncate()).collect();
 
-    let (cv, cf, images) = cage_images(source, target, maps)?;
+    let sc = cage_of(source, target, maps)?;
     let (tv, tf) = target.surface.closed_main()?;
-    let cage = Cage::new(&source.surface.name, &cv, &cf)?;
-    let vm = cage.map_points(&images, &bind_positions, &tv, &tf)?;
+    let cage = Cage::new(&source.surface.name, &sc.vertices, &sc.faces)?;
+    let vm = cage.map_points(&sc.images, &bind_positions, &tv, &tf)?;
 
     let feats =
         |pos: &[DVec3], raw: &[u32]| raw.iter().map(|&v| pos[v as usize]).collect::<Vec<_>>();

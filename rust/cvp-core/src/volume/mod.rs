@@ -6,6 +6,7 @@ mod cage;
 mod checks;
 mod chunks;
 mod far_field;
+mod surface_cage;
 mod volume_map;
 mod winding;
 
@@ -17,5 +18,6 @@ pub use cage::{
     ON_SURFACE_TOLERANCE,
 };
 pub use far_field::FAR_RATIO;
+pub use surface_cage::{surface_cage, SurfaceCage};
 pub use volume_map::{surface_distances, volume_map, VolumeMap};
 pub use winding::{winding_numbers, WINDING_FAR_RATIO};
