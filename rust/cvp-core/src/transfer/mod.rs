@@ -239,6 +239,42 @@ fn cage_of(
 /// surface takes its nearest main vertex's weights and a zero UV. Errors: lengths that do not
 /// match, a joint index out of range, `max_influences` other than 4 or 8, and the volume map's
 /// errors (a cage that is not closed and manifold).
+///
+/// ```
+/// use cvp_core::cross::{cross_parameterize, CrossParamOptions};
+/// use cvp_core::io::features::FeaturePairs;
+/// use cvp_core::mesh::{MainComponent, PreparedSurface, TriMesh, DEFAULT_WELD_TOLERANCE};
+/// use cvp_core::transfer::{transfer, TransferOptions, TransferSource, TransferTarget};
+/// use glam::{DMat4, DVec3};
+/// let positions = vec![DVec3::X, -DVec3::X, DVec3::Y, -DVec3::Y, DVec3::Z, -DVec3::Z];
+/// let faces = vec![
+///     [0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4],
+///     [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5],
+/// ];
+/// let shifted: Vec<DVec3> = positions.iter().map(|&p| 2.0 * p + DVec3::Z).collect();
+/// let prepare = |name: &str, p: &[DVec3]| {
+///     let mesh = TriMesh::new(name, p.to_vec(), faces.clone())?;
+///     PreparedSurface::new(&mesh, DEFAULT_WELD_TOLERANCE, MainComponent::LargestArea)
+/// };
+/// let (ss, ts) = (prepare("source", &positions)?, prepare("target", &shifted)?);
+/// let features: Vec<u32> = (0..6).collect();
+/// let names: Vec<String> = (0..6).map(|i| format!("f{i}")).collect();
+/// let cross = cross_parameterize(&ss, &ts, &features, &features, &names, &CrossParamOptions::default())?;
+/// // One joint at the centre, every vertex bound to it.
+/// let ibm = [DMat4::IDENTITY];
+/// let (joints, weights) = (vec![[0u16; 8]; 6], vec![[1.0f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]; 6]);
+/// let source = TransferSource {
+///     positions: &positions, faces: &faces, joints: &joints, weights: &weights,
+///     inverse_bind_matrices: &ibm, uv0: None, surface: &ss,
+/// };
+/// let target = TransferTarget { positions: &shifted, faces: &faces, surface: &ts };
+/// let pairs = FeaturePairs { names, raw_vertex: [features.clone(), features.clone()], ..Default::default() };
+/// let r = transfer(&source, &target, &pairs, (&cross).into(), &TransferOptions::default())?;
+/// // The joint lands at the centre of the moved, scaled copy, inside it.
+/// assert!(r.joints[0].distance(DVec3::Z) < 1e-9 && r.joint_inside[0]);
+/// assert_eq!(&r.weights[..4], &[1.0, 0.0, 0.0, 0.0]);
+/// # Ok::<(), cvp_core::CvpError>(())
+/// ```
 pub fn transfer(
     source: &TransferSource<'_>,
     target: &TransferTarget<'_>,
