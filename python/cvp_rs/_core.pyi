@@ -1,10 +1,44 @@
-"""Typed stubs of the Rust binding ``cvp_rs._core`` (use the façade in ``cvp_rs`` instead)."""
+"""Typed stubs of the Rust binding ``cvp_rs._core`` (use the façade in ``cvp_rs`` instead).
+
+Checked against the built module by ``python -m mypy.stubtest cvp_rs._core`` (in .ci/run). The
+``_...`` TypedDicts exist only here: they name the keys of the plain dicts the binding returns.
+Defaults the binding takes from Rust constants show as ``...`` (PyO3 cannot print them).
+"""
 
 from os import PathLike
-from typing import Any, final
+from typing import Literal, TypedDict, final
 
 import numpy as np
 import numpy.typing as npt
+
+from .results import CrossStats
+
+# In registration order (PyO3 builds the runtime __all__ as items are added).
+__all__ = [
+    "CvpError",
+    "FileFormatError",
+    "MeshError",
+    "FeatureError",
+    "ArgumentError",
+    "InternalError",
+    "load_rig",
+    "load_gltf_mesh",
+    "load_text_mesh",
+    "prepare_surface",
+    "PreparedSurface",
+    "require_manifold",
+    "cross_parameterize",
+    "snap_feature_pairs",
+    "transfer",
+    "smooth_over_edges",
+    "reproject_map",
+    "MvcCage",
+    "local_closest_points",
+    "mvc_weights",
+    "mvc_interpolate",
+    "volume_map",
+    "__version__",
+]
 
 __version__: str
 
@@ -15,133 +49,297 @@ class FeatureError(CvpError): ...
 class ArgumentError(CvpError): ...
 class InternalError(CvpError): ...
 
-def load_rig(path: str | PathLike[str]) -> dict[str, Any]:
-    """Rig arrays: positions (N,3) f64, normals (N,3) f32, uv0/uv1 (N,2) f32, faces (F,3) i64,
-    vertex_part (N,) i64, face_part (F,) i64, joints (N,8) u16, weights (N,8) f32, parts, joint_*,
-    rest_*, inverse_bind_matrices (J,4,4) f64 row-major, skin_to_world (4,4), mesh_to_skin (4,4),
-    clips."""
+_F64 = npt.NDArray[np.float64]
+_F32 = npt.NDArray[np.float32]
+_I64 = npt.NDArray[np.int64]
+_U16 = npt.NDArray[np.uint16]
+_Bool = npt.NDArray[np.bool_]
 
-def load_gltf_mesh(path: str | PathLike[str]) -> dict[str, Any]:
-    """positions (N,3) f64, faces (F,3) i64, vertex_part (N,) i64, part_names list[str]."""
+class _PartDict(TypedDict):
+    name: str
+    node: int
+    mesh: int
+    primitive: int
+    material: int  # -1 without a material
+    binding: Literal["skinned", "rigid"]
+    skin: int  # -1 when rigid
+    rigid_joint: int  # -1 when skinned
+    vertex_start: int
+    vertex_count: int
+    face_start: int
+    face_count: int
+    has_normals: bool
+    uv_sets: int
+    morph_targets: int
 
-def load_text_mesh(path: str | PathLike[str], kind: str) -> dict[str, Any]:
-    """OBJ (kind="obj") or OFF (kind="off"): positions (N,3) f64, faces (F,3) i64, file order."""
+class _ChannelDict(TypedDict):
+    node: int
+    joint: int  # -1 when the node is not a joint
+    path: Literal["translation", "rotation", "scale", "weights"]
+    interpolation: Literal["LINEAR", "STEP", "CUBICSPLINE"]
+    times: _F32
+    values: _F32  # (keys × (3 if CUBICSPLINE else 1), width)
 
-def prepare_surface(
-    name: str,
-    positions: npt.NDArray[np.float64],
-    faces: npt.NDArray[np.int64],
-    weld_tolerance: float = 1e-6,
-    main_component: int | None = None,
-) -> dict[str, Any]:
-    """Weld maps, components, boundary loops, non-manifold items and the main surface."""
+class _ClipDict(TypedDict):
+    name: str
+    duration: float
+    channels: list[_ChannelDict]
 
-def require_manifold(
-    name: str,
-    positions: npt.NDArray[np.float64],
-    faces: npt.NDArray[np.int64],
-    allow_holes: bool,
-    weld_tolerance: float = 1e-6,
-    main_component: int | None = None,
-) -> None:
-    """Raises MeshError unless the main surface is an oriented 2-manifold (closed unless allow_holes)."""
+class _RigDict(TypedDict):
+    path: str
+    positions: _F64  # (N, 3)
+    normals: _F32  # (N, 3)
+    uv0: _F32  # (N, 2)
+    uv1: _F32  # (N, 2)
+    faces: _I64  # (F, 3)
+    vertex_part: _I64  # (N,)
+    face_part: _I64  # (F,)
+    joints: _U16  # (N, 8)
+    weights: _F32  # (N, 8)
+    influence_sets: int
+    parts: list[_PartDict]
+    joint_names: list[str]
+    joint_nodes: _I64  # (J,)
+    joint_parents: _I64  # (J,), -1 for roots
+    rest_translation: _F64  # (J, 3)
+    rest_rotation: _F64  # (J, 4) x, y, z, w
+    rest_scale: _F64  # (J, 3)
+    inverse_bind_matrices: _F64  # (J, 4, 4) row-major
+    skin_to_world: _F64  # (4, 4)
+    mesh_to_skin: _F64  # (4, 4)
+    material_names: list[str]
+    clips: list[_ClipDict]
 
-def mvc_weights(
-    vertices: npt.NDArray[np.float64],
-    faces: npt.NDArray[np.int64],
-    points: npt.NDArray[np.float64],
-) -> npt.NDArray[np.float64]:
-    """(P, V) mean value coordinates of points (P,3) w.r.t. the closed cage (V,3)/(F,3)."""
+class _GltfMeshDict(TypedDict):
+    positions: _F64  # (N, 3)
+    faces: _I64  # (F, 3)
+    vertex_part: _I64  # (N,)
+    part_names: list[str]
 
-def mvc_interpolate(
-    vertices: npt.NDArray[np.float64],
-    faces: npt.NDArray[np.int64],
-    points: npt.NDArray[np.float64],
-    values: npt.NDArray[np.float64],
-) -> npt.NDArray[np.float64]:
-    """(P, D) Σ λ_i(x) values_i for values (V, D), without forming the weight matrix."""
+class _TextMeshDict(TypedDict):
+    positions: _F64  # (N, 3)
+    faces: _I64  # (F, 3)
 
-class MvcCage:
-    """A checked closed cage kept across calls (cvp_core::mvc::Cage)."""
+class _ComponentDict(TypedDict):
+    faces: int
+    vertices: int
+    edges: int
+    boundary_loops: int
+    euler_characteristic: int
+    genus: int | None
+    area: float
+    closed: bool
+    manifold: bool
+    consistently_oriented: bool
 
-    def __init__(self, vertices: npt.NDArray[np.float64], faces: npt.NDArray[np.int64]) -> None: ...
-    @property
-    def vertex_count(self) -> int: ...
-    @property
-    def face_count(self) -> int: ...
-    def weights(self, points: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-        """(P, V) mean value coordinates of points (P,3)."""
-    def interpolate(
-        self, points: npt.NDArray[np.float64], values: npt.NDArray[np.float64]
-    ) -> npt.NDArray[np.float64]:
-        """(P, D) Σ λ_i(x) values_i for values (V, D)."""
-    def map_points(
-        self,
-        cage_images: npt.NDArray[np.float64],
-        points: npt.NDArray[np.float64],
-        target_vertices: npt.NDArray[np.float64],
-        target_faces: npt.NDArray[np.int64],
-    ) -> dict[str, Any]:
-        """positions (P,3), inside (P,) bool, distance (P,) through this cage."""
+class _PreparedSurfaceDict(TypedDict):
+    prepared: PreparedSurface
+    welded_of_raw: _I64
+    raw_of_welded: _I64
+    degenerate_faces: _I64
+    duplicate_faces: _I64
+    components: list[_ComponentDict]
+    component_of_face: _I64
+    boundary_loops: list[list[int]]
+    non_manifold_edges: _I64  # (E, 2)
+    non_manifold_vertices: _I64
+    misoriented_edges: _I64  # (E, 2)
+    main_component: int
+    main_positions: _F64
+    main_faces: _I64
+    main_vertex_of_raw: _I64
+    raw_of_main_vertex: _I64
+    main_face_of_raw: _I64
+    raw_face_of_main_face: _I64
+    closed_positions: _F64 | None  # None when the main surface cannot be closed
+    closed_faces: _I64 | None
 
-def volume_map(
-    cage_vertices: npt.NDArray[np.float64],
-    cage_faces: npt.NDArray[np.int64],
-    cage_images: npt.NDArray[np.float64],
-    points: npt.NDArray[np.float64],
-    target_vertices: npt.NDArray[np.float64],
-    target_faces: npt.NDArray[np.int64],
-) -> dict[str, Any]:
-    """positions (P,3) f64 mapped through the cage, inside (P,) bool, distance (P,) f64 to the target."""
+class _VolumeMapDict(TypedDict):
+    positions: _F64  # (P, 3)
+    inside: _Bool  # (P,)
+    distance: _F64  # (P,)
 
-def smooth_over_edges(
-    values: npt.NDArray[np.float64], edges: npt.NDArray[np.int64], iterations: int
-) -> npt.NDArray[np.float64]:
-    """(N, D) values after `iterations` low-pass steps over the undirected edges (E, 2)."""
+class _SurfacePointsDict(TypedDict):
+    face: _I64  # (N,), -1 off the main surface
+    bary: _F64  # (N, 3)
 
-def local_closest_points(
-    positions: npt.NDArray[np.float64],
-    faces: npt.NDArray[np.int64],
-    start_face: npt.NDArray[np.int64],
-    start_point: npt.NDArray[np.float64],
-    queries: npt.NDArray[np.float64],
-    radius: float,
-) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]:
-    """(face (N,), bary (N,3)): per query, the closest point found by a best-first walk from
-    start_face over faces within `radius` of start_point (see cvp_core::refine)."""
+class _CrossParamDict(TypedDict):
+    base_triangles: _I64  # (T, 3) feature indices
+    path_ends: _I64  # (P, 2) feature indices
+    source_paths: list[_F64]  # (k, 3) polylines
+    target_paths: list[_F64]
+    source_patch: _I64  # (F_source,)
+    target_patch: _I64  # (F_target,)
+    target_to_source: _SurfacePointsDict
+    source_to_target: _SurfacePointsDict
+    stats: CrossStats
 
-def reproject_map(
-    frm: npt.NDArray[np.float64],
-    frm_faces: npt.NDArray[np.int64],
-    onto: npt.NDArray[np.float64],
-    onto_faces: npt.NDArray[np.int64],
-    face: npt.NDArray[np.int64],
-    bary: npt.NDArray[np.float64],
-    fixed: npt.NDArray[np.bool_],
-    rounds: int,
-    smoothing: int,
-    radius: float,
-) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    """(face (N,), bary (N,3), largest move per round (rounds,)): the images of frm's vertices
-    on onto after `rounds` rounds of affine fit, smoothed residual and local re-projection
-    within `radius` (absolute); `fixed` vertices keep their images (see cvp_core::refine)."""
+class _FeatureSnapDict(TypedDict):
+    source_vertex: _I64
+    source_main: _I64
+    source_snap_distance: _F64
+    target_vertex: _I64
+    target_main: _I64
+    target_snap_distance: _F64
+
+class _TransferDict(TypedDict):
+    armature: _F64  # (4, 4) row-major
+    joints: _F64  # (J, 3)
+    joint_inside: _Bool  # (J,)
+    joint_distance: _F64  # (J,)
+    bind: _F64  # (J, 4, 4) row-major
+    weight_joints: _U16  # (N + S, max_influences)
+    weights: _F32  # (N + S, max_influences)
+    uv: _F32 | None  # (N + S, 2)
+    faces: _I64  # (F, 3)
+    vertex_of_output: _I64  # (N + S,)
+    uv_seam_vertices_split: int
+    vertices_off_main_surface: int
+
+def load_rig(path: str | PathLike[str]) -> _RigDict:
+    """Rig arrays (see ``cvp_rs.Rig``)."""
+
+def load_gltf_mesh(path: str | PathLike[str]) -> _GltfMeshDict:
+    """Every triangle mesh of a glTF file as one static mesh."""
+
+def load_text_mesh(path: str | PathLike[str], kind: Literal["obj", "off"]) -> _TextMeshDict:
+    """OBJ or OFF in file order (any other ``kind`` reads OFF)."""
 
 @final
 class PreparedSurface:
     """A surface welded and analysed by :func:`prepare_surface` (its ``"prepared"`` entry),
-    kept on the Rust side for :func:`cross_parameterize`."""
+    kept on the Rust side for :func:`cross_parameterize`, :func:`snap_feature_pairs` and
+    :func:`transfer`. Not constructible from Python."""
+
+def prepare_surface(
+    name: str,
+    positions: _F64,
+    faces: _I64,
+    weld_tolerance: float = ...,  # cvp_core::mesh::DEFAULT_WELD_TOLERANCE (1e-6)
+    main_component: int | None = None,
+) -> _PreparedSurfaceDict:
+    """Weld maps, components, boundary loops, non-manifold items and the main surface."""
+
+def require_manifold(
+    name: str,
+    positions: _F64,
+    faces: _I64,
+    allow_holes: bool,
+    weld_tolerance: float = ...,  # cvp_core::mesh::DEFAULT_WELD_TOLERANCE (1e-6)
+    main_component: int | None = None,
+) -> None:
+    """Raises MeshError unless the main surface is an oriented 2-manifold (closed unless allow_holes)."""
 
 def cross_parameterize(
     source: PreparedSurface,
     target: PreparedSurface,
-    source_features: npt.NDArray[np.int64],
-    target_features: npt.NDArray[np.int64],
+    source_features: _I64,
+    target_features: _I64,
     names: list[str],
     min_working_vertices: int = 1500,
     max_subdivisions: int = 3,
-    smoothing_iterations: int = 0,
-    base_shape: str = "equilateral",
-    refinement_rounds: int = 4,
-) -> dict[str, Any]:
-    """base_triangles, path_ends, source/target paths and patches, target_to_source and
-    source_to_target ({face, bary}), stats."""
+    migration_smoothing_sweeps: int = 0,
+    base_shape: Literal["equilateral", "path_lengths"] = "equilateral",
+    split_rounds: int = ...,  # cvp_core::cross::path_network::SPLIT_ROUNDS (4)
+    reproject_rounds: int = 6,
+    reproject_lowpass_steps: int = 5,
+    reproject_radius: float = 0.03,
+) -> _CrossParamDict:
+    """Cross-parameterizes two prepared surfaces given matching main-surface feature vertices."""
+
+def snap_feature_pairs(
+    file: str,
+    names: list[str],
+    source: PreparedSurface,
+    source_endpoints: list[int | list[float]],
+    source_to_surface: _F64,
+    target: PreparedSurface,
+    target_endpoints: list[int | list[float]],
+) -> _FeatureSnapDict:
+    """Checks the pairs and snaps them onto the two main surfaces. An endpoint is a raw vertex
+    index or an [x, y, z] position (source positions through the (4, 4) `source_to_surface`)."""
+
+def transfer(
+    source_positions: _F64,
+    source_faces: _I64,
+    joints: _U16,
+    weights: _F32,
+    inverse_bind_matrices: _F64,
+    uv0: _F32 | None,
+    source_surface: PreparedSurface,
+    target_positions: _F64,
+    target_faces: _I64,
+    target_surface: PreparedSurface,
+    source_features: _I64,
+    target_features: _I64,
+    t2s_face: _I64,
+    t2s_bary: _F64,
+    s2t_face: _I64,
+    s2t_bary: _F64,
+    max_influences: int = 4,
+) -> _TransferDict:
+    """Transfers joints, weights and UVs; plain arrays in and out."""
+
+def mvc_weights(vertices: _F64, faces: _I64, points: _F64) -> _F64:
+    """(P, V) mean value coordinates of points (P,3) w.r.t. the closed cage (V,3)/(F,3)."""
+
+def mvc_interpolate(vertices: _F64, faces: _I64, points: _F64, values: _F64) -> _F64:
+    """(P, D) Σ λ_i(x) values_i for values (V, D), without forming the weight matrix."""
+
+@final
+class MvcCage:
+    """A checked closed cage kept across calls (cvp_core::volume::Cage)."""
+
+    def __new__(cls, vertices: _F64, faces: _I64) -> MvcCage: ...
+    @property
+    def vertex_count(self) -> int: ...
+    @property
+    def face_count(self) -> int: ...
+    def weights(self, points: _F64) -> _F64:
+        """(P, V) mean value coordinates of points (P,3)."""
+    def interpolate(self, points: _F64, values: _F64) -> _F64:
+        """(P, D) Σ λ_i(x) values_i for values (V, D)."""
+    def map_points(
+        self, cage_images: _F64, points: _F64, target_vertices: _F64, target_faces: _I64
+    ) -> _VolumeMapDict:
+        """The volume map through this cage."""
+
+def volume_map(
+    cage_vertices: _F64,
+    cage_faces: _I64,
+    cage_images: _F64,
+    points: _F64,
+    target_vertices: _F64,
+    target_faces: _I64,
+) -> _VolumeMapDict:
+    """Points mapped through the cage and located on the target."""
+
+def smooth_over_edges(values: _F64, edges: _I64, iterations: int) -> _F64:
+    """(N, D) values after `iterations` low-pass steps over the undirected edges (E, 2)."""
+
+def local_closest_points(
+    positions: _F64,
+    faces: _I64,
+    start_face: _I64,
+    start_point: _F64,
+    queries: _F64,
+    radius: float,
+) -> tuple[_I64, _F64]:
+    """(face (N,), bary (N,3)): per query, the closest point found by a best-first walk from
+    start_face over faces within `radius` of start_point (see cvp_core::cross::reproject)."""
+
+def reproject_map(
+    frm: _F64,
+    frm_faces: _I64,
+    onto: _F64,
+    onto_faces: _I64,
+    face: _I64,
+    bary: _F64,
+    fixed: _Bool,
+    rounds: int,
+    smoothing: int,
+    radius: float,
+) -> tuple[_I64, _F64, _F64]:
+    """(face (N,), bary (N,3), largest move per round (rounds,)): the images of frm's vertices
+    on onto after `rounds` rounds of affine fit, smoothed residual and local re-projection
+    within `radius` (absolute); `fixed` vertices keep their images (see cvp_core::cross::reproject)."""

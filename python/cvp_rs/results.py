@@ -1,0 +1,224 @@
+"""The shapes of the plain-dict results users read by key: ``Transfer.report``, ``CrossMap.stats``,
+``Surface.summary()``, ``CrossMap.patch_area_mismatch()`` and ``info.describe()``.
+
+They are ``TypedDict`` classes: a type checker knows every key and its type, while at run time the
+results stay ordinary dicts (JSON dumps and ``d["key"]`` keep working). ``tests/test_typing.py``
+checks that the keys here are exactly the keys the code produces.
+
+Pairs of values are ``[source, target]``.
+"""
+
+# No `from __future__ import annotations` here, unlike the rest of the package: these annotations
+# are read at run time (tests/test_typing.py walks the nested classes through `__annotations__`),
+# so they must be real objects on Python 3.9 too, hence `Optional` and `Union` rather than `X | None`.
+from typing import Literal, Optional, TypedDict, Union
+
+#: Joints per output vertex: one or two JOINTS_n/WEIGHTS_n sets.
+MaxInfluences = Literal[4, 8]
+
+
+class SurfaceSummary(TypedDict):
+    """:meth:`Surface.summary`: the facts a user checks before a transfer."""
+
+    vertices_raw: int
+    vertices_welded: int
+    faces: int
+    degenerate_faces: int
+    duplicate_faces: int
+    components: int
+    boundary_loops: int
+    non_manifold_edges: int
+    non_manifold_vertices: int
+    misoriented_edges: int
+    main_component: int
+    main_vertices: int
+    main_faces: int
+    main_closed: bool
+    main_boundary_loops: int
+    #: None when the main surface is not an orientable manifold.
+    main_genus: Optional[int]
+
+
+class ClipInfo(TypedDict):
+    name: str
+    duration: float
+    channels: int
+
+
+class _FileFacts(SurfaceSummary):
+    file: str
+    bbox_diagonal: float
+    #: glTF primitives (rig or mesh), 1 for other formats.
+    parts: int
+
+
+class MeshInfo(_FileFacts):
+    """:func:`cvp_rs.info.describe` of a static mesh."""
+
+    kind: Literal["mesh"]
+
+
+class RigInfo(_FileFacts):
+    """:func:`cvp_rs.info.describe` of a rigged glTF."""
+
+    kind: Literal["rig"]
+    parts_skinned: int
+    parts_rigid: int
+    joints: int
+    joint_roots: list[str]
+    influences_per_vertex: int
+    uv_sets: int
+    clips: list[ClipInfo]
+
+
+#: What ``cvp-rs info --json`` prints per file; ``kind`` tells the two apart.
+FileInfo = Union[MeshInfo, RigInfo]
+
+
+class MigrationSmoothing(TypedDict):
+    """Smoothing with vertex migration on one mesh (all 0 when it is off, the default)."""
+
+    iterations: int
+    migrated: int
+    last_max_move: float
+    flipped_before: int
+    flipped_after: int
+    #: The smoothing flipped triangles and was undone.
+    reverted: bool
+
+
+class _TargetToSourceRounds(TypedDict):
+    rounds: int
+
+
+class TargetToSourceReprojection(_TargetToSourceRounds, total=False):
+    """How far the reprojection moved the target → source images; only ``rounds`` (0) when off."""
+
+    lowpass_steps: int
+    radius: float
+    moved_mean: float
+    moved_max: float
+    last_round_move_max: float
+
+
+class _SourceToTargetInverted(TypedDict):
+    inverted: int
+
+
+class SourceToTargetReprojection(_SourceToTargetInverted, total=False):
+    """The source → target map recomputed as the inverse of the reprojected one; only
+    ``inverted`` (0) when the reprojection is off."""
+
+    kept: int
+    moved_mean: float
+    moved_max: float
+
+
+class Reprojection(TypedDict):
+    target_to_source: TargetToSourceReprojection
+    source_to_target: SourceToTargetReprojection
+
+
+class Distortion(TypedDict):
+    """log2 area ratios, parameter vs. surface, on one mesh."""
+
+    area_log2_median: float
+    area_log2_p95: float
+    area_log2_max: float
+
+
+# Stage names with spaces: only the functional form can spell them.
+_CrossTimesAlways = TypedDict(
+    "_CrossTimesAlways",
+    {"prepare": float, "path network": float, "patch maps": float, "smoothing": float, "surface map": float},
+)
+
+
+class CrossTimes(_CrossTimesAlways, total=False):
+    """Seconds per stage of :func:`cross_parameterize`; ``reprojection`` only when it ran."""
+
+    reprojection: float
+
+
+class CrossStats(TypedDict):
+    """``CrossMap.stats`` (see :class:`CrossMap` for what each entry counts)."""
+
+    paths_traced: int
+    tree_paths: int
+    split_paths: int
+    candidates_evaluated: int
+    rejected_already_joined: int
+    rejected_same_feature: int
+    rejected_no_consistent_path: int
+    rejected_detour: int
+    local_splits: list[int]
+    final_chords_split: list[int]
+    subdivisions: list[int]
+    working_vertices: list[int]
+    steiner_vertices: list[int]
+    flipped_triangles: list[int]
+    degenerate_triangles: list[int]
+    images_in_filled_holes: list[int]
+    migration_smoothing: list[MigrationSmoothing]
+    reprojection: Reprojection
+    distortion: list[Distortion]
+    #: Per mesh, each base triangle's patch as a fraction of the surface area.
+    patch_area_share: list[list[float]]
+    times: CrossTimes
+
+
+class PatchMismatch(TypedDict):
+    """One entry of :meth:`CrossMap.patch_area_mismatch`."""
+
+    #: The base triangle's three feature names.
+    features: tuple[str, ...]
+    source_share: float
+    target_share: float
+    ratio: float
+
+
+class TransferTimes(TypedDict):
+    """Seconds per stage of :func:`cvp_rs.transfer`."""
+
+    load: float
+    cross_parameterize: float
+    transfer: float
+
+
+class TransferReport(TypedDict):
+    """``Transfer.report`` (what ``cvp-rs transfer --report`` writes)."""
+
+    source: str
+    target: str
+    features: str
+    feature_pairs: int
+    joints: int
+    joints_outside_target: list[str]
+    joint_distance_to_surface_max: float
+    patch_area_mismatch: list[PatchMismatch]
+    vertices_off_main_surface: int
+    uv_seam_vertices_split: int
+    max_influences: MaxInfluences
+    clips: list[str]
+    cross_parameterization: CrossStats
+    times: TransferTimes
+
+
+__all__ = [
+    "ClipInfo",
+    "CrossStats",
+    "CrossTimes",
+    "Distortion",
+    "FileInfo",
+    "MaxInfluences",
+    "MeshInfo",
+    "MigrationSmoothing",
+    "PatchMismatch",
+    "Reprojection",
+    "RigInfo",
+    "SourceToTargetReprojection",
+    "SurfaceSummary",
+    "TargetToSourceReprojection",
+    "TransferReport",
+    "TransferTimes",
+]
