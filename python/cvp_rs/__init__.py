@@ -15,12 +15,17 @@ from .cross import CrossMap, SurfaceMap, cross_parameterize
 from .errors import ArgumentError, CvpError, FeatureError, FileFormatError, InternalError, MeshError
 from .features import FeaturePairs, load_features, parse_features
 from .mvc import MvcCage, VolumeMapResult, mvc_interpolate, mvc_weights, volume_map
+from .results import CrossStats, PatchMismatch, SurfaceSummary, TransferReport
 from .rig import Channel, Clip, Mesh, Part, Rig, load_mesh, load_rig
 from .surface import DEFAULT_WELD_TOLERANCE, Component, Surface
 from .transfer import Transfer, transfer
 
 __all__ = [
     "CrossMap",
+    "CrossStats",
+    "PatchMismatch",
+    "SurfaceSummary",
+    "TransferReport",
     "SurfaceMap",
     "Transfer",
     "transfer",

@@ -9,7 +9,7 @@ from pathlib import Path
 from .errors import FileFormatError
 
 
-def write_atomic(path: str | os.PathLike, data: bytes) -> Path:
+def write_atomic(path: str | os.PathLike[str], data: bytes) -> Path:
     """Writes `data` to a temporary file beside `path`, then renames it into place."""
     out = Path(path)
     if not out.parent.exists():

@@ -7,11 +7,15 @@ import json
 import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from . import __version__
 from .errors import CvpError
+
+if TYPE_CHECKING:
+    from .results import MaxInfluences
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
@@ -28,7 +32,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
     return 0
 
 
-def _progress(quiet: bool):
+def _progress(quiet: bool) -> Callable[[str], None]:
     start = time.perf_counter()
     step = [0]
 
@@ -40,7 +44,18 @@ def _progress(quiet: bool):
     return log
 
 
-def _run_transfer(source, target, features, out, *, max_influences, clips, report, quiet, preview) -> int:
+def _run_transfer(
+    source: str | os.PathLike[str],
+    target: str | os.PathLike[str],
+    features: str | os.PathLike[str],
+    out: str | os.PathLike[str],
+    *,
+    max_influences: MaxInfluences,
+    clips: list[str] | None,
+    report: str | os.PathLike[str] | None,
+    quiet: bool,
+    preview: bool,
+) -> int:
     from .transfer import report_json, transfer
 
     log = _progress(quiet)

@@ -4,18 +4,22 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
+import numpy.typing as npt
 
 from . import _core
 from .errors import ArgumentError, MeshError
 from .features import FeaturePairs, load_features
 from .mvc import MvcCage, VolumeMapResult
+from .results import CrossStats, PatchMismatch
 from .rig import Mesh, Rig, load_any
 
 #: Shape given to every base triangle: all equilateral, or sides from the paths' lengths.
 BaseShape = Literal["equilateral", "path_lengths"]
+#: Which way :meth:`CrossMap.map_points` maps.
+Direction = Literal["source_to_target", "target_to_source"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -77,19 +81,21 @@ class CrossMap:
     target_patch: np.ndarray
     target_to_source: SurfaceMap
     source_to_target: SurfaceMap
-    stats: dict
+    stats: CrossStats
     source: Rig | Mesh = field(repr=False)
     target: Rig | Mesh = field(repr=False)
     #: Checked cages per direction, built on the first map_points call and kept.
-    _cages: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+    _cages: dict[str, MvcCage] = field(default_factory=dict, init=False, repr=False, compare=False)
 
-    def __getstate__(self) -> dict:
+    def __getstate__(self) -> dict[str, Any]:
         # The cages are Rust objects and only a cache: rebuilt on the next map_points call.
         state = dict(self.__dict__)
         state["_cages"] = {}
         return state
 
-    def _cage(self, direction: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def _cage(
+        self, direction: Direction
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(cage vertices, cage faces, cage images, other closed vertices, other closed faces)."""
         if direction == "source_to_target":
             frm, to, smap = self.source, self.target, self.source_to_target
@@ -100,7 +106,12 @@ class CrossMap:
                 f"map_points: direction must be 'source_to_target' or 'target_to_source', not {direction!r}"
             )
         fs, ts = frm.surface(), to.surface()
-        if fs.closed_positions is None or ts.closed_positions is None:
+        if (
+            fs.closed_positions is None
+            or fs.closed_faces is None
+            or ts.closed_positions is None
+            or ts.closed_faces is None
+        ):
             raise MeshError(f"{frm.path}: main surface cannot be closed for the volume map")
         images_raw = smap.positions()
         n_main = len(fs.main_positions)
@@ -114,7 +125,7 @@ class CrossMap:
             images[c] = images[rim].mean(axis=0)
         return fs.closed_positions, fs.closed_faces, images, ts.closed_positions, ts.closed_faces
 
-    def patch_area_mismatch(self, min_ratio: float = 3.0, min_share: float = 0.01) -> list[dict]:
+    def patch_area_mismatch(self, min_ratio: float = 3.0, min_share: float = 0.01) -> list[PatchMismatch]:
         """Base triangles whose patch is much larger on one mesh than on the other, worst first.
 
         Each patch is mapped onto its base triangle on both meshes, so a patch that covers 2 % of
@@ -141,7 +152,7 @@ class CrossMap:
             for i in order
         ]
 
-    def map_points(self, points: np.ndarray, direction: str = "source_to_target") -> VolumeMapResult:
+    def map_points(self, points: npt.ArrayLike, direction: Direction = "source_to_target") -> VolumeMapResult:
         """The volume map (METHOD.md §5): x ↦ Σ_i λ_i(x; cage) · image_i.
 
         The cage is the closed main surface of the mesh the points live on (holes capped); its
@@ -156,9 +167,9 @@ class CrossMap:
 
 
 def cross_parameterize(
-    source: str | os.PathLike | Rig | Mesh,
-    target: str | os.PathLike | Rig | Mesh,
-    pairs: str | os.PathLike | FeaturePairs,
+    source: str | os.PathLike[str] | Rig | Mesh,
+    target: str | os.PathLike[str] | Rig | Mesh,
+    pairs: str | os.PathLike[str] | FeaturePairs,
     *,
     min_working_vertices: int = 1500,
     max_subdivisions: int = 3,
@@ -191,8 +202,8 @@ def cross_parameterize(
     tgt = load_any(target, prefer_rig=False)
     fp = pairs if isinstance(pairs, FeaturePairs) else load_features(pairs, src, tgt)
     d = _core.cross_parameterize(
-        src.surface().prepared,
-        tgt.surface().prepared,
+        src.surface().handle(),
+        tgt.surface().handle(),
         np.ascontiguousarray(fp.source_main, dtype=np.int64),
         np.ascontiguousarray(fp.target_main, dtype=np.int64),
         list(fp.names),

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
+
+#: The bundled example's files.
+ExampleFile = Literal["source", "target", "features", "attribution"]
 
 _DIR = Path(__file__).resolve().parent / "examples"
 _FILES = {
@@ -13,7 +17,7 @@ _FILES = {
 }
 
 
-def example_path(kind: str) -> Path:
+def example_path(kind: ExampleFile) -> Path:
     """Path of the bundled ``source``, ``target``, ``features`` or ``attribution`` file."""
     try:
         return _DIR / _FILES[kind]

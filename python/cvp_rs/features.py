@@ -86,10 +86,10 @@ def parse_features(
     d = _core.snap_feature_pairs(
         path,
         names,
-        source.surface().prepared,
+        source.surface().handle(),
         ends["source"],
         np.ascontiguousarray(to_skin, dtype=np.float64),
-        target.surface().prepared,
+        target.surface().handle(),
         ends["target"],
     )
     return FeaturePairs(
@@ -105,7 +105,9 @@ def parse_features(
 
 
 def load_features(
-    path: str | os.PathLike, source: str | os.PathLike | Rig | Mesh, target: str | os.PathLike | Rig | Mesh
+    path: str | os.PathLike[str],
+    source: str | os.PathLike[str] | Rig | Mesh,
+    target: str | os.PathLike[str] | Rig | Mesh,
 ) -> FeaturePairs:
     """Reads a ``cvp-features/1`` file and snaps each endpoint onto its mesh's main surface.
 

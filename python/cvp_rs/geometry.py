@@ -67,9 +67,9 @@ def matrix_to_quat(r: np.ndarray) -> np.ndarray:
         else:
             k = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
             q = [(m[0, 2] + m[2, 0]) / k, (m[1, 2] + m[2, 1]) / k, k / 4, (m[1, 0] - m[0, 1]) / k]
-        q = np.array(q)
-        q /= np.linalg.norm(q)
-        out[i] = -q if q[3] < 0 else q
+        qa = np.array(q)
+        qa /= np.linalg.norm(qa)
+        out[i] = -qa if qa[3] < 0 else qa
     return out.reshape(r.shape[:-2] + (4,))
 
 

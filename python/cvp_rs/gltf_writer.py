@@ -15,7 +15,7 @@ from __future__ import annotations
 import os
 import struct
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pygltflib as gl
@@ -43,7 +43,12 @@ class _Blob:
         return len(self.doc.bufferViews) - 1
 
     def accessor(
-        self, a: np.ndarray, kind: str, target: int | None = None, minmax: bool = False, normalized=None
+        self,
+        a: np.ndarray,
+        kind: str,
+        target: int | None = None,
+        minmax: bool = False,
+        normalized: bool | None = None,
     ) -> int:
         comp = {
             np.dtype("float32"): gl.FLOAT,
@@ -71,7 +76,7 @@ def _vertex_normals(p: np.ndarray, f: np.ndarray) -> np.ndarray:
     return n.astype(np.float32)
 
 
-def _read_source_json(path: str) -> tuple[dict, list[bytes]]:
+def _read_source_json(path: str) -> tuple[dict[str, Any], list[bytes]]:
     """The JSON document and buffers of the source (GLB chunks, data URIs or files); plain json
     and struct, because pygltflib's dataclass decoding costs ~1 s on a textured character."""
     import base64
@@ -81,7 +86,7 @@ def _read_source_json(path: str) -> tuple[dict, list[bytes]]:
     raw = Path(path).read_bytes()
     blob = b""
     if raw[:4] == b"glTF":
-        off, doc = 12, None
+        off, doc = 12, {}
         while off + 8 <= len(raw):
             n, kind = struct.unpack_from("<I4s", raw, off)
             chunk = raw[off + 8 : off + 8 + n]

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import os
 
+from .results import FileInfo, MeshInfo, RigInfo
 from .rig import GLTF_SUFFIXES, Mesh, Rig, load_mesh, load_rig
 
 
-def describe(path: str | os.PathLike) -> dict:
+def describe(path: str | os.PathLike[str]) -> FileInfo:
     """Facts about a rig or mesh file as plain data (what ``cvp-rs info --json`` prints)."""
     p = os.fspath(path)
     is_gltf = os.path.splitext(p)[1].lower() in GLTF_SUFFIXES
@@ -24,26 +25,30 @@ def describe(path: str | os.PathLike) -> dict:
     else:
         obj = load_mesh(p)
     s = obj.surface()
-    out: dict = {"file": p, "kind": "rig" if isinstance(obj, Rig) else "mesh"}
-    out.update(s.summary())
-    out["bbox_diagonal"] = s.bbox_diagonal
     if isinstance(obj, Rig):
-        out["parts"] = len(obj.parts)
-        out["parts_skinned"] = sum(1 for q in obj.parts if q.binding == "skinned")
-        out["parts_rigid"] = sum(1 for q in obj.parts if q.binding == "rigid")
-        out["joints"] = obj.joint_count
-        out["joint_roots"] = [obj.joint_names[j] for j in range(obj.joint_count) if obj.joint_parents[j] < 0]
-        out["influences_per_vertex"] = 4 * obj.influence_sets
-        out["uv_sets"] = max((q.uv_sets for q in obj.parts), default=0)
-        out["clips"] = [
-            {"name": c.name, "duration": round(c.duration, 6), "channels": len(c.channels)} for c in obj.clips
-        ]
-    else:
-        out["parts"] = len(obj.part_names)
-    return out
+        return RigInfo(
+            file=p,
+            kind="rig",
+            **s.summary(),
+            bbox_diagonal=s.bbox_diagonal,
+            parts=len(obj.parts),
+            parts_skinned=sum(1 for q in obj.parts if q.binding == "skinned"),
+            parts_rigid=sum(1 for q in obj.parts if q.binding == "rigid"),
+            joints=obj.joint_count,
+            joint_roots=[obj.joint_names[j] for j in range(obj.joint_count) if obj.joint_parents[j] < 0],
+            influences_per_vertex=4 * obj.influence_sets,
+            uv_sets=max((q.uv_sets for q in obj.parts), default=0),
+            clips=[
+                {"name": c.name, "duration": round(c.duration, 6), "channels": len(c.channels)}
+                for c in obj.clips
+            ],
+        )
+    return MeshInfo(
+        file=p, kind="mesh", **s.summary(), bbox_diagonal=s.bbox_diagonal, parts=len(obj.part_names)
+    )
 
 
-def format_info(d: dict) -> str:
+def format_info(d: FileInfo) -> str:
     """Human-readable form of :func:`describe`."""
     lines = [f"{os.path.basename(d['file'])}  ({'rigged glTF' if d['kind'] == 'rig' else 'static mesh'})"]
 

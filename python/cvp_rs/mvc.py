@@ -20,12 +20,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from . import _core
 from .errors import ArgumentError
 
 
-def _matrix(name: str, a, dtype, cols: int | None = 3) -> np.ndarray:
+def _matrix(name: str, a: npt.ArrayLike, dtype: npt.DTypeLike, cols: int | None = 3) -> np.ndarray:
     """A C-contiguous 2-D array of `dtype`; ArgumentError naming `name` for any other shape."""
     try:
         m = np.ascontiguousarray(a, dtype=dtype)
@@ -37,7 +38,7 @@ def _matrix(name: str, a, dtype, cols: int | None = 3) -> np.ndarray:
     return m
 
 
-def mvc_weights(vertices, faces, points) -> np.ndarray:
+def mvc_weights(vertices: npt.ArrayLike, faces: npt.ArrayLike, points: npt.ArrayLike) -> np.ndarray:
     """(P, V) mean value coordinates λ_i(x) of each point with respect to the closed cage.
 
     Rows sum to 1 and reproduce the points: ``w @ vertices == points`` (to rounding). A point on the
@@ -50,7 +51,9 @@ def mvc_weights(vertices, faces, points) -> np.ndarray:
     )
 
 
-def mvc_interpolate(vertices, faces, points, values) -> np.ndarray:
+def mvc_interpolate(
+    vertices: npt.ArrayLike, faces: npt.ArrayLike, points: npt.ArrayLike, values: npt.ArrayLike
+) -> np.ndarray:
     """Σ_i λ_i(x) values_i at every point, without forming the (P, V) weight matrix.
 
     ``values`` is (V,) or (V, D); the result is (P,) or (P, D) accordingly.
@@ -65,7 +68,7 @@ def mvc_interpolate(vertices, faces, points, values) -> np.ndarray:
     return out[:, 0] if flat else out
 
 
-def _values(values) -> tuple[np.ndarray, bool]:
+def _values(values: npt.ArrayLike) -> tuple[np.ndarray, bool]:
     """(V, D) float64 values and whether the caller gave (V,)."""
     vals = np.asarray(values)
     flat = vals.ndim == 1
@@ -83,7 +86,7 @@ class MvcCage:
 
     __slots__ = ("_cage",)
 
-    def __init__(self, vertices, faces):
+    def __init__(self, vertices: npt.ArrayLike, faces: npt.ArrayLike) -> None:
         self._cage = _core.MvcCage(
             _matrix("vertices", vertices, np.float64), _matrix("faces", faces, np.int64)
         )
@@ -99,17 +102,23 @@ class MvcCage:
     def __repr__(self) -> str:
         return f"MvcCage({self.vertex_count} vertices, {self.face_count} faces)"
 
-    def weights(self, points) -> np.ndarray:
+    def weights(self, points: npt.ArrayLike) -> np.ndarray:
         """(P, V) mean value coordinates, as :func:`mvc_weights`."""
         return self._cage.weights(_matrix("points", points, np.float64))
 
-    def interpolate(self, points, values) -> np.ndarray:
+    def interpolate(self, points: npt.ArrayLike, values: npt.ArrayLike) -> np.ndarray:
         """Σ_i λ_i(x) values_i, (P,) or (P, D) like ``values``, as :func:`mvc_interpolate`."""
         vals, flat = _values(values)
         out = self._cage.interpolate(_matrix("points", points, np.float64), vals)
         return out[:, 0] if flat else out
 
-    def map_points(self, cage_images, points, target_vertices, target_faces) -> VolumeMapResult:
+    def map_points(
+        self,
+        cage_images: npt.ArrayLike,
+        points: npt.ArrayLike,
+        target_vertices: npt.ArrayLike,
+        target_faces: npt.ArrayLike,
+    ) -> VolumeMapResult:
         """:func:`volume_map` through this cage (the same bits, without re-checking the cage)."""
         d = self._cage.map_points(
             _matrix("cage_images", cage_images, np.float64),
@@ -133,7 +142,12 @@ class VolumeMapResult:
 
 
 def volume_map(
-    cage_vertices, cage_faces, cage_images, points, target_vertices, target_faces
+    cage_vertices: npt.ArrayLike,
+    cage_faces: npt.ArrayLike,
+    cage_images: npt.ArrayLike,
+    points: npt.ArrayLike,
+    target_vertices: npt.ArrayLike,
+    target_faces: npt.ArrayLike,
 ) -> VolumeMapResult:
     """Maps ``points`` from cage space to target space: x ↦ Σ_i λ_i(x; cage) · cage_images[i].
 

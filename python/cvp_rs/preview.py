@@ -23,8 +23,10 @@ from __future__ import annotations
 import io
 import os
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Literal, Union, cast
 
 import numpy as np
 
@@ -33,6 +35,12 @@ from .geometry import forward_kinematics, trs_to_matrix
 from .pose import local_pose, posed_positions
 from .rig import Clip, Rig, load_rig
 
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+    from .cross import CrossMap
+
 BACKGROUND = (1.0, 1.0, 1.0)
 BONE_COLOUR = (0.0, 0.0, 0.0)
 BONE_OUTLINE = (1.0, 1.0, 1.0)
@@ -40,7 +48,13 @@ BONE_WIDTH_PX = 3.0
 CULL_ABOVE_FACES = 30000  # faces turned away are not drawn for meshes larger than this
 NO_EDGES_ABOVE_FACES = 30000  # nor the crack-closing edge strokes
 AMBIENT = 0.45  # shading = AMBIENT + (1 − AMBIENT)·|n·view|: dark palette colours stay visible
-VIEWS = ("front", "side", "back")
+#: A panel's view of the character.
+View = Literal["front", "side", "back"]
+VIEWS: tuple[View, ...] = ("front", "side", "back")
+#: A world axis by name (case and surrounding spaces are ignored at run time), as ``--up``/``--facing`` take.
+AxisName = Literal["x", "y", "z", "+x", "+y", "+z", "-x", "-y", "-z"]
+#: A direction: an axis name or a 3-vector.
+Axis = Union[AxisName, np.ndarray, Sequence[float]]
 GLTF_UP, GLTF_FACING = np.array([0, 1.0, 0]), np.array([0, 0, 1.0])  # glTF 2.0 §3.4
 #: A decided up or facing this close (degrees) to a world axis is taken as that axis: files stand
 #: their characters along an axis, and the armature fit or the cues are off by a degree or two.
@@ -62,7 +76,7 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
-def parse_axis(value: str | np.ndarray | list, what: str) -> np.ndarray:
+def parse_axis(value: str | np.ndarray | Sequence[float], what: str) -> np.ndarray:
     """A direction given as ``x``, ``+y``, ``-z`` (world axes) or as a 3-vector, made unit length."""
     if isinstance(value, str):
         m = re.fullmatch(r"\s*([+-]?)([xyz])\s*", value.lower())
@@ -77,7 +91,7 @@ def parse_axis(value: str | np.ndarray | list, what: str) -> np.ndarray:
     return _unit(v)
 
 
-def view_basis(view: str, up: np.ndarray, facing: np.ndarray) -> np.ndarray:
+def view_basis(view: View, up: np.ndarray, facing: np.ndarray) -> np.ndarray:
     """(3, 3) rows: screen x, screen y, towards the viewer, for a character standing along `up`
     and facing `facing`. Front: its left side on the screen's right, as a person facing you.
     Side: its left side towards the viewer. Back: its back. Always right-handed (no mirror)."""
@@ -155,7 +169,9 @@ def _snap(v: np.ndarray, rig: Rig, perpendicular_to: np.ndarray | None = None) -
     return v
 
 
-def _up_from_feet(rig: Rig, verts: np.ndarray, joints: np.ndarray, across: np.ndarray | None):
+def _up_from_feet(
+    rig: Rig, verts: np.ndarray, joints: np.ndarray, across: np.ndarray | None
+) -> np.ndarray | None:
     """The axis (world or skin, perpendicular to `across` if given) along which the feet are
     lowest: feet stand at the bottom of a character, biped or quadruped, while along its length
     or width they sit in the middle (measured: feet at 0–18 % of the height, 33–50 % of the
@@ -177,7 +193,9 @@ def _up_from_feet(rig: Rig, verts: np.ndarray, joints: np.ndarray, across: np.nd
     return axes[int(np.argmin((feet_at @ axes.T - lo) / span))]
 
 
-def _facing_from_skeleton(rig: Rig, verts: np.ndarray, joints: np.ndarray, up: np.ndarray):
+def _facing_from_skeleton(
+    rig: Rig, verts: np.ndarray, joints: np.ndarray, up: np.ndarray
+) -> np.ndarray | None:
     """Facing perpendicular to `up`: from the joints named left and right (a character faces
     left × up), else from where toes point (a foot joint's offset from its foot-joint parent),
     else from where the head sits off the body's centre (quadrupeds); None without any cue."""
@@ -215,7 +233,7 @@ def _rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def character_frame(
-    rig: Rig, up: str | np.ndarray | None = None, facing: str | np.ndarray | None = None
+    rig: Rig, up: Axis | None = None, facing: Axis | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """(up, facing): unit directions in `rig`'s world coordinates, perpendicular.
 
@@ -265,7 +283,7 @@ class Panel:
     rig_path: str
     clip: str | None
     time: float | None
-    view: str
+    view: View
     vertices: np.ndarray  # (N, 3) world positions drawn
     faces: np.ndarray  # (F, 3)
     joints: np.ndarray  # (J, 3) world joint positions drawn
@@ -305,7 +323,7 @@ class Preview:
     image: np.ndarray  # (H, W, 3) uint8
     panels: list[Panel]
 
-    def save(self, path: str | os.PathLike) -> Path:
+    def save(self, path: str | os.PathLike[str]) -> Path:
         """Writes the PNG atomically (temporary file + rename)."""
         from .atomic import write_atomic
 
@@ -323,7 +341,7 @@ def _bones(rig: Rig) -> list[tuple[int, int]]:
     return [(int(p), j) for j, p in enumerate(rig.joint_parents) if p >= 0]
 
 
-def _posed_panel(rig: Rig, clip: Clip, t: float, title: str, frame) -> Panel:
+def _posed_panel(rig: Rig, clip: Clip, t: float, title: str, frame: tuple[np.ndarray, np.ndarray]) -> Panel:
     glob = forward_kinematics(trs_to_matrix(*local_pose(rig, clip, t)), rig.joint_parents)
     verts, joints = rig.to_world(posed_positions(rig, clip, t)), rig.to_world(glob[:, :3, 3])
     return Panel(
@@ -395,7 +413,7 @@ def frame_times(clip: Clip, frames: int) -> list[float]:
 
 def _shaded_faces(
     verts: np.ndarray, faces: np.ndarray, colours: np.ndarray, basis: np.ndarray, per_face: bool = False
-):
+) -> tuple[np.ndarray, np.ndarray]:
     ax_x, ax_y, towards = basis
     tri = verts[faces]  # (F, 3, 3)
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
@@ -415,7 +433,7 @@ def _shaded_faces(
     return poly[order], np.clip(face_rgb[order], 0, 1)
 
 
-def _draw_panel(ax, panel: Panel, colours: np.ndarray) -> None:
+def _draw_panel(ax: Axes, panel: Panel, colours: np.ndarray) -> None:
     from matplotlib import patheffects
     from matplotlib.collections import LineCollection, PolyCollection
 
@@ -425,7 +443,8 @@ def _draw_panel(ax, panel: Panel, colours: np.ndarray) -> None:
     edges = len(panel.faces) <= NO_EDGES_ABOVE_FACES
     ax.add_collection(
         PolyCollection(
-            poly,
+            # An (F, 3, 2) array works and is what we have; matplotlib's stubs only admit sequences.
+            cast("Sequence[np.ndarray]", poly),
             facecolors=rgb,
             edgecolors=rgb if edges else "none",
             linewidths=0.25 if edges else 0.0,
@@ -440,7 +459,7 @@ def _draw_panel(ax, panel: Panel, colours: np.ndarray) -> None:
         s = panel.screen(panel.joints)
         segs = np.stack([s[[p for p, _ in panel.bones]], s[[c for _, c in panel.bones]]], axis=1)
         lc = LineCollection(
-            segs, colors=[BONE_COLOUR], linewidths=BONE_WIDTH_PX * 72 / ax.figure.dpi, zorder=5
+            list(segs), colors=[BONE_COLOUR], linewidths=BONE_WIDTH_PX * 72 / ax.figure.dpi, zorder=5
         )
         lc.set_path_effects(
             [
@@ -451,8 +470,10 @@ def _draw_panel(ax, panel: Panel, colours: np.ndarray) -> None:
             ]
         )
         ax.add_collection(lc)
+    dots = panel.screen(panel.joints)
     ax.scatter(
-        *panel.screen(panel.joints).T,
+        dots[:, 0],
+        dots[:, 1],
         s=(BONE_WIDTH_PX * 1.6 * 72 / ax.figure.dpi) ** 2,
         c=[BONE_COLOUR],
         edgecolors=[BONE_OUTLINE],
@@ -460,22 +481,23 @@ def _draw_panel(ax, panel: Panel, colours: np.ndarray) -> None:
         zorder=6,
     )
     # About 6.5 px per character at 8 pt: cut long titles so neighbouring panels stay readable.
-    width_px = ax.get_position().width * ax.figure.get_figwidth() * ax.figure.dpi
+    fig = cast("Figure", ax.figure)  # _compose draws on a Figure, never a SubFigure
+    width_px = ax.get_position().width * fig.get_figwidth() * fig.dpi
     room = max(8, int(width_px / 6.5))
     title = panel.title if len(panel.title) <= room else panel.title[: room - 1] + "…"
     ax.set_title(title, fontsize=8, loc="left")
 
 
 def render_preview(
-    rig: str | os.PathLike | Rig,
+    rig: str | os.PathLike[str] | Rig,
     *,
-    source: str | os.PathLike | Rig | None = None,
+    source: str | os.PathLike[str] | Rig | None = None,
     joint: str | None = None,
     frames: int = 0,
     clip: str | None = None,
     panel_width: int = 360,
-    up: str | np.ndarray | None = None,
-    facing: str | np.ndarray | None = None,
+    up: Axis | None = None,
+    facing: Axis | None = None,
 ) -> Preview:
     """Renders a preview of `rig` (typically a transfer's output glb).
 
@@ -501,7 +523,8 @@ def render_preview(
     colours = vertex_colours(rig, joint)
     bones = _bones(rig)
     related = src is not None and src.joint_names == rig.joint_names
-    if related and up is None and facing is None:
+    s_frame: tuple[np.ndarray, np.ndarray] | None
+    if src is not None and related and up is None and facing is None:
         # The source's own frame, carried into the rig: the armature fit says where it went.
         s_frame = character_frame(src)
         frame = carry_frame(s_frame, src, rig)
@@ -547,7 +570,8 @@ def render_preview(
             s_col = vertex_colours(src, joint)
             s_name = os.path.basename(src.path)
             label = [f"source {s_name}: {sc.name} t={times[0]:.2f}s"] + [f"t={t:.2f}s" for t in times[1:]]
-            rows.append([(_posed_panel(src, sc, t, lb, s_frame), s_col) for t, lb in zip(times, label)])
+            src_frame = s_frame if s_frame is not None else character_frame(src)
+            rows.append([(_posed_panel(src, sc, t, lb, src_frame), s_col) for t, lb in zip(times, label)])
     return _compose(rows, panel_width)
 
 
@@ -615,7 +639,7 @@ def _compose(rows: list[list[tuple[Panel, np.ndarray]]], panel_width: int) -> Pr
     return Preview(png=buf.getvalue(), image=image, panels=[p for _, p in axes])
 
 
-def render_network(cross_map, panel_width: int = 480) -> Preview:
+def render_network(cross_map: CrossMap, panel_width: int = 480) -> Preview:
     """The two path networks of a cross-parameterization, to see them: each mesh from the front
     and the back, faces coloured by patch (patch k has the same colour on both meshes, so a
     mismatch shows as a colour in the wrong place), the traced paths in black, the features as

@@ -185,9 +185,7 @@ class TransferTimes(TypedDict):
     transfer: float
 
 
-class TransferReport(TypedDict):
-    """``Transfer.report`` (what ``cvp-rs transfer --report`` writes)."""
-
+class _TransferReportAlways(TypedDict):
     source: str
     target: str
     features: str
@@ -202,6 +200,16 @@ class TransferReport(TypedDict):
     clips: list[str]
     cross_parameterization: CrossStats
     times: TransferTimes
+
+
+class TransferReport(_TransferReportAlways, total=False):
+    """``Transfer.report`` (what ``cvp-rs transfer --report`` writes); the last two keys are
+    added by :meth:`Transfer.save`, which writes the clips."""
+
+    #: Channels not written (not on a joint, or morph-target weights).
+    channels_skipped: int
+    #: Factor applied to root translation keys: target size / source size at bind.
+    root_translation_scale: float
 
 
 __all__ = [

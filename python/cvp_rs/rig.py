@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
@@ -12,6 +13,9 @@ from . import _core
 from .errors import FileFormatError, MeshError
 from .geometry import forward_kinematics, linear_blend_skinning, matrix_to_trs, trs_to_matrix
 from .surface import DEFAULT_WELD_TOLERANCE, Surface
+
+if TYPE_CHECKING:
+    from ._core import _RigDict
 
 GLTF_SUFFIXES = {".glb", ".gltf"}
 MESH_SUFFIXES = {".obj", ".ply", ".stl", ".off"}
@@ -21,8 +25,8 @@ MESH_SUFFIXES = {".obj", ".ply", ".stl", ".off"}
 class Channel:
     node: int
     joint: int  # -1 when the node is not a joint
-    path: str  # translation | rotation | scale | weights
-    interpolation: str  # LINEAR | STEP | CUBICSPLINE
+    path: Literal["translation", "rotation", "scale", "weights"]
+    interpolation: Literal["LINEAR", "STEP", "CUBICSPLINE"]
     times: np.ndarray
     values: np.ndarray  # (keys × (3 if CUBICSPLINE else 1), width)
 
@@ -41,7 +45,7 @@ class Part:
     mesh: int
     primitive: int
     material: int
-    binding: str  # "skinned" | "rigid"
+    binding: Literal["skinned", "rigid"]
     skin: int
     rigid_joint: int
     vertex_start: int
@@ -150,12 +154,36 @@ class Rig(_HasSurface):
         return self.skin(forward_kinematics(trs_to_matrix(t, r, s), self.joint_parents))
 
     @classmethod
-    def _from_dict(cls, d: dict) -> Rig:
-        d["parts"] = [Part(**p) for p in d["parts"]]
-        d["clips"] = [
-            Clip(c["name"], float(c["duration"]), [Channel(**ch) for ch in c["channels"]]) for c in d["clips"]
-        ]
-        return cls(**d)
+    def _from_dict(cls, d: _RigDict) -> Rig:
+        # Field by field (not **d) so that mypy checks the binding's keys against the fields.
+        return cls(
+            path=d["path"],
+            positions=d["positions"],
+            normals=d["normals"],
+            uv0=d["uv0"],
+            uv1=d["uv1"],
+            faces=d["faces"],
+            vertex_part=d["vertex_part"],
+            face_part=d["face_part"],
+            parts=[Part(**p) for p in d["parts"]],
+            joints=d["joints"],
+            weights=d["weights"],
+            influence_sets=d["influence_sets"],
+            joint_names=d["joint_names"],
+            joint_nodes=d["joint_nodes"],
+            joint_parents=d["joint_parents"],
+            rest_translation=d["rest_translation"],
+            rest_rotation=d["rest_rotation"],
+            rest_scale=d["rest_scale"],
+            inverse_bind_matrices=d["inverse_bind_matrices"],
+            skin_to_world=d["skin_to_world"],
+            mesh_to_skin=d["mesh_to_skin"],
+            material_names=d["material_names"],
+            clips=[
+                Clip(c["name"], float(c["duration"]), [Channel(**ch) for ch in c["channels"]])
+                for c in d["clips"]
+            ],
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -169,7 +197,7 @@ class Mesh(_HasSurface):
     part_names: list[str]
 
 
-def _check_path(path: str | os.PathLike) -> Path:
+def _check_path(path: str | os.PathLike[str]) -> Path:
     p = Path(path)
     if not p.is_file():
         raise FileFormatError(
@@ -178,7 +206,7 @@ def _check_path(path: str | os.PathLike) -> Path:
     return p
 
 
-def load_rig(path: str | os.PathLike) -> Rig:
+def load_rig(path: str | os.PathLike[str]) -> Rig:
     """Loads a rigged glTF 2.0 character (.glb, or .gltf with external or data-URI buffers).
 
     Raises :class:`FileFormatError` naming the file and item for unreadable or malformed input.
@@ -189,7 +217,7 @@ def load_rig(path: str | os.PathLike) -> Rig:
     return Rig._from_dict(_core.load_rig(str(p)))
 
 
-def load_mesh(path: str | os.PathLike) -> Mesh:
+def load_mesh(path: str | os.PathLike[str]) -> Mesh:
     """Loads a static target mesh from OBJ, PLY, STL, OFF or glTF, vertex order as in the file.
 
     glTF meshes come in their scene's world coordinates; a rigged glTF gives its bind-pose surface
@@ -198,15 +226,15 @@ def load_mesh(path: str | os.PathLike) -> Mesh:
     p = _check_path(path)
     suffix = p.suffix.lower()
     if suffix in GLTF_SUFFIXES:
-        d = _core.load_gltf_mesh(str(p))
-        return Mesh(path=str(p), **d)
+        g = _core.load_gltf_mesh(str(p))
+        return Mesh(path=str(p), **g)
     if suffix not in MESH_SUFFIXES:
         raise FileFormatError(
             f"{p}: unsupported mesh format '{suffix}' (supported: .obj .ply .stl .off .glb .gltf)"
         )
     if suffix in {".obj", ".off"}:
-        d = _core.load_text_mesh(str(p), suffix[1:])
-        vertices, faces = d["positions"], d["faces"]
+        t = _core.load_text_mesh(str(p), "obj" if suffix == ".obj" else "off")
+        vertices, faces = t["positions"], t["faces"]
     else:
         vertices, faces = _load_with_trimesh(p, suffix)
     if len(vertices) == 0 or len(faces) == 0:
@@ -241,7 +269,7 @@ def _load_with_trimesh(p: Path, suffix: str) -> tuple[np.ndarray, np.ndarray]:
     return vertices, faces.reshape(-1, 3)
 
 
-def load_any(path_or_obj: str | os.PathLike | Rig | Mesh, prefer_rig: bool) -> Rig | Mesh:
+def load_any(path_or_obj: str | os.PathLike[str] | Rig | Mesh, prefer_rig: bool) -> Rig | Mesh:
     """A loaded object as is; a path as a Rig (glTF with a skin, when ``prefer_rig``) or a Mesh."""
     if isinstance(path_or_obj, (Rig, Mesh)):
         return path_or_obj

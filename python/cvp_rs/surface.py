@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from . import _core
+from .errors import ArgumentError
+from .results import SurfaceSummary
 
 #: Weld tolerance relative to the bounding-box diagonal (tests/data/README.md uses the same).
 DEFAULT_WELD_TOLERANCE = 1e-6
@@ -63,7 +66,7 @@ class Surface:
     #: not pickled (None after unpickling; `Rig.surface()` / `Mesh.surface()` rebuild it).
     prepared: _core.PreparedSurface | None = field(repr=False)
 
-    def __getstate__(self) -> dict:
+    def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
         state["prepared"] = None
         return state
@@ -80,8 +83,41 @@ class Surface:
         p = np.ascontiguousarray(positions, dtype=np.float64)
         f = np.ascontiguousarray(faces, dtype=np.int64)
         d = _core.prepare_surface(name, p, f, weld_tolerance, main_component)
-        d["components"] = [Component(**c) for c in d["components"]]
-        return cls(name=name, raw_vertex_count=len(p), raw_face_count=len(f), **d)
+        # Field by field (not **d) so that mypy checks the binding's keys against the fields.
+        return cls(
+            name=name,
+            raw_vertex_count=len(p),
+            raw_face_count=len(f),
+            welded_of_raw=d["welded_of_raw"],
+            raw_of_welded=d["raw_of_welded"],
+            degenerate_faces=d["degenerate_faces"],
+            duplicate_faces=d["duplicate_faces"],
+            components=[Component(**c) for c in d["components"]],
+            component_of_face=d["component_of_face"],
+            boundary_loops=d["boundary_loops"],
+            non_manifold_edges=d["non_manifold_edges"],
+            non_manifold_vertices=d["non_manifold_vertices"],
+            misoriented_edges=d["misoriented_edges"],
+            main_component=d["main_component"],
+            main_positions=d["main_positions"],
+            main_faces=d["main_faces"],
+            main_vertex_of_raw=d["main_vertex_of_raw"],
+            raw_of_main_vertex=d["raw_of_main_vertex"],
+            main_face_of_raw=d["main_face_of_raw"],
+            raw_face_of_main_face=d["raw_face_of_main_face"],
+            closed_positions=d["closed_positions"],
+            closed_faces=d["closed_faces"],
+            prepared=d["prepared"],
+        )
+
+    def handle(self) -> _core.PreparedSurface:
+        """The Rust-side surface (:attr:`prepared`), for the core's stages."""
+        if self.prepared is None:
+            raise ArgumentError(
+                f"{self.name}: this Surface was unpickled and lost its Rust-side half; "
+                "take it from rig.surface() / mesh.surface() again"
+            )
+        return self.prepared
 
     @property
     def welded_count(self) -> int:
@@ -101,7 +137,7 @@ class Surface:
         lo, hi = self.main_positions.min(axis=0), self.main_positions.max(axis=0)
         return float(np.linalg.norm(hi - lo))
 
-    def summary(self) -> dict:
+    def summary(self) -> SurfaceSummary:
         """The facts a user checks before a transfer, as plain data."""
         return {
             "vertices_raw": self.raw_vertex_count,

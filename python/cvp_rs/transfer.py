@@ -14,7 +14,7 @@ import json
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +25,7 @@ from .cross import CrossMap, cross_parameterize
 from .errors import ArgumentError, FileFormatError
 from .features import FeaturePairs, load_features
 from .gltf_writer import write_transfer
+from .results import MaxInfluences, TransferReport, TransferTimes
 from .rig import Mesh, Rig, load_mesh, load_rig
 
 Progress = Callable[[str], None]
@@ -48,11 +49,11 @@ class Transfer:
     uv: np.ndarray | None  # (N + S, 2) float32, S = vertices split along UV seams
     clips: list[str]
     # Output faces and, per output vertex, the target vertex it copies (identity for the first N).
-    faces: np.ndarray = None  # type: ignore[assignment]
-    vertex_of_output: np.ndarray = None  # type: ignore[assignment]
-    report: dict = field(default_factory=dict)
+    faces: np.ndarray
+    vertex_of_output: np.ndarray
+    report: TransferReport
 
-    def save(self, path: str | os.PathLike) -> Path:
+    def save(self, path: str | os.PathLike[str]) -> Path:
         """Writes a binary glTF atomically (temporary file + rename): a failure leaves nothing."""
         _check_output_path(path)
         return write_atomic(path, write_transfer(self))
@@ -64,11 +65,11 @@ LOOSE_PATCH_RATIO = 5.0
 
 
 def transfer(
-    source: str | os.PathLike | Rig,
-    target: str | os.PathLike | Mesh,
-    features: str | os.PathLike | FeaturePairs,
+    source: str | os.PathLike[str] | Rig,
+    target: str | os.PathLike[str] | Mesh,
+    features: str | os.PathLike[str] | FeaturePairs,
     *,
-    max_influences: int = 4,
+    max_influences: MaxInfluences = 4,
     clips: list[str] | None = None,
     progress: Progress | None = None,
 ) -> Transfer:
@@ -109,10 +110,10 @@ def transfer(
         np.ascontiguousarray(src.weights, dtype=np.float32),
         np.ascontiguousarray(src.inverse_bind_matrices, dtype=np.float64),
         np.ascontiguousarray(src.uv0, dtype=np.float32) if has_uv else None,
-        src.surface().prepared,
+        src.surface().handle(),
         np.ascontiguousarray(tgt.positions, dtype=np.float64),
         np.ascontiguousarray(tgt.faces, dtype=np.int64),
-        tgt.surface().prepared,
+        tgt.surface().handle(),
         np.ascontiguousarray(pairs.source_vertex, dtype=np.int64),
         np.ascontiguousarray(pairs.target_vertex, dtype=np.int64),
         np.ascontiguousarray(t2s.face, dtype=np.int64),
@@ -129,7 +130,7 @@ def transfer(
         f"UVs {'copied' if r['uv'] is not None else 'none'}"
     )
 
-    report = {
+    report: TransferReport = {
         "source": src.path,
         "target": tgt.path,
         "features": pairs.path,
@@ -144,7 +145,9 @@ def transfer(
         "max_influences": max_influences,
         "clips": clips if clips is not None else names,
         "cross_parameterization": cm.stats,
-        "times": times,
+        "times": TransferTimes(
+            load=times["load"], cross_parameterize=times["cross_parameterize"], transfer=times["transfer"]
+        ),
     }
     return Transfer(
         source=src,
@@ -170,7 +173,7 @@ def report_json(tr: Transfer) -> str:
     return json.dumps(tr.report, indent=2, sort_keys=True, default=float)
 
 
-def _check_output_path(path: str | os.PathLike) -> None:
+def _check_output_path(path: str | os.PathLike[str]) -> None:
     p = Path(path)
     if p.suffix.lower() != ".glb":
         raise FileFormatError(f"{p}: the output must be a .glb file")
