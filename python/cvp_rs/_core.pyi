@@ -5,6 +5,7 @@ Checked against the built module by ``python -m mypy.stubtest cvp_rs._core`` (in
 Defaults the binding takes from Rust constants show as ``...`` (PyO3 cannot print them).
 """
 
+from collections.abc import Sequence
 from os import PathLike
 from typing import Literal, TypedDict, final
 
@@ -251,13 +252,13 @@ def snap_feature_pairs(
     file: str,
     names: list[str],
     source: PreparedSurface,
-    source_endpoints: list[int | list[float]],
+    source_endpoints: Sequence[int | Sequence[float]],
     source_to_surface: _F64,
     target: PreparedSurface,
-    target_endpoints: list[int | list[float]],
+    target_endpoints: Sequence[int | Sequence[float]],
 ) -> _FeatureSnapDict:
     """Checks the pairs and snaps them onto the two main surfaces. An endpoint is a raw vertex
-    index or an [x, y, z] position (source positions through the (4, 4) `source_to_surface`)."""
+    index or an (x, y, z) position (source positions through the (4, 4) `source_to_surface`)."""
 
 def transfer(
     source_positions: _F64,
