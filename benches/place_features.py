@@ -12,7 +12,8 @@ Frame (from the geometry, no file axis assumed):
   away from the end that stands on flat soles: the end whose 2 % slab holds more area of faces
   turned out of that end (outward normal within 30°; 1.9 % of the area at the paws of both dogs,
   under 0.1 % at the top). Weaker cues failed on the Husky: its area centroid sits at 50.0 % of
-  the height, and its tail curls up into the top 5 % slab;
+  the height, and its tail curls up into the top 5 % slab. (A flat-topped head with more top
+  area than the four soles together would turn it upside down: not a Quaternius dog);
 - *forward*: the sign of the length axis towards the highest vertex (the ears, for both dogs);
 - *left* = up × forward (glTF's convention: a character facing +Z with +Y up has its left at +X).
 
@@ -171,7 +172,11 @@ def features_for(source: cvp_rs.Rig, target: cvp_rs.Mesh) -> dict:
         "format": "cvp-features/1",
         "comment": "placed by benches/place_features.py from each mesh's own geometry",
         "pairs": [
-            {"name": k, "source": [float(x) for x in sp[s_pts[k]]], "target": [float(x) for x in tp[t_pts[k]]]}
+            {
+                "name": k,
+                "source": [float(x) for x in sp[s_pts[k]]],
+                "target": [float(x) for x in tp[t_pts[k]]],
+            }
             for k in s_pts
         ],
     }
