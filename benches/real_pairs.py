@@ -434,7 +434,7 @@ def run_case(case: Case, pictures: Path | None) -> dict:
         png = pictures / f"{_slug(case)}.png"
         render_preview(glb, panel_width=300).save(png)
         glb.unlink()
-        row["picture"] = str(png)
+        row["picture"] = png.name  # relative to --pictures: the committed JSON names no temp folder
     return row
 
 
@@ -657,7 +657,7 @@ def main(argv: list[str] | None = None) -> int:
         json.dumps({"cases": rows, "reference": refs}, indent=1, default=float) + "\n"
     )
     if pictures is not None:
-        pngs = [Path(r["picture"]) for r in rows if "picture" in r]
+        pngs = [pictures / r["picture"] for r in rows if "picture" in r]
         contact_sheet(pngs, out.parent / "real_pairs_sheet.png")
         print(f"pictures: {pictures}")
     print(text)
