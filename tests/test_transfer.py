@@ -268,3 +268,40 @@ def test_uv_seams_are_split():
     np.testing.assert_allclose(
         out.to_world(out.positions), tr.target.positions[tr.vertex_of_output], atol=1e-6
     )
+
+
+@pytest.mark.needs_data
+@pytest.mark.parametrize("name", PAIRS)
+def test_mirrored_feature_pairs_are_reported(name):
+    """The test-data Knight file marks the knight's back as its front (its knees, toes and pole
+    targets point to skin −Y, its face_front/chest/toes points lie at +Y): a mirror image of the
+    SMPL body's pairs. That is reported, naming the front/back pairs first; the other files are
+    not flagged."""
+    tr = cvp_rs.transfer(*pair_files(name))
+    mirrored = name.startswith("Quaternius_KnightCharacter__")
+    assert tr.report["cross_parameterization"]["features_mirrored"] is mirrored
+    assert len(tr.report["warnings"]) == int(mirrored)
+    if mirrored:
+        (w,) = tr.report["warnings"]
+        assert "mirror image" in w and name in w
+        named = w.rsplit(": ", 1)[1].split(", ")
+        front_back = {"face_front", "head_back", "chest", "upper_back", "belly", "lower_back"}
+        assert len(front_back & set(named[:4])) >= 3, named
+
+
+@pytest.mark.needs_data
+def test_left_right_swapped_on_one_side_is_reported(tmp_path):
+    src, tgt, feat = pair_files("Fox__Quaternius_Husky_static.json")
+    data = json.loads(feat.read_text())
+    by = {p["name"]: p for p in data["pairs"]}
+    for p in data["pairs"]:
+        if p["name"].startswith("l_"):
+            other = by["r_" + p["name"][2:]]
+            p["target"], other["target"] = other["target"], p["target"]
+    swapped = tmp_path / "swapped.json"
+    swapped.write_text(json.dumps(data))
+    tr = cvp_rs.transfer(src, tgt, swapped)
+    assert tr.report["cross_parameterization"]["features_mirrored"]
+    named = tr.report["warnings"][0].rsplit(": ", 1)[1].split(", ")
+    # Most of the pairs named first are the swapped ones (the fit also leaves the tail out).
+    assert sum(n.startswith(("l_", "r_")) for n in named) >= 4, named

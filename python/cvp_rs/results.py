@@ -159,6 +159,8 @@ class CrossStats(TypedDict):
     flipped_triangles: list[int]
     degenerate_triangles: list[int]
     images_in_filled_holes: list[int]
+    #: The pairs describe a mirror image (the affine fit of the features has det < 0).
+    features_mirrored: bool
     migration_smoothing: list[MigrationSmoothing]
     reprojection: Reprojection
     distortion: list[Distortion]
@@ -200,6 +202,8 @@ class _TransferReportAlways(TypedDict):
     clips: list[str]
     cross_parameterization: CrossStats
     times: TransferTimes
+    #: Problems a user must see (e.g. mirrored feature pairs), one sentence each.
+    warnings: list[str]
 
 
 class TransferReport(_TransferReportAlways, total=False):

@@ -148,7 +148,10 @@ def transfer(
         "times": TransferTimes(
             load=times["load"], cross_parameterize=times["cross_parameterize"], transfer=times["transfer"]
         ),
+        "warnings": feature_warnings(src, tgt, pairs, cm, r["armature"]),
     }
+    for w in report["warnings"]:
+        log(f"warning: {w}")
     return Transfer(
         source=src,
         target=tgt,
@@ -167,6 +170,29 @@ def transfer(
         faces=r["faces"],
         vertex_of_output=r["vertex_of_output"],
     )
+
+
+def feature_warnings(
+    src: Rig, tgt: Mesh, pairs: FeaturePairs, cm: CrossMap, armature: np.ndarray
+) -> list[str]:
+    """What is wrong with the pairs themselves, one sentence each (empty when nothing is).
+
+    Mirrored pairs (the affine fit of the features has det < 0, ``stats["features_mirrored"]``):
+    one side's front/back or left/right is swapped, so no orientation-preserving map honours
+    them and the rig comes out twisted (limbs crossing the body, weights on the wrong limb). The
+    pairs named are those farthest from where the best proper similarity (the armature) puts
+    them: the likeliest swapped ones.
+    """
+    if not cm.stats["features_mirrored"]:
+        return []
+    mapped = src.positions[pairs.source_vertex] @ armature[:3, :3].T + armature[:3, 3]
+    miss = np.linalg.norm(mapped - tgt.positions[pairs.target_vertex], axis=1)
+    worst = [pairs.names[i] for i in np.argsort(-miss, kind="stable")[:6]]
+    return [
+        f"{pairs.path}: the feature pairs describe a mirror image of the source (their best affine fit "
+        "has a negative determinant): front/back or left/right is swapped on one side, so the rig "
+        f"will be twisted. Check the pairs farthest from a proper fit first: {', '.join(worst)}"
+    ]
 
 
 def report_json(tr: Transfer) -> str:

@@ -186,6 +186,7 @@ pub fn cross_parameterize<'py>(
     s.set_item("flipped_triangles", st.flipped_triangles.to_vec())?;
     s.set_item("degenerate_triangles", st.degenerate_triangles.to_vec())?;
     s.set_item("images_in_filled_holes", st.images_in_filled_holes.to_vec())?;
+    s.set_item("features_mirrored", st.features_mirrored)?;
     let sm = PyList::empty(py);
     for (x, &rev) in st.smoothing.iter().zip(&st.smoothing_reverted) {
         let dd = PyDict::new(py);

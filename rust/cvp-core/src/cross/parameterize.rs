@@ -128,6 +128,10 @@ pub struct CrossStats {
     pub degenerate_triangles: [usize; 2],
     /// Vertices whose image landed in a capped hole and was moved to the hole's rim.
     pub images_in_filled_holes: [usize; 2],
+    /// The least-squares affine map of the source's features onto the target's has a negative
+    /// determinant: the pairs describe a mirror image (front/back or left/right swapped on one
+    /// side). No orientation-preserving map can honour them; the result will be twisted.
+    pub features_mirrored: bool,
     /// Smoothing with vertex migration, per mesh.
     pub smoothing: [SmoothingStats; 2],
     /// Per mesh: smoothing was undone because it left flipped triangles (the patch maps are used).
@@ -462,6 +466,7 @@ pub fn cross_parameterize(
         .all(|&x| x < 1e-9)
         && fit.translation.length() < 1e-9 * target.main_info().area.sqrt().max(f64::MIN_POSITIVE);
     let proper = fit.matrix3.determinant() > 1e-12 * fit.matrix3.col(0).length().powi(3);
+    let features_mirrored = fit.matrix3.determinant() < 0.0;
     // Identical frames stay bit-identical (rounding would break ties between equal paths).
     let align = if proper && !near_identity {
         fit
@@ -595,6 +600,7 @@ pub fn cross_parameterize(
         flipped_triangles: [layouts[0].flipped, layouts[1].flipped],
         degenerate_triangles: [layouts[0].degenerate, layouts[1].degenerate],
         images_in_filled_holes: caps,
+        features_mirrored,
         smoothing,
         smoothing_reverted: reverted,
         distortion: [
