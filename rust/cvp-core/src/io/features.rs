@@ -224,24 +224,7 @@ mod tests {
     use crate::mesh::TriMesh;
 
     fn octahedron() -> PreparedSurface {
-        let p = vec![
-            DVec3::X,
-            -DVec3::X,
-            DVec3::Y,
-            -DVec3::Y,
-            DVec3::Z,
-            -DVec3::Z,
-        ];
-        let f = vec![
-            [0, 2, 4],
-            [2, 1, 4],
-            [1, 3, 4],
-            [3, 0, 4],
-            [2, 0, 5],
-            [1, 2, 5],
-            [3, 1, 5],
-            [0, 3, 5],
-        ];
+        let (p, f) = crate::test_meshes::octahedron();
         let m = TriMesh::new("oct", p, f).unwrap();
         PreparedSurface::new(&m, 1e-6, MainComponent::LargestArea).unwrap()
     }
