@@ -123,7 +123,7 @@ pub fn cross_parameterize<'py>(
         base_shape,
         min_working_vertices,
         max_subdivisions,
-        smoothing_iterations: migration_smoothing_sweeps,
+        migration_smoothing_sweeps,
         split_rounds,
         reprojection: ReprojectionOptions {
             rounds: reproject_rounds,
@@ -188,7 +188,11 @@ pub fn cross_parameterize<'py>(
     s.set_item("images_in_filled_holes", st.images_in_filled_holes.to_vec())?;
     s.set_item("features_mirrored", st.features_mirrored)?;
     let sm = PyList::empty(py);
-    for (x, &rev) in st.smoothing.iter().zip(&st.smoothing_reverted) {
+    for (x, &rev) in st
+        .migration_smoothing
+        .iter()
+        .zip(&st.migration_smoothing_reverted)
+    {
         let dd = PyDict::new(py);
         dd.set_item("iterations", x.iterations)?;
         dd.set_item("migrated", x.migrated)?;

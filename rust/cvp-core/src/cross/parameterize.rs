@@ -32,7 +32,7 @@ pub struct CrossParamOptions {
     pub base_shape: BaseShape,
     /// Gauss–Seidel sweeps of smoothing with vertex migration (0, the default, disables it: on
     /// the shared remeshing test it does not yet lower the map error; see [`crate::cross::migration_smoothing`]).
-    pub smoothing_iterations: usize,
+    pub migration_smoothing_sweeps: usize,
     /// Local split rounds allowed per path and mesh before the network gives up with an
     /// error naming the two features.
     pub split_rounds: usize,
@@ -46,7 +46,7 @@ impl Default for CrossParamOptions {
         CrossParamOptions {
             min_working_vertices: 1500,
             max_subdivisions: 3,
-            smoothing_iterations: 0,
+            migration_smoothing_sweeps: 0,
             base_shape: BaseShape::Equilateral,
             split_rounds: crate::cross::path_network::SPLIT_ROUNDS,
             reprojection: ReprojectionOptions::default(),
@@ -133,9 +133,9 @@ pub struct CrossStats {
     /// side). No orientation-preserving map can honour them; the result will be twisted.
     pub features_mirrored: bool,
     /// Smoothing with vertex migration, per mesh.
-    pub smoothing: [SmoothingStats; 2],
+    pub migration_smoothing: [SmoothingStats; 2],
     /// Per mesh: smoothing was undone because it left flipped triangles (the patch maps are used).
-    pub smoothing_reverted: [bool; 2],
+    pub migration_smoothing_reverted: [bool; 2],
     pub distortion: [Distortion; 2],
     /// Per mesh, per base triangle: its patch's share of the surface area (capped holes left
     /// out). A patch much larger on one mesh than on the other is where the correspondence is
@@ -534,13 +534,13 @@ pub fn cross_parameterize(
         }
         let initial = initial_points(&n.mesh, &layouts[k], &base);
         let mut pts = initial.clone();
-        if opts.smoothing_iterations > 0 {
+        if opts.migration_smoothing_sweeps > 0 {
             smoothing[k] = smooth(
                 &mut n.mesh,
                 &base,
                 &mut pts,
                 &fo,
-                opts.smoothing_iterations,
+                opts.migration_smoothing_sweeps,
                 1e-6,
             );
             if smoothing[k].flipped > 0 {
@@ -601,8 +601,8 @@ pub fn cross_parameterize(
         degenerate_triangles: [layouts[0].degenerate, layouts[1].degenerate],
         images_in_filled_holes: caps,
         features_mirrored,
-        smoothing,
-        smoothing_reverted: reverted,
+        migration_smoothing: smoothing,
+        migration_smoothing_reverted: reverted,
         distortion: [
             distortion(&nets[0].mesh, &layouts[0]),
             distortion(&nets[1].mesh, &layouts[1]),
