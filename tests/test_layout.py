@@ -15,6 +15,7 @@ RUST_ALLOWED = {
     "mesh": set(),
     "io": {"mesh"},
     "cross": {"mesh"},
+    "register": {"mesh"},
     "volume": {"mesh"},
     "transfer": {"mesh", "io", "cross", "volume"},
 }

@@ -15,6 +15,7 @@ from .cross import CrossMap, SurfaceMap, cross_parameterize
 from .errors import ArgumentError, CvpError, FeatureError, FileFormatError, InternalError, MeshError
 from .features import FeaturePairs, load_features, parse_features
 from .mvc import MvcCage, VolumeMapResult, mvc_interpolate, mvc_weights, volume_map
+from .register import Registration, register
 from .rig import Channel, Clip, Mesh, Part, Rig, load_mesh, load_rig
 from .surface import DEFAULT_WELD_TOLERANCE, Component, Surface
 from .transfer import Transfer, transfer
@@ -38,6 +39,7 @@ __all__ = [
     "Mesh",
     "MeshError",
     "Part",
+    "Registration",
     "Rig",
     "Surface",
     "VolumeMapResult",
@@ -49,5 +51,6 @@ __all__ = [
     "mvc_interpolate",
     "mvc_weights",
     "parse_features",
+    "register",
     "volume_map",
 ]

@@ -145,3 +145,26 @@ def cross_parameterize(
 ) -> dict[str, Any]:
     """base_triangles, path_ends, source/target paths and patches, target_to_source and
     source_to_target ({face, bary}), stats."""
+
+# --- register (cvp_core::register): landmark-constrained non-rigid registration ---------------
+
+def register(
+    source: PreparedSurface,
+    target: PreparedSurface,
+    source_features: npt.NDArray[np.int64],
+    target_features: npt.NDArray[np.int64],
+    stiffness: list[float] | None = None,
+    steps_per_stage: int | None = None,
+    landmark_weight: float | None = None,
+    backward_weight: float | None = None,
+    backward_samples: int | None = None,
+    min_normal_cos: float | None = None,
+    max_distance_start: float | None = None,
+    max_distance_end: float | None = None,
+    gamma: float | None = None,
+    convergence: float | None = None,
+    max_anisotropy: float | None = None,
+) -> dict[str, Any]:
+    """positions (N_main, 3): the source's main vertices registered onto the target (target
+    coordinates); target_face (N_main,) / bary (N_main, 3): their closest points on the target's
+    main surface (main faces); stats. Options left at None take RegistrationOptions::default()."""

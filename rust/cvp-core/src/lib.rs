@@ -6,19 +6,22 @@
 //!   feature pairs checked and snapped onto the main surfaces ([`io::features`]).
 //! - [`mesh`]: meshes welded into one surface, its topology, the prepared main surface,
 //!   refinable working copies, triangle geometry and exact closest points.
+//! - [`register`]: landmark-constrained non-rigid registration of the source surface onto the
+//!   target (a thin-plate-spline warp, then optimal-step non-rigid ICP): a dense first guess.
 //! - [`cross`]: the consistent surface parameterization of the two surfaces (matching path
 //!   networks, patch maps, migration smoothing, point location, the map's reprojection).
 //! - [`volume`]: 3D mean value coordinates of a cage, the volume map, winding numbers.
 //! - [`transfer`]: the source's joints (through the volume map), binding weights and UVs
 //!   (through the surface map) given to the target, ready for a glTF writer.
 //!
-//! Lower stages never import higher ones: `mesh` imports none of them, `io` and `cross` and
+//! Lower stages never import higher ones: `mesh` imports none of them, `io`, `register`, `cross` and
 //! `volume` only `mesh`, `transfer` all of them. Errors are one enum, [`CvpError`].
 
 pub mod cross;
 pub mod error;
 pub mod io;
 pub mod mesh;
+pub mod register;
 #[cfg(test)]
 mod test_meshes;
 pub mod transfer;

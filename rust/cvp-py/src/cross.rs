@@ -14,7 +14,7 @@ use pyo3::types::{PyDict, PyList};
 use crate::convert::{arr1, arr2, faces_to_numpy, points_to_numpy};
 use crate::errors::{run, ArgumentError};
 
-fn indices(name: &str, a: &PyReadonlyArray1<'_, i64>) -> PyResult<Vec<u32>> {
+pub(crate) fn indices(name: &str, a: &PyReadonlyArray1<'_, i64>) -> PyResult<Vec<u32>> {
     a.as_array()
         .iter()
         .map(|&v| {

@@ -7,6 +7,7 @@ mod convert;
 mod cross;
 mod errors;
 mod mvc;
+mod register;
 mod transfer;
 
 use std::path::PathBuf;
@@ -390,6 +391,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<cross::PreparedSurfaceHandle>()?;
     m.add_function(wrap_pyfunction!(require_manifold, m)?)?;
     m.add_function(wrap_pyfunction!(cross::cross_parameterize, m)?)?;
+    m.add_function(wrap_pyfunction!(register::register, m)?)?;
     m.add_function(wrap_pyfunction!(transfer::snap_feature_pairs, m)?)?;
     m.add_function(wrap_pyfunction!(transfer::transfer, m)?)?;
     mvc::register(m)?;

@@ -97,12 +97,25 @@ impl FaceBvh {
     /// The closest point of the mesh to `x`: the face with the smallest distance, the lowest
     /// index among equals (as a scan of all faces in order would give).
     pub fn closest_point(&self, x: DVec3) -> ClosestPoint {
+        self.search(x, f64::INFINITY)
+    }
+
+    /// [`Self::closest_point`] when it is at most `radius` from `x`, else `None`; boxes
+    /// farther than `radius` are never opened, so far queries cost little (non-rigid ICP
+    /// rejects matches beyond a bound anyway).
+    pub fn closest_point_within(&self, x: DVec3, radius: f64) -> Option<ClosestPoint> {
+        let best = self.search(x, radius * radius);
+        (best.face != u32::MAX).then_some(best)
+    }
+
+    /// The search, with boxes and faces farther than √`bound2` left out.
+    fn search(&self, x: DVec3, bound2: f64) -> ClosestPoint {
         let mut best = ClosestPoint {
             face: u32::MAX,
             bary: [1.0, 0.0, 0.0],
             distance: f64::INFINITY,
         };
-        let mut best2 = f64::INFINITY;
+        let mut best2 = bound2;
         let mut stack = vec![0usize];
         while let Some(n) = stack.pop() {
             let node = self.nodes[n];
@@ -191,6 +204,15 @@ mod tests {
             assert_eq!(got.face, want.1, "point {x}");
             assert_eq!(got.bary, want.2);
             assert_eq!(got.distance, want.0.sqrt());
+            // The bounded query agrees inside its radius and says None outside.
+            for r in [0.05, 0.2, 1.0] {
+                let within = bvh.closest_point_within(x, r);
+                if got.distance <= r {
+                    assert_eq!(within, Some(got));
+                } else {
+                    assert_eq!(within, None);
+                }
+            }
         }
     }
 }
