@@ -51,7 +51,7 @@ def test_an_affine_copy_is_registered_exactly():
     r = cvp_rs.register(src, tgt, self_pairs(src, tgt, raw))
     diag = tgt.surface().bbox_diagonal
     err = np.linalg.norm(r.positions - tgt.positions, axis=1) / diag
-    # Measured: max 2e-15 (the thin-plate spline reproduces an affine map; ICP then stays put).
+    # Measured: max 2.6e-13 (the thin-plate spline reproduces an affine map; ICP then stays put).
     assert err.max() <= 1e-6
     assert r.stats["affine_prealignment"]
 
