@@ -140,3 +140,9 @@ def test_surface_summary_and_describe(transferred):
     assert rig["kind"] == "rig" and mesh["kind"] == "mesh"
     check_shape(rig, results.RigInfo, "describe(rig)")
     check_shape(mesh, results.MeshInfo, "describe(mesh)")
+
+
+@pytest.mark.needs_data
+def test_registration_stats(transferred):
+    reg = cvp_rs.register(transferred.source, transferred.target, transferred.pairs)
+    check_shape(reg.stats, results.RegistrationStats, "Registration.stats")

@@ -39,6 +39,7 @@ __all__ = [
     "mvc_interpolate",
     "volume_map",
     "surface_cage",
+    "register",
     "__version__",
 ]
 
@@ -349,3 +350,42 @@ def reproject_map(
     """(face (N,), bary (N,3), largest move per round (rounds,)): the images of frm's vertices
     on onto after `rounds` rounds of affine fit, smoothed residual and local re-projection
     within `radius` (absolute); `fixed` vertices keep their images (see cvp_core::cross::reproject)."""
+
+# --- register (cvp_core::register): landmark-constrained non-rigid registration ---------------
+
+class _RegistrationStatsDict(TypedDict):
+    stages: int
+    steps: int
+    landmark_residual_max: float
+    mean_distance: float
+    max_distance: float
+    accepted_forward: float
+    accepted_backward: float
+    affine_prealignment: bool
+
+class _RegistrationDict(TypedDict):
+    positions: _F64
+    target_face: _I64
+    bary: _F64
+    stats: _RegistrationStatsDict
+
+def register(
+    source: PreparedSurface,
+    target: PreparedSurface,
+    source_features: _I64,
+    target_features: _I64,
+    stiffness: list[float] | None = None,
+    steps_per_stage: int | None = None,
+    landmark_weight: float | None = None,
+    backward_weight: float | None = None,
+    backward_samples: int | None = None,
+    min_normal_cos: float | None = None,
+    max_distance_start: float | None = None,
+    max_distance_end: float | None = None,
+    gamma: float | None = None,
+    convergence: float | None = None,
+    max_anisotropy: float | None = None,
+) -> _RegistrationDict:
+    """positions (N_main, 3): the source's main vertices registered onto the target (target
+    coordinates); target_face (N_main,) / bary (N_main, 3): their closest points on the target's
+    main surface (main faces); stats. Options left at None take RegistrationOptions::default()."""

@@ -216,6 +216,23 @@ class TransferReport(_TransferReportAlways, total=False):
     root_translation_scale: float
 
 
+class RegistrationStats(TypedDict):
+    """``Registration.stats`` (``cvp_core::register::RegistrationStats``)."""
+
+    stages: int
+    steps: int
+    #: Largest landmark miss, × the target's bbox diagonal.
+    landmark_residual_max: float
+    #: Mean / max distance of the registered vertices to the target, × its diagonal.
+    mean_distance: float
+    max_distance: float
+    #: Shares of accepted closest-point matches, source → target and target → source.
+    accepted_forward: float
+    accepted_backward: float
+    #: Whether the warp used the landmarks' affine part (else a rotation and scale fit).
+    affine_prealignment: bool
+
+
 __all__ = [
     "ClipInfo",
     "CrossStats",
@@ -226,6 +243,7 @@ __all__ = [
     "MeshInfo",
     "MigrationSmoothing",
     "PatchMismatch",
+    "RegistrationStats",
     "Reprojection",
     "RigInfo",
     "SourceToTargetReprojection",
