@@ -258,6 +258,7 @@ def snap_feature_pairs(
     source_to_surface: _F64,
     target: PreparedSurface,
     target_endpoints: Sequence[int | Sequence[float]],
+    target_to_surface: _F64,
 ) -> _FeatureSnapDict:
     """Checks the pairs and snaps them onto the two main surfaces. An endpoint is a raw vertex
     index or an (x, y, z) position (source positions through the (4, 4) `source_to_surface`)."""

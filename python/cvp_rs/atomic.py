@@ -8,6 +8,10 @@ from pathlib import Path
 
 from .errors import FileFormatError
 
+# Read once: os.umask can only be read by setting it, which would race with other threads.
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
+
 
 def write_atomic(path: str | os.PathLike[str], data: bytes) -> Path:
     """Writes `data` to a temporary file beside `path`, then renames it into place."""
@@ -18,9 +22,9 @@ def write_atomic(path: str | os.PathLike[str], data: bytes) -> Path:
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; outputs are ordinary files
+            fh.flush()
+            os.fsync(fh.fileno())  # the rename must never expose a file whose data is not on disk
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp creates 0600; outputs are ordinary files
         os.replace(tmp, out)
     except BaseException:
         if os.path.exists(tmp):

@@ -54,7 +54,7 @@ class SurfaceMap:
 
 @dataclass(frozen=True, eq=False)
 class CrossMap:
-    """The consistent surface parameterization of a source and a target (see METHOD.md §2–4).
+    """The consistent surface parameterization of a source and a target (see docs/method.md §2–4).
 
     ``stats`` (plain data; pairs of values are [source, target]):
 
@@ -141,7 +141,7 @@ class CrossMap:
         ]
 
     def map_points(self, points: npt.ArrayLike, direction: Direction = "source_to_target") -> VolumeMapResult:
-        """The volume map (METHOD.md §5): x ↦ Σ_i λ_i(x; cage) · image_i.
+        """The volume map (docs/method.md §5): x ↦ Σ_i λ_i(x; cage) · image_i.
 
         The cage is the closed main surface of the mesh the points live on (holes capped); its
         vertices' images come from the surface map. Reports per point whether the image lies
@@ -171,7 +171,7 @@ def cross_parameterize(
     """Maps two genus-0 characters onto each other through their feature points.
 
     Works on the main welded surfaces (holes capped); results are on the original vertices and
-    faces. The whole stage runs in Rust (``cvp_core::cross_param::cross_parameterize``):
+    faces. The whole stage runs in Rust (``cvp_core::cross::cross_parameterize``):
 
     - the path network splits a mesh locally where no consistent path fits, at most
       `split_rounds` times per path and mesh;

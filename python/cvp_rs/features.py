@@ -44,8 +44,9 @@ def _endpoint(path: str, name: str, side: str, e: object) -> int | list[float]:
     if isinstance(e, bool):
         raise FeatureError(f"{where}: expected a vertex index or [x, y, z], got {e!r}")
     if isinstance(e, int):
-        # The core reads indices as 64-bit integers; anything wider is out of range anyway.
-        return e if -(2**63) <= e < 2**63 else -1
+        if not -(2**63) <= e < 2**63:  # the core reads 64-bit indices
+            raise FeatureError(f"{where}: vertex index {e} is out of range")
+        return e
     if (
         not isinstance(e, list)
         or len(e) != 3
@@ -81,16 +82,21 @@ def parse_features(
         side: [_endpoint(path, n, side, pr[side]) for n, pr in zip(names, pairs)]
         for side in ("source", "target")
     }
-    # Positions are in the source file's POSITION space; the rig's surface is in skin space.
-    to_skin = source.mesh_to_skin if isinstance(source, Rig) else np.eye(4)
+
+    # A rig's positions are in its file's POSITION space; its surface is in skin space.
+    def to_skin(obj: Rig | Mesh) -> np.ndarray:
+        m = obj.mesh_to_skin if isinstance(obj, Rig) else np.eye(4)
+        return np.ascontiguousarray(m, dtype=np.float64)
+
     d = _core.snap_feature_pairs(
         path,
         names,
         source.surface().handle(),
         ends["source"],
-        np.ascontiguousarray(to_skin, dtype=np.float64),
+        to_skin(source),
         target.surface().handle(),
         ends["target"],
+        to_skin(target),
     )
     return FeaturePairs(
         path,
@@ -113,7 +119,7 @@ def load_features(
 
     Endpoints are vertex indices (file order) or positions (source: the glTF POSITION space;
     target: the file's coordinates). The snapping and its checks run in the core
-    (``cvp_core::features::snap_feature_pairs``: a position must lie within 1 % of the bbox
+    (``cvp_core::io::features::snap_feature_pairs``: a position must lie within 1 % of the bbox
     diagonal of a main-surface vertex). Raises :class:`FeatureError` for fewer than 4 pairs, a
     vertex used twice, an index out of range, a position too far from the surface, or an unknown
     format.

@@ -1,4 +1,4 @@
-"""Animation transfer end to end (METHOD.md §6): skeleton, binding weights, UVs, clips, glTF out.
+"""Animation transfer end to end (docs/method.md §6): skeleton, binding weights, UVs, clips, glTF out.
 
 The output skeleton lives under one *armature* node: the similarity (rotation, uniform scale,
 translation) that best aligns the source's feature points with the target's. Inside it, every
@@ -172,26 +172,53 @@ def transfer(
     )
 
 
+#: A mirrored feature set is reported when the best proper similarity misses the pairs by at
+#: least this factor more than the best mirrored one (RMS). On the test data: the mirrored
+#: Knight file 1.52, the Fox file with its l_/r_ targets swapped 1.16; the three sound files
+#: 0.67-0.86 (nearly coplanar sparse pairs can give an affine fit with det < 0 without being
+#: mirrored, so the determinant alone is not enough).
+MIRROR_MARGIN = 1.1
+
+
+def _similarity_rms(src: np.ndarray, dst: np.ndarray) -> float:
+    """RMS miss of the best proper similarity (rotation, uniform scale, translation) src → dst."""
+    a, b = src - src.mean(0), dst - dst.mean(0)
+    u, s, vt = np.linalg.svd(b.T @ a / len(src))
+    d = np.ones(3)
+    d[2] = np.sign(np.linalg.det(u @ vt)) or 1.0
+    var = (a**2).sum() / len(src)
+    scale = float((s * d).sum() / var) if var > 0 else 1.0
+    r = (u * d) @ vt
+    return float(np.sqrt((((scale * a @ r.T) - b) ** 2).sum(1).mean()))
+
+
 def feature_warnings(
     src: Rig, tgt: Mesh, pairs: FeaturePairs, cm: CrossMap, armature: np.ndarray
 ) -> list[str]:
     """What is wrong with the pairs themselves, one sentence each (empty when nothing is).
 
-    Mirrored pairs (the affine fit of the features has det < 0, ``stats["features_mirrored"]``):
-    one side's front/back or left/right is swapped, so no orientation-preserving map honours
-    them and the rig comes out twisted (limbs crossing the body, weights on the wrong limb). The
-    pairs named are those farthest from where the best proper similarity (the armature) puts
-    them: the likeliest swapped ones.
+    Mirrored pairs: the affine fit of the features has det < 0 (``stats["features_mirrored"]``)
+    *and* a mirrored similarity fits them clearly better than any proper one
+    (:data:`MIRROR_MARGIN`). Then one side's front/back or left/right is swapped, no
+    orientation-preserving map honours them, and the rig comes out twisted (limbs crossing the
+    body, weights on the wrong limb). The pairs named are those farthest from where the best
+    proper similarity (the armature) puts them: the likeliest swapped ones.
     """
     if not cm.stats["features_mirrored"]:
         return []
-    mapped = src.positions[pairs.source_vertex] @ armature[:3, :3].T + armature[:3, 3]
-    miss = np.linalg.norm(mapped - tgt.positions[pairs.target_vertex], axis=1)
+    s_pts, t_pts = src.positions[pairs.source_vertex], tgt.positions[pairs.target_vertex]
+    proper = _similarity_rms(s_pts, t_pts)
+    mirrored = _similarity_rms(s_pts * np.array([-1.0, 1.0, 1.0]), t_pts)
+    if proper < MIRROR_MARGIN * mirrored:
+        return []
+    mapped = s_pts @ armature[:3, :3].T + armature[:3, 3]
+    miss = np.linalg.norm(mapped - t_pts, axis=1)
     worst = [pairs.names[i] for i in np.argsort(-miss, kind="stable")[:6]]
     return [
-        f"{pairs.path}: the feature pairs describe a mirror image of the source (their best affine fit "
-        "has a negative determinant): front/back or left/right is swapped on one side, so the rig "
-        f"will be twisted. Check the pairs farthest from a proper fit first: {', '.join(worst)}"
+        f"{pairs.path}: the feature pairs describe a mirror image of the source (a mirrored fit "
+        f"misses them {proper / mirrored:.2f}x less than any proper one): front/back or left/right "
+        "is swapped on one side, so the rig will be twisted. Check the pairs farthest from a proper "
+        f"fit first: {', '.join(worst)}"
     ]
 
 

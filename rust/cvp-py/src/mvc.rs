@@ -139,8 +139,6 @@ fn volume_map_dict(py: Python<'_>, m: volume::VolumeMap) -> PyResult<Py<PyDict>>
     Ok(d.unbind())
 }
 
-/// Maps points through the cage (vertex i → cage_images[i]) and locates them on the target:
-/// dict with positions (P, 3), inside (P,) bool, distance (P,) f64.
 /// The cage a surface map gives the volume map (`cvp_core::volume::surface_cage`):
 /// (vertices, faces, images) of the closed main surface.
 #[pyfunction]
@@ -159,6 +157,8 @@ fn surface_cage<'py>(
     ))
 }
 
+/// Maps points through the cage (vertex i → cage_images[i]) and locates them on the target:
+/// dict with positions (P, 3), inside (P,) bool, distance (P,) f64.
 #[pyfunction]
 fn volume_map<'py>(
     py: Python<'py>,

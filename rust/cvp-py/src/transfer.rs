@@ -58,8 +58,10 @@ pub fn snap_feature_pairs<'py>(
     source_to_surface: PyReadonlyArray2<'py, f64>,
     target: &PreparedSurfaceHandle,
     target_endpoints: Vec<EndpointArg>,
+    target_to_surface: PyReadonlyArray2<'py, f64>,
 ) -> PyResult<Py<PyDict>> {
     let to_surface = mat4("source_to_surface", &source_to_surface)?;
+    let target_to = mat4("target_to_surface", &target_to_surface)?;
     let se: Vec<Endpoint> = source_endpoints.iter().map(Endpoint::from).collect();
     let te: Vec<Endpoint> = target_endpoints.iter().map(Endpoint::from).collect();
     let (s, t) = (source.0.clone(), target.0.clone());
@@ -76,7 +78,7 @@ pub fn snap_feature_pairs<'py>(
             FeatureSide {
                 surface: &t,
                 endpoints: &te,
-                to_surface: DMat4::IDENTITY,
+                to_surface: target_to,
                 label: "target",
             },
         )

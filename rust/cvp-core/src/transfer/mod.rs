@@ -1,4 +1,4 @@
-//! Animation transfer (METHOD.md §6): the source's joints, binding weights and UVs given to the
+//! Animation transfer (docs/method.md §6): the source's joints, binding weights and UVs given to the
 //! target through a [`CrossMap`].
 //!
 //! The output skeleton lives under one *armature* frame: the similarity that best aligns the
@@ -136,9 +136,11 @@ pub struct TransferResult {
     pub vertices_off_main_surface: usize,
 }
 
+/// Every input the transfer indexes is checked first, so a bad one is named instead of panicking.
 fn check_lengths(
     source: &TransferSource<'_>,
     target: &TransferTarget<'_>,
+    pairs: &FeaturePairs,
     cross: SurfaceMaps<'_>,
 ) -> Result<()> {
     let n = source.positions.len();
@@ -172,6 +174,50 @@ fn check_lengths(
             cross.target_to_source.face.len(),
             target.positions.len(),
         );
+    }
+    for (label, surf, n_raw) in [
+        ("source", source.surface, n),
+        ("target", target.surface, target.positions.len()),
+    ] {
+        if surf.raw_vertex_count != n_raw {
+            return bad(
+                &format!("{label} surface ({})", surf.name),
+                surf.raw_vertex_count,
+                n_raw,
+            );
+        }
+    }
+    let u = pairs.raw_vertex[0].len();
+    if u < crate::io::features::MIN_PAIRS || pairs.raw_vertex[1].len() != u {
+        return Err(CvpError::argument(
+            "transfer: pairs",
+            format!(
+                "{u} source / {} target feature vertices; at least {} matching pairs are needed",
+                pairs.raw_vertex[1].len(),
+                crate::io::features::MIN_PAIRS
+            ),
+        ));
+    }
+    for (label, raw, count) in [
+        ("source", &pairs.raw_vertex[0], n),
+        ("target", &pairs.raw_vertex[1], target.positions.len()),
+    ] {
+        if let Some(v) = raw.iter().find(|&&v| v as usize >= count) {
+            return Err(CvpError::argument(
+                format!("transfer: {label} feature vertex {v}"),
+                format!("is out of range ({count} vertices)"),
+            ));
+        }
+    }
+    if let Some(j) = source
+        .inverse_bind_matrices
+        .iter()
+        .position(|m| !m.is_finite() || m.determinant().abs() < 1e-300)
+    {
+        return Err(CvpError::argument(
+            format!("transfer: inverse bind matrix of joint {j}"),
+            "is singular or not finite",
+        ));
     }
     let joints = source.inverse_bind_matrices.len();
     if let Some((v, j)) = source.joints.iter().enumerate().find_map(|(v, js)| {
@@ -222,7 +268,7 @@ fn cage_of(
         images.push(raw_images[r as usize].ok_or_else(|| {
             CvpError::mesh(
                 &source.surface.name,
-                format!("main vertex {m}"),
+                format!("main vertex {m} (file vertex {r})"),
                 "has no image on the target: the volume map needs every main vertex mapped",
             )
         })?);
@@ -288,7 +334,7 @@ pub fn transfer(
             format!("must be 4 or 8, not {}", opts.max_influences),
         ));
     }
-    check_lengths(source, target, maps)?;
+    check_lengths(source, target, pairs, maps)?;
     let bind_src: Vec<DMat4> = source
         .inverse_bind_matrices
         .iter()

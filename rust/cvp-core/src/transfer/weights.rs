@@ -85,7 +85,7 @@ pub fn interpolate_weights(
 /// The strongest `k` influences of every vertex, renormalized to sum 1 in f32: (joints, weights)
 /// row-major, `k` per vertex. Ties keep the lower joint; weights below 1e-6 are dropped; unused
 /// slots are joint 0 with weight 0; the f32 rounding residue goes onto the largest slot, so each
-/// row sums to exactly 1 in f32 (glTF requires it). A vertex with no weight at all gets joint 0
+/// row sums to 1 within f32 rounding (glTF's tolerance is far wider). A vertex with no weight at all gets joint 0
 /// with weight 1.
 pub fn top_k(weights: &[SparseWeights], k: usize) -> (Vec<u16>, Vec<f32>) {
     let mut joints = Vec::with_capacity(weights.len() * k);
