@@ -143,3 +143,28 @@ def test_feature_off_the_main_surface(tmp_path):
         cvp_rs.FeatureError, match=rf"pair 'p3' source: vertex {off_main} is not on the main surface"
     ):
         cvp_rs.load_features(path, rig, tgt)
+
+
+@pytest.mark.needs_data
+def test_rig_target_positions_are_in_its_position_space(tmp_path):
+    """A rig given as the target takes position endpoints in its file's POSITION space, like a
+    source (the ShibaInu's POSITION → skin transform is not the identity)."""
+    src = cvp_rs.load_rig(SOURCES / "Quaternius_Husky.glb")
+    tgt = cvp_rs.load_rig(SOURCES / "Quaternius_ShibaInu.glb")
+    assert np.abs(tgt.mesh_to_skin - np.eye(4)).max() > 1e-4
+    s_main, t_main = src.surface(), tgt.surface()
+    picks = [0, 100, 200, 300, 400, 500]
+    skin = t_main.main_positions[picks]
+    position_space = (np.linalg.inv(tgt.mesh_to_skin) @ np.c_[skin, np.ones(len(skin))].T).T[:, :3]
+    pairs = [
+        {
+            "name": f"p{i}",
+            "source": int(s_main.raw_of_main_vertex[m + 7]),
+            "target": position_space[i].tolist(),
+        }
+        for i, m in enumerate(picks)
+    ]
+    path = _write(tmp_path, {"format": "cvp-features/1", "pairs": pairs})
+    fp = cvp_rs.load_features(path, src, tgt)
+    assert fp.target_main.tolist() == picks
+    assert fp.target_snap_distance.max() < 1e-9 * t_main.bbox_diagonal
