@@ -2,6 +2,7 @@
 //! topology, and the geometry every later stage builds on.
 
 pub mod bvh;
+pub mod fit;
 pub mod surface;
 pub mod topology;
 mod tri_mesh;

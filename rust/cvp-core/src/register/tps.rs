@@ -129,38 +129,10 @@ impl ThinPlateSpline {
     }
 }
 
-/// The rotation times uniform scale that best maps the centred `src` onto the centred `dst`
-/// (Umeyama 1991), never a reflection (when the best orthogonal fit is a mirror, its last axis
-/// is flipped). Equal lengths, at least one point; points all at one place give the identity.
+/// The rotation times uniform scale that best maps the centred `src` onto the centred `dst`:
+/// the linear part of [`crate::mesh::fit::similarity_fit`] (never a reflection).
 pub fn similarity_fit(src: &[DVec3], dst: &[DVec3]) -> DMat3 {
-    let n = src.len() as f64;
-    let ms = src.iter().copied().sum::<DVec3>() / n;
-    let md = dst.iter().copied().sum::<DVec3>() / n;
-    let cov = faer::Mat::<f64>::from_fn(3, 3, |r, c| {
-        src.iter()
-            .zip(dst)
-            .map(|(a, b)| (*b - md)[r] * (*a - ms)[c])
-            .sum::<f64>()
-            / n
-    });
-    let var = src.iter().map(|a| (*a - ms).length_squared()).sum::<f64>() / n;
-    let Ok(svd) = cov.svd() else {
-        return DMat3::IDENTITY;
-    };
-    let (u, s, v) = (svd.U(), svd.S().column_vector(), svd.V());
-    let to_glam = |m: faer::MatRef<'_, f64>| {
-        DMat3::from_cols_array_2d(&[0, 1, 2].map(|c| [0, 1, 2].map(|r| m[(r, c)])))
-    };
-    let (ug, vg) = (to_glam(u), to_glam(v));
-    let sign = (ug * vg.transpose()).determinant().signum();
-    let d = DVec3::new(1.0, 1.0, if sign == 0.0 { 1.0 } else { sign });
-    let rot = ug * DMat3::from_diagonal(d) * vg.transpose();
-    let scale = if var > 0.0 {
-        (s[0] * d.x + s[1] * d.y + s[2] * d.z) / var
-    } else {
-        1.0
-    };
-    rot * scale
+    DMat3::from_mat4(crate::mesh::fit::similarity_fit(src, dst))
 }
 
 /// Condition number (largest over smallest singular value) of a 3 × 3 map, infinite when

@@ -6,11 +6,10 @@
 //! source's bind orientation and takes its bind position from the volume map, so rotation keys
 //! copy unchanged and the character still stands the way the target stands.
 
-mod similarity;
 mod uv_seams;
 mod weights;
 
-pub use similarity::similarity_fit;
+pub use crate::mesh::fit::similarity_fit;
 pub use uv_seams::{split_uv_seams, uv_charts, SeamSplit};
 pub use weights::{interpolate_weights, source_weights, top_k, SparseWeights};
 

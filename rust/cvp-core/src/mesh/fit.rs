@@ -1,4 +1,4 @@
-//! The armature's frame: the similarity that best aligns the source's features with the target's.
+//! Fits of one point set onto another (the armature's frame, the registration's pre-alignment).
 
 use faer::Mat;
 use glam::{DMat3, DMat4, DVec3};
