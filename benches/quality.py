@@ -421,7 +421,7 @@ def run_case(case: Case, workdir: Path) -> dict:
     gt_joints = apply(sim, phi(rig.to_world(rig.bind_positions)))
 
     t = time.perf_counter()
-    tr = cvp_rs.transfer(rig, target, pairs)
+    tr = cvp_rs.transfer(rig, target, pairs, **TRANSFER_OPTIONS)
     t_cvp = time.perf_counter() - t
 
     # Baseline: affine alignment by the features, joints through it, closest-point weights.
@@ -531,6 +531,10 @@ def markdown(rows: list[dict]) -> str:
     return out.getvalue()
 
 
+#: Keyword arguments every ``cvp_rs.transfer`` of the run gets (``--transfer-options``).
+TRANSFER_OPTIONS: dict = {}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--sources", default=",".join(SINGLE_PART_SOURCES))
@@ -541,8 +545,14 @@ def main(argv: list[str] | None = None) -> int:
         default="{}",
         help="JSON keyword arguments for cross_parameterize (ablations, e.g. '{\"reproject_rounds\": 0}')",
     )
+    ap.add_argument(
+        "--transfer-options",
+        default="{}",
+        help="JSON keyword arguments for every cvp_rs.transfer (e.g. '{\"complete\": false}')",
+    )
     args = ap.parse_args(argv)
     require_data()
+    TRANSFER_OPTIONS.update(json.loads(args.transfer_options))
     options = json.loads(args.cross_options)
     if options:
         import functools

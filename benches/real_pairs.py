@@ -289,6 +289,33 @@ def biped(name: str) -> bool:
     return "SMPL" in name
 
 
+#: Keyword arguments every ``cvp_rs.transfer`` of the run gets (``--option KEY=VALUE``).
+TRANSFER_OPTIONS: dict[str, object] = {}
+#: The test-data Knight file with the knight's side mirrored front/back (see benches/README.md,
+#: "The Knight file is a mirror image"): written by ``knight_front_back_corrected``.
+KNIGHT_CORRECTED = HERE / "features" / "Quaternius_KnightCharacter__SMPL_human_man.front_back_corrected.json"
+
+
+def knight_front_back_corrected(out: Path = KNIGHT_CORRECTED) -> Path:
+    """The test-data Knight → SMPL file with every knight point reflected front/back (y ↦ 2c − y,
+    c the middle of the knight's POSITION-space bbox along y, its front/back axis: the knight
+    faces −y, its toes and IK pole targets lie there) and snapped to the nearest knight vertex.
+    Target points and names are kept. A stated rule, so the benchmark can show what the pairs
+    would give if they were not a mirror image."""
+    src = FEATURES / "Quaternius_KnightCharacter__SMPL_human_man.json"
+    data = json.loads(src.read_text())
+    rig = cvp_rs.load_rig(SOURCES / "Quaternius_KnightCharacter.glb")
+    pos = np.asarray(rig.positions)
+    c = 0.5 * (pos[:, 1].min() + pos[:, 1].max())
+    for p in data["pairs"]:
+        q = np.asarray(p["source"], float)
+        q[1] = 2 * c - q[1]
+        p["source"] = [float(x) for x in pos[int(np.argmin(((pos - q) ** 2).sum(1)))]]
+    data["note"] = f"written by benches/real_pairs.py knight_front_back_corrected() from {src.name}"
+    out.write_text(json.dumps(data, indent=1) + "\n")
+    return out
+
+
 def all_cases() -> list[Case]:
     out = []
     for fp in sorted(FEATURES.glob("*.json")):
@@ -303,6 +330,9 @@ def all_cases() -> list[Case]:
         out.append(Case(f"{s} → {t}", src, tgt, fp, sparse))
         if fp.name == DEMO.name:
             out.append(Case(f"{s} → {t} (demo file)", src, tgt, DEMO, None))
+            fixed = knight_front_back_corrected()
+            out.append(Case(f"{s} → {t} (front/back corrected)", src, tgt, fixed, None))
+            out.append(Case(f"{s} → {t} (front/back corrected)", src, tgt, fixed, sparse))
     for s, t in ANSWER_KEY_PAIRS:
         src, tgt = SOURCES / s, TARGETS / t
         key = SOURCES / (Path(t).stem.removesuffix("_static") + ".glb")
@@ -392,7 +422,7 @@ def run_case(case: Case, pictures: Path | None) -> dict:
     anatomy = ANATOMY_JOINTS.get(rig_name(case.source)) if biped(case.target.stem) else None
 
     t = time.perf_counter()
-    tr = cvp_rs.transfer(rig, tgt, pairs)
+    tr = cvp_rs.transfer(rig, tgt, pairs, **TRANSFER_OPTIONS)  # type: ignore[arg-type]
     t_cvp = time.perf_counter() - t
     n = len(tp)
     cvp_dense = dense_weights(tr.weight_joints[:n], tr.weights[:n], rig.joint_count)
@@ -620,7 +650,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=str(HERE / "results" / "real_pairs.md"))
     ap.add_argument("--pictures", default=None, help="folder for the previews (default: a temporary one)")
     ap.add_argument("--no-pictures", action="store_true")
+    ap.add_argument(
+        "--option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a keyword for every cvp_rs.transfer (JSON value, e.g. complete=false)",
+    )
     args = ap.parse_args(argv)
+    for kv in args.option:
+        k, _, v = kv.partition("=")
+        TRANSFER_OPTIONS[k] = json.loads(v)
     require_data()
     pictures = None if args.no_pictures else Path(args.pictures or tempfile.mkdtemp(prefix="real_pairs_"))
     if pictures is not None:

@@ -253,7 +253,8 @@ def test_inputs_and_results_pickle_for_worker_processes():
     src, tgt = cvp_rs.load_rig(s), cvp_rs.load_mesh(t)
     tr = cvp_rs.transfer(src, tgt, f)  # fills every cache: surfaces, cages
     src2, tgt2, tr2 = pickle.loads(pickle.dumps((src, tgt, tr)))
-    cm = cvp_rs.cross_parameterize(src2, tgt2, f)
+    # The transfer completed the pairs and guided its paths by their registration.
+    cm = cvp_rs.cross_parameterize(src2, tgt2, tr2.pairs, guide=tr2.pairs.registered)
     for a, b in (
         (cm.target_to_source, tr.cross_map.target_to_source),
         (cm.source_to_target, tr.cross_map.source_to_target),

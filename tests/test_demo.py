@@ -81,8 +81,9 @@ def test_demo_knee_joints_land_at_the_targets_knees(demo):
 
 def test_without_the_knee_backs_a_knee_lands_at_the_ankle(demo):
     """Why the demo's file pins the backs of the knees (tools/place_knee_backs.py): with only
-    the kneecaps, the knight's left-knee ring maps to SMPL's ankle."""
-    p = demo.pairs
+    the kneecaps, the knight's left-knee ring maps to SMPL's ankle (the given pairs used
+    exactly: no completion)."""
+    p = cvp_rs.load_features(example_path("features"), demo.source, demo.target)
     keep = ~np.isin(p.names, ["l_knee_back", "r_knee_back"])
     fewer = dataclasses.replace(
         p,
@@ -93,7 +94,7 @@ def test_without_the_knee_backs_a_knee_lands_at_the_ankle(demo):
             + ("source_snap_distance", "target_snap_distance")
         },
     )
-    left, right = knee_heights(cvp_rs.transfer(demo.source, demo.target, fewer))
+    left, right = knee_heights(cvp_rs.transfer(demo.source, demo.target, fewer, complete=False))
     assert left < 0.3 and KNEE_JOINTS_Y[0] < right < KNEE_JOINTS_Y[1]  # measured 0.21, 0.61
 
 
@@ -104,7 +105,7 @@ def test_demo_features_extend_the_test_data_file(demo):
     the knees (tools/place_knee_backs.py)."""
     s, t, f = pair_files("Quaternius_KnightCharacter__SMPL_human_man.json")
     given = cvp_rs.load_features(f, demo.source, demo.target)
-    bundled = demo.pairs
+    bundled = cvp_rs.load_features(example_path("features"), demo.source, demo.target)
     n = len(given.names)
     assert list(bundled.names[:n]) == list(given.names)
     assert list(bundled.names[n:]) == ADDED
@@ -128,9 +129,11 @@ def test_demo_features_extend_the_test_data_file(demo):
 
 @pytest.mark.needs_data
 def test_test_data_features_bleed_the_left_arm_and_compress_the_legs():
-    """The reasons for the demo's own file (armpits, leg points), kept as measured facts."""
+    """The reasons for the demo's own file (armpits, leg points), kept as measured facts: the
+    given pairs used exactly (``complete=False``; the file is a mirror image, so the transfer
+    would not complete it either)."""
     s, t, f = pair_files("Quaternius_KnightCharacter__SMPL_human_man.json")
-    tr = cvp_rs.transfer(s, t, f)
+    tr = cvp_rs.transfer(s, t, f, complete=False)
     assert arm_weight_on_torso(tr, "L") > 0.2
     # And the reason for re-placing the knight's leg points: its "knees" are on the top of the
     # thighs and its "hips" at the waist, so its hip joints land at SMPL's knees.

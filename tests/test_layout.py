@@ -16,6 +16,7 @@ RUST_ALLOWED = {
     "io": {"mesh"},
     "cross": {"mesh"},
     "register": {"mesh"},
+    "complete": {"mesh", "register"},
     "volume": {"mesh"},
     "transfer": {"mesh", "io", "cross", "volume"},
 }

@@ -59,6 +59,21 @@ def _expected_mask(panel, shape, step=3) -> tuple[np.ndarray, np.ndarray]:
     return mask, (rows.astype(int), cols.astype(int))
 
 
+def _near_segments(panel, rows, cols, radius: float) -> np.ndarray:
+    """Pixel centres (rows × cols) within `radius` pixels of a drawn bone or joint dot."""
+    pj = panel.pixels(panel.joints)
+    segs = [(pj[a], pj[b]) for a, b in panel.bones] + [(q, q) for q in pj]
+    x, y = np.meshgrid(cols + 0.5, rows + 0.5)
+    pts = np.stack([x, y], -1)
+    near = np.zeros(x.shape, dtype=bool)
+    for a, b in segs:
+        ab = b - a
+        t = np.clip(((pts - a) @ ab) / max(ab @ ab, 1e-12), 0, 1)
+        d = np.linalg.norm(pts - (a + t[..., None] * ab), axis=-1)
+        near |= d <= radius
+    return near
+
+
 def test_png_reads_back_with_its_size_and_pixels(strip, tmp_path):
     path = strip.save(tmp_path / "p.png")
     with Image.open(path) as im:
@@ -94,7 +109,9 @@ def test_silhouette_is_where_the_projected_mesh_is(strip, index):
     # Disagreement is only the rim: anti-aliased bone strokes and face-coloured edge strokes.
     agree = (expected == drawn)[in_panel].mean()
     assert agree >= 0.99, f"silhouette agreement {agree:.4f}"
-    assert drawn[expected].mean() >= 0.999, "every covered pixel centre is painted"
+    # Bones and joint dots are outlined in white (the background colour): leave their strokes out.
+    near_bone = _near_segments(panel, rows, cols, radius=6.0)
+    assert drawn[expected & ~near_bone].mean() >= 0.999, "every covered pixel centre is painted"
 
 
 def test_bones_are_drawn_on_top(strip):

@@ -13,6 +13,8 @@ def test_readme_feature_file_transfers_without_warnings(tmp_path):
     path = tmp_path / "readme.json"
     path.write_text(block)
     tr = cvp_rs.transfer(example_path("source"), example_path("target"), path)
-    assert len(tr.pairs) == 8
+    assert tr.report["feature_pairs_given"] == 8 and tr.pairs.names[:8] == [
+        p["name"] for p in __import__("json").loads(block)["pairs"]
+    ]
     assert tr.report["warnings"] == []
     assert max(tr.pairs.source_snap_distance.max(), tr.pairs.target_snap_distance.max()) < 1e-3

@@ -11,6 +11,7 @@ Volume Parameterization*, with a Rust core. Loading and surface preparation::
 """
 
 from ._core import __version__
+from .complete import complete_features, save_features
 from .cross import CrossMap, SurfaceMap, cross_parameterize
 from .errors import ArgumentError, CvpError, FeatureError, FileFormatError, InternalError, MeshError
 from .features import FeaturePairs, load_features, parse_features
@@ -31,6 +32,8 @@ __all__ = [
     "Transfer",
     "transfer",
     "cross_parameterize",
+    "complete_features",
+    "save_features",
     "DEFAULT_WELD_TOLERANCE",
     "ArgumentError",
     "Channel",

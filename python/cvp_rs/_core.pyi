@@ -12,7 +12,7 @@ from typing import Literal, TypedDict, final
 import numpy as np
 import numpy.typing as npt
 
-from .results import CrossStats
+from .results import CrossStats, ProposedPair
 
 # In registration order (PyO3 builds the runtime __all__ as items are added).
 __all__ = [
@@ -29,6 +29,8 @@ __all__ = [
     "PreparedSurface",
     "require_manifold",
     "cross_parameterize",
+    "register",
+    "complete_features",
     "snap_feature_pairs",
     "transfer",
     "smooth_over_edges",
@@ -39,7 +41,6 @@ __all__ = [
     "mvc_interpolate",
     "volume_map",
     "surface_cage",
-    "register",
     "__version__",
 ]
 
@@ -247,8 +248,37 @@ def cross_parameterize(
     reproject_rounds: int = 6,
     reproject_lowpass_steps: int = 5,
     reproject_radius: float = 0.03,
+    guide: _F64 | None = None,
 ) -> _CrossParamDict:
     """Cross-parameterizes two prepared surfaces given matching main-surface feature vertices."""
+
+class _CompletionDict(TypedDict):
+    added: list[ProposedPair]
+    skipped: list[ProposedPair]
+    registered: _F64
+    registration_stats: dict[str, float | bool]
+
+def complete_features(
+    source: PreparedSurface,
+    target: PreparedSurface,
+    source_features: _I64,
+    target_features: _I64,
+    names: list[str],
+    joint_names: list[str],
+    parents: list[int],
+    joint_positions: _F64,
+    deforming: list[bool],
+    dominant: _I64,
+    up: list[float],
+    facing: list[float],
+    spacing: float = 0.05,
+    max_distance: float = 0.03,
+    min_bone: float = 0.03,
+) -> _CompletionDict:
+    """Registers the source onto the target through the given pairs (default options), then
+    completes the pairs from the source's skeleton (`cvp_core::complete::complete_features`).
+    Returns `added` and `skipped` (dicts: name, kind, joint, source and target main vertices,
+    reason), `registered` (the source's main vertices on the target) and `registration_stats`."""
 
 def snap_feature_pairs(
     file: str,

@@ -55,13 +55,16 @@ def _run_transfer(
     report: str | os.PathLike[str] | None,
     quiet: bool,
     preview: bool,
+    complete: bool = True,
 ) -> int:
     from .transfer import report_json, transfer
 
     log = _progress(quiet)
     if preview:
         _check_png(Path(out).with_suffix(".png"))
-    tr = transfer(source, target, features, max_influences=max_influences, clips=clips, progress=log)
+    tr = transfer(
+        source, target, features, max_influences=max_influences, clips=clips, progress=log, complete=complete
+    )
     path = tr.save(out)
     log(f"wrote {path} ({path.stat().st_size} bytes)")
     if report:
@@ -103,7 +106,42 @@ def _cmd_transfer(args: argparse.Namespace) -> int:
         report=args.report,
         quiet=args.quiet,
         preview=args.preview,
+        complete=not args.no_complete,
     )
+
+
+def _cmd_features_complete(args: argparse.Namespace) -> int:
+    from .complete import complete_features, save_features
+    from .rig import load_any
+
+    out = Path(args.output)
+    if out.suffix.lower() != ".json":
+        from .errors import FileFormatError
+
+        raise FileFormatError(f"{out}: the completed feature file must be a .json file")
+    if args.preview:
+        _check_png(Path(args.preview))
+    log = _progress(args.quiet)
+    src = load_any(args.source, prefer_rig=True)
+    tgt = load_any(args.target, prefer_rig=False)
+    log(f"loaded {os.path.basename(src.path)} and {os.path.basename(tgt.path)}")
+    fp = complete_features(src, tgt, args.features, spacing=args.spacing)  # type: ignore[arg-type]
+    given = sum(1 for a in fp.added if not a)
+    log(f"registered and completed: {len(fp) - given} pairs added to the {given} given")
+    for name, why in zip(fp.names, fp.added):
+        if why:
+            log(f"  + {name}: {why}")
+    if args.verbose:
+        for sk in fp.skipped:
+            log(f"  - {sk['name']} skipped: {sk['reason']}")
+    path = save_features(fp, src, tgt, out)
+    log(f"wrote {path} ({len(fp)} pairs)")
+    if args.preview:
+        from .preview import render_pairs
+
+        render_pairs(src, tgt, fp).save(args.preview)  # type: ignore[arg-type]
+        log(f"wrote preview {args.preview}")
+    return 0
 
 
 def _check_png(path: Path) -> None:
@@ -203,8 +241,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--preview", action="store_true", help="also write OUT.png: weights, bones and 4 posed frames"
     )
+    p.add_argument(
+        "--no-complete",
+        action="store_true",
+        help="use the given feature pairs exactly (default: complete them first, see `features complete`)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(run=_cmd_transfer)
+    p = sub.add_parser("features", help="work on feature-pair files")
+    fsub = p.add_subparsers(dest="features_command", required=True)
+    p = fsub.add_parser(
+        "complete",
+        help="add pairs where the base domain needs them (limb tips, junctions, both sides of bends)",
+    )
+    p.add_argument("source", help="rigged glTF (.glb/.gltf)")
+    p.add_argument("target", help="static mesh (OBJ, PLY, STL, OFF, glTF)")
+    p.add_argument("--features", required=True, help="cvp-features/1 JSON with the given pairs (at least 4)")
+    p.add_argument("-o", "--output", required=True, help="output .json: the given pairs, then the added ones")
+    p.add_argument("--preview", help="also write this .png: both meshes with the pairs numbered")
+    p.add_argument(
+        "--spacing", type=float, default=0.05, help="smallest distance between two pairs, x the bbox diagonal"
+    )
+    p.add_argument("--verbose", action="store_true", help="also list the proposals skipped, and why")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.set_defaults(run=_cmd_features_complete)
     p = sub.add_parser(
         "preview", help="draw a rigged glTF: shaded mesh, bones, weights as colours, posed frames"
     )

@@ -167,6 +167,7 @@ def cross_parameterize(
     reproject_rounds: int = 6,
     reproject_lowpass_steps: int = 5,
     reproject_radius: float = 0.03,
+    guide: npt.ArrayLike | None = None,
 ) -> CrossMap:
     """Maps two genus-0 characters onto each other through their feature points.
 
@@ -181,6 +182,11 @@ def cross_parameterize(
       smoothed alignment (`reproject_lowpass_steps` low-pass steps of the displacement) followed
       by local closest points within `reproject_radius` × the source's bbox diagonal; the
       source → target map is recomputed as the inverse of the reprojected one.
+
+    `guide`, when given, is a dense first guess of the correspondence: (N_main, 3) positions of
+    the source's main-surface vertices on the target, in target coordinates (a
+    :class:`~cvp_rs.register.Registration`'s ``main_positions``). The target's paths then follow
+    the source's carried over by it, not by affine fits of the nearby pairs.
 
     Raises :class:`MeshError` for a genus mismatch, a surface that is not a 2-manifold, or
     two features no consistent path joins within `split_rounds` local splits (naming them),
@@ -203,6 +209,7 @@ def cross_parameterize(
         reproject_rounds,
         reproject_lowpass_steps,
         reproject_radius,
+        None if guide is None else np.ascontiguousarray(guide, dtype=np.float64),
     )
     t2s = d["target_to_source"]
     s2t = d["source_to_target"]

@@ -11,6 +11,7 @@ import numpy as np
 
 from . import _core
 from .errors import FeatureError, FileFormatError
+from .results import ProposedPair
 from .rig import Mesh, Rig, load_any
 
 FORMAT = "cvp-features/1"
@@ -33,6 +34,13 @@ class FeaturePairs:
     target_main: np.ndarray
     source_snap_distance: np.ndarray
     target_snap_distance: np.ndarray
+    #: Per pair, why the completion added it ("" for a pair the user gave); empty when no pair
+    #: says (a file's ``"added"`` entries are read back).
+    added: tuple[str, ...] = ()
+    #: Proposals the completion did not take, and why (:func:`cvp_rs.complete_features`).
+    skipped: tuple[ProposedPair, ...] = ()
+    #: The completion's registration: (N_main, 3) source main vertices on the target.
+    registered: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.names)
@@ -69,6 +77,7 @@ def parse_features(
     if not isinstance(pairs, list):
         raise FeatureError(f"{path}: 'pairs' must be a list")
     names: list[str] = []
+    added: list[str] = []
     for i, pr in enumerate(pairs):
         if not isinstance(pr, dict) or "source" not in pr or "target" not in pr:
             raise FeatureError(f"{path}: pair {i}: expected an object with 'source' and 'target'")
@@ -78,6 +87,10 @@ def parse_features(
         if name in names:
             raise FeatureError(f"{path}: pair {i}: name '{name}' is used twice")
         names.append(name)
+        why = pr.get("added", "")
+        if not isinstance(why, str):
+            raise FeatureError(f"{path}: pair '{name}': 'added' must be a string (the reason)")
+        added.append(why)
     ends = {
         side: [_endpoint(path, n, side, pr[side]) for n, pr in zip(names, pairs)]
         for side in ("source", "target")
@@ -107,6 +120,7 @@ def parse_features(
         d["target_main"],
         d["source_snap_distance"],
         d["target_snap_distance"],
+        added=tuple(added) if any(added) else (),
     )
 
 

@@ -40,11 +40,14 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
     from .cross import CrossMap
+    from .features import FeaturePairs
+    from .rig import Mesh
 
 BACKGROUND = (1.0, 1.0, 1.0)
 BONE_COLOUR = (0.0, 0.0, 0.0)
 BONE_OUTLINE = (1.0, 1.0, 1.0)
 BONE_WIDTH_PX = 3.0
+ADDED_COLOUR = (0.95, 0.45, 0.0)  # feature pairs the completion added
 CULL_ABOVE_FACES = 30000  # faces turned away are not drawn for meshes larger than this
 NO_EDGES_ABOVE_FACES = 30000  # nor the crack-closing edge strokes
 AMBIENT = 0.45  # shading = AMBIENT + (1 − AMBIENT)·|n·view|: dark palette colours stay visible
@@ -299,6 +302,10 @@ class Panel:
     # The character's up and facing directions in world coordinates (the screen's up is `up`).
     up: np.ndarray = field(default_factory=lambda: GLTF_UP.copy())
     facing: np.ndarray = field(default_factory=lambda: GLTF_FACING.copy())
+    # Numbers written beside the joint dots (feature pairs), and which are added (orange) rather
+    # than given (black).
+    labels: list[str] = field(default_factory=list)
+    label_added: list[bool] = field(default_factory=list)
 
     @property
     def basis(self) -> np.ndarray:
@@ -471,15 +478,29 @@ def _draw_panel(ax: Axes, panel: Panel, colours: np.ndarray) -> None:
         )
         ax.add_collection(lc)
     dots = panel.screen(panel.joints)
+    dot_colours = (
+        [ADDED_COLOUR if a else BONE_COLOUR for a in panel.label_added] if panel.labels else [BONE_COLOUR]
+    )
     ax.scatter(
         dots[:, 0],
         dots[:, 1],
-        s=(BONE_WIDTH_PX * 1.6 * 72 / ax.figure.dpi) ** 2,
-        c=[BONE_COLOUR],
+        s=(BONE_WIDTH_PX * (2.4 if panel.labels else 1.6) * 72 / ax.figure.dpi) ** 2,
+        c=dot_colours,
         edgecolors=[BONE_OUTLINE],
         linewidths=0.5,
         zorder=6,
     )
+    for (x, y), text, added in zip(dots, panel.labels, panel.label_added):
+        label = ax.annotate(
+            text,
+            (x, y),
+            xytext=(3, 3),
+            textcoords="offset points",
+            fontsize=6,
+            color=ADDED_COLOUR if added else BONE_COLOUR,
+            zorder=7,
+        )
+        label.set_path_effects([patheffects.withStroke(linewidth=1.5, foreground=BONE_OUTLINE)])
     # About 6.5 px per character at 8 pt: cut long titles so neighbouring panels stay readable.
     fig = cast("Figure", ax.figure)  # _compose draws on a Figure, never a SubFigure
     width_px = ax.get_position().width * fig.get_figwidth() * fig.dpi
@@ -684,6 +705,62 @@ def render_network(cross_map: CrossMap, panel_width: int = 480) -> Preview:
                         face_colours=True,
                     ),
                     colours,
+                )
+                for view in ("front", "back")
+            ]
+        )
+    return _compose(rows, panel_width)
+
+
+def _kabsch(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The proper rotation best turning the centred points `a` onto `b`."""
+    u, _, vt = np.linalg.svd((b - b.mean(0)).T @ (a - a.mean(0)))
+    d = np.ones(3)
+    d[2] = np.sign(np.linalg.det(u @ vt)) or 1.0
+    return (u * d) @ vt
+
+
+def render_pairs(source: Rig, target: Rig | Mesh, pairs: FeaturePairs, panel_width: int = 360) -> Preview:
+    """Both meshes from the front and the back with the feature pairs as numbered dots (the
+    number is the pair's index in the file, given pairs black, added ones orange), so a wrong
+    pair shows at a glance. The source stands in its :func:`character_frame`; the target in that
+    frame carried over by the rotation that best fits the pairs (in world coordinates)."""
+    up, facing = character_frame(source)
+    s_world = source.to_world(source.positions[pairs.source_vertex])
+    t_world = (target.to_world if isinstance(target, Rig) else np.asarray)(
+        target.positions[pairs.target_vertex]
+    )
+    rot = _kabsch(s_world, np.asarray(t_world, dtype=np.float64))
+    frames = ((up, facing), (rot @ up, rot @ facing))
+    added = [bool(a) for a in (pairs.added or ("",) * len(pairs))]
+    labels = [str(i) for i in range(len(pairs))]
+    rows = []
+    for (side, obj, vertex), (u, f) in zip(
+        (("source", source, pairs.source_vertex), ("target", target, pairs.target_vertex)), frames
+    ):
+        world = obj.to_world if isinstance(obj, Rig) else (lambda p: np.asarray(p, dtype=np.float64))
+        verts = world(obj.positions)
+        name = os.path.basename(obj.path)
+        given = len(added) - sum(added)
+        rows.append(
+            [
+                (
+                    Panel(
+                        f"{side} {name}: {view}, {given} given (black) + {sum(added)} added (orange)",
+                        obj.path,
+                        None,
+                        None,
+                        view,
+                        verts,
+                        obj.faces,
+                        world(obj.positions[vertex]),
+                        [],
+                        up=u,
+                        facing=f,
+                        labels=labels,
+                        label_added=added,
+                    ),
+                    np.full((len(verts), 3), 0.8),
                 )
                 for view in ("front", "back")
             ]

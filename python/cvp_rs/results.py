@@ -183,15 +183,32 @@ class TransferTimes(TypedDict):
     """Seconds per stage of :func:`cvp_rs.transfer`."""
 
     load: float
+    #: Registration + completion of the feature pairs (0 with ``complete=False``).
+    complete: float
     cross_parameterize: float
     transfer: float
+
+
+class FeatureEntry(TypedDict):
+    """One pair a transfer used (``TransferReport["features"]``)."""
+
+    name: str
+    source_vertex: int
+    target_vertex: int
+    #: Why the completion added it; "" for a pair the user gave.
+    added: str
 
 
 class _TransferReportAlways(TypedDict):
     source: str
     target: str
-    features: str
+    #: The feature file (or the FeaturePairs' path).
+    features_file: str
+    #: Every pair used, given then added.
+    features: list[FeatureEntry]
     feature_pairs: int
+    #: How many of them the user gave.
+    feature_pairs_given: int
     joints: int
     joints_outside_target: list[str]
     joint_distance_to_surface_max: float
@@ -252,3 +269,18 @@ __all__ = [
     "TransferReport",
     "TransferTimes",
 ]
+
+
+class ProposedPair(TypedDict):
+    """A pair the completion proposed (``cvp_core::complete::ProposedPair``)."""
+
+    name: str
+    #: The rule: "tip", "junction", "bendfront" or "bendback".
+    kind: str
+    #: The source joint the rule read it from.
+    joint: int
+    #: Source / target main-surface vertices (target −1 when skipped before one was chosen).
+    source: int
+    target: int
+    #: Why it was added, or why it was skipped.
+    reason: str

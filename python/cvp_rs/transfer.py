@@ -25,7 +25,7 @@ from .cross import CrossMap, cross_parameterize
 from .errors import ArgumentError, FileFormatError
 from .features import FeaturePairs, load_features
 from .gltf_writer import write_transfer
-from .results import MaxInfluences, TransferReport, TransferTimes
+from .results import FeatureEntry, MaxInfluences, TransferReport, TransferTimes
 from .rig import Mesh, Rig, load_mesh, load_rig
 
 Progress = Callable[[str], None]
@@ -72,8 +72,16 @@ def transfer(
     max_influences: MaxInfluences = 4,
     clips: list[str] | None = None,
     progress: Progress | None = None,
+    complete: bool = True,
 ) -> Transfer:
-    """Gives `target` the skeleton, weights, UVs and clips of `source` (see the module docs)."""
+    """Gives `target` the skeleton, weights, UVs and clips of `source` (see the module docs).
+
+    `complete` (the default) first completes the feature pairs (:func:`cvp_rs.complete_features`:
+    limb tips, junctions and both sides of every bend, placed on the target by a registration,
+    which then also guides the path network); ``complete=False`` uses the given pairs exactly,
+    with the paths guided by affine fits of the pairs. Pairs that are already completed (a
+    ``FeaturePairs`` with ``registered``) are used as they are.
+    """
     if max_influences not in (4, 8):
         raise ArgumentError(f"max_influences: must be 4 or 8, not {max_influences}")
     log = progress or (lambda _msg: None)
@@ -96,7 +104,22 @@ def transfer(
     )
 
     t = time.perf_counter()
-    cm = cross_parameterize(src, tgt, pairs)
+    given_pairs = pairs
+    mirrored = mirrored_pairs(src, tgt, pairs)[0]
+    if complete and mirrored:
+        log("not completing the features: they describe a mirror image (see the warning)")
+    if complete and not mirrored and pairs.registered is None:
+        from .complete import complete_features
+
+        t = time.perf_counter()
+        given = len(pairs)
+        pairs = complete_features(src, tgt, pairs)
+        times["complete"] = time.perf_counter() - t
+        log(
+            f"completed the features: {len(pairs) - given} pairs added to the {given} given "
+            f"({len(pairs.skipped)} proposals skipped)"
+        )
+    cm = cross_parameterize(src, tgt, pairs, guide=pairs.registered if complete and not mirrored else None)
     times["cross_parameterize"] = time.perf_counter() - t
     log(f"surface map: {cm.stats['paths_traced']} paths, {len(cm.base_triangles)} patches")
 
@@ -133,8 +156,10 @@ def transfer(
     report: TransferReport = {
         "source": src.path,
         "target": tgt.path,
-        "features": pairs.path,
+        "features_file": pairs.path,
+        "features": feature_list(pairs),
         "feature_pairs": len(pairs),
+        "feature_pairs_given": sum(1 for e in feature_list(pairs) if not e["added"]),
         "joints": src.joint_count,
         "joints_outside_target": [src.joint_names[j] for j in np.flatnonzero(~inside)],
         "joint_distance_to_surface_max": float(r["joint_distance"].max()),
@@ -146,9 +171,12 @@ def transfer(
         "clips": clips if clips is not None else names,
         "cross_parameterization": cm.stats,
         "times": TransferTimes(
-            load=times["load"], cross_parameterize=times["cross_parameterize"], transfer=times["transfer"]
+            load=times["load"],
+            complete=times.get("complete", 0.0),
+            cross_parameterize=times["cross_parameterize"],
+            transfer=times["transfer"],
         ),
-        "warnings": feature_warnings(src, tgt, pairs, cm, r["armature"]),
+        "warnings": feature_warnings(src, tgt, given_pairs, r["armature"]),
     }
     for w in report["warnings"]:
         log(f"warning: {w}")
@@ -172,6 +200,21 @@ def transfer(
     )
 
 
+def feature_list(pairs: FeaturePairs) -> list[FeatureEntry]:
+    """Every pair used, given and added: name, raw vertices, and the reason for added ones."""
+    reasons = pairs.added or tuple([""] * len(pairs))
+    out: list[FeatureEntry] = []
+    for i, name in enumerate(pairs.names):
+        e: FeatureEntry = {
+            "name": name,
+            "source_vertex": int(pairs.source_vertex[i]),
+            "target_vertex": int(pairs.target_vertex[i]),
+            "added": reasons[i],
+        }
+        out.append(e)
+    return out
+
+
 #: A mirrored feature set is reported when the best proper similarity misses the pairs by at
 #: least this factor more than the best mirrored one (RMS). On the test data: the mirrored
 #: Knight file 1.52, the Fox file with its l_/r_ targets swapped 1.16; the three sound files
@@ -192,31 +235,43 @@ def _similarity_rms(src: np.ndarray, dst: np.ndarray) -> float:
     return float(np.sqrt((((scale * a @ r.T) - b) ** 2).sum(1).mean()))
 
 
-def feature_warnings(
-    src: Rig, tgt: Mesh, pairs: FeaturePairs, cm: CrossMap, armature: np.ndarray
-) -> list[str]:
-    """What is wrong with the pairs themselves, one sentence each (empty when nothing is).
+def _affine_det(src: np.ndarray, dst: np.ndarray) -> float:
+    """Determinant of the least-squares affine map src → dst."""
+    sol, *_ = np.linalg.lstsq(np.hstack([src, np.ones((len(src), 1))]), dst, rcond=None)
+    return float(np.linalg.det(sol[:3].T))
 
-    Mirrored pairs: the affine fit of the features has det < 0 (``stats["features_mirrored"]``)
-    *and* a mirrored similarity fits them clearly better than any proper one
-    (:data:`MIRROR_MARGIN`). Then one side's front/back or left/right is swapped, no
-    orientation-preserving map honours them, and the rig comes out twisted (limbs crossing the
-    body, weights on the wrong limb). The pairs named are those farthest from where the best
-    proper similarity (the armature) puts them: the likeliest swapped ones.
-    """
-    if not cm.stats["features_mirrored"]:
-        return []
+
+def mirrored_pairs(src: Rig, tgt: Mesh, pairs: FeaturePairs) -> tuple[bool, float]:
+    """(whether the pairs describe a mirror image of the source, how much better a mirrored
+    similarity fits them than any proper one). Mirrored: the affine fit has det < 0 *and* the
+    mirrored similarity fits at least :data:`MIRROR_MARGIN` times better (nearly coplanar sparse
+    pairs can give det < 0 without being mirrored, so the determinant alone is not enough)."""
     s_pts, t_pts = src.positions[pairs.source_vertex], tgt.positions[pairs.target_vertex]
     proper = _similarity_rms(s_pts, t_pts)
     mirrored = _similarity_rms(s_pts * np.array([-1.0, 1.0, 1.0]), t_pts)
-    if proper < MIRROR_MARGIN * mirrored:
+    ratio = proper / mirrored if mirrored > 0 else 1.0
+    return _affine_det(s_pts, t_pts) < 0 and ratio >= MIRROR_MARGIN, ratio
+
+
+def feature_warnings(src: Rig, tgt: Mesh, pairs: FeaturePairs, armature: np.ndarray) -> list[str]:
+    """What is wrong with the given pairs themselves, one sentence each (empty when nothing is).
+
+    Mirrored pairs (:func:`mirrored_pairs`): one side's front/back or left/right is swapped, no
+    orientation-preserving map honours them, and the rig comes out twisted (limbs crossing the
+    body, weights on the wrong limb). The pairs named are those farthest from where the best
+    proper similarity (the armature) puts them: the likeliest swapped ones. `pairs` are the
+    given ones (a completion adds pairs that follow them, mirror and all).
+    """
+    mirrored, ratio = mirrored_pairs(src, tgt, pairs)
+    if not mirrored:
         return []
+    s_pts, t_pts = src.positions[pairs.source_vertex], tgt.positions[pairs.target_vertex]
     mapped = s_pts @ armature[:3, :3].T + armature[:3, 3]
     miss = np.linalg.norm(mapped - t_pts, axis=1)
     worst = [pairs.names[i] for i in np.argsort(-miss, kind="stable")[:6]]
     return [
         f"{pairs.path}: the feature pairs describe a mirror image of the source (a mirrored fit "
-        f"misses them {proper / mirrored:.2f}x less than any proper one): front/back or left/right "
+        f"misses them {ratio:.2f}x less than any proper one): front/back or left/right "
         "is swapped on one side, so the rig will be twisted. Check the pairs farthest from a proper "
         f"fit first: {', '.join(worst)}"
     ]

@@ -17,6 +17,7 @@
 //! Lower stages never import higher ones: `mesh` imports none of them, `io`, `register`, `cross` and
 //! `volume` only `mesh`, `transfer` all of them. Errors are one enum, [`CvpError`].
 
+pub mod complete;
 pub mod cross;
 pub mod error;
 pub mod io;

@@ -2,16 +2,16 @@
 
 use cvp_core::cross::map_reprojection::{MapReprojectionStats, ReprojectionOptions};
 use cvp_core::cross::{
-    cross_parameterize as core_cross, BaseShape, CrossParamOptions, SurfacePoints,
+    cross_parameterize_guided as core_cross, BaseShape, CrossParamOptions, SurfacePoints,
 };
 use std::sync::Arc;
 
 use cvp_core::mesh::PreparedSurface;
-use numpy::PyReadonlyArray1;
+use numpy::{PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
-use crate::convert::{arr1, arr2, faces_to_numpy, points_to_numpy};
+use crate::convert::{arr1, arr2, faces_to_numpy, points_from_numpy, points_to_numpy};
 use crate::errors::{run, ArgumentError};
 
 pub(crate) fn indices(name: &str, a: &PyReadonlyArray1<'_, i64>) -> PyResult<Vec<u32>> {
@@ -90,7 +90,7 @@ fn reprojection_dict<'py>(
 #[pyo3(signature = (source, target, source_features, target_features, names,
     min_working_vertices=1500, max_subdivisions=3, migration_smoothing_sweeps=0, base_shape="equilateral",
     split_rounds=cvp_core::cross::path_network::SPLIT_ROUNDS, reproject_rounds=6,
-    reproject_lowpass_steps=5, reproject_radius=0.03))]
+    reproject_lowpass_steps=5, reproject_radius=0.03, guide=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn cross_parameterize<'py>(
     py: Python<'py>,
@@ -107,7 +107,11 @@ pub fn cross_parameterize<'py>(
     reproject_rounds: usize,
     reproject_lowpass_steps: usize,
     reproject_radius: f64,
+    guide: Option<PyReadonlyArray2<'py, f64>>,
 ) -> PyResult<Py<PyDict>> {
+    let guide = guide
+        .map(|g| points_from_numpy("guide", "registered source positions", &g))
+        .transpose()?;
     let sfeat = indices("source_features", &source_features)?;
     let tfeat = indices("target_features", &target_features)?;
     let base_shape = match base_shape {
@@ -138,7 +142,7 @@ pub fn cross_parameterize<'py>(
     }
     let (s, t) = (source.0.clone(), target.0.clone());
     let cm = run(py, "cross_parameterize", || {
-        core_cross(&s, &t, &sfeat, &tfeat, &names, &opts)
+        core_cross(&s, &t, &sfeat, &tfeat, &names, &opts, guide.as_deref())
     })?;
     let d = PyDict::new(py);
     d.set_item("base_triangles", faces_to_numpy(py, &cm.base_triangles)?)?;

@@ -3,6 +3,7 @@
 //! Only conversion lives here: numpy arrays in, plain dicts of numpy arrays out. The Python
 //! façade (`python/cvp_rs`) wraps the dicts in typed classes.
 
+mod complete;
 mod convert;
 mod cross;
 mod errors;
@@ -392,6 +393,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(require_manifold, m)?)?;
     m.add_function(wrap_pyfunction!(cross::cross_parameterize, m)?)?;
     m.add_function(wrap_pyfunction!(register::register, m)?)?;
+    m.add_function(wrap_pyfunction!(complete::complete_features, m)?)?;
     m.add_function(wrap_pyfunction!(transfer::snap_feature_pairs, m)?)?;
     m.add_function(wrap_pyfunction!(transfer::transfer, m)?)?;
     mvc::register(m)?;

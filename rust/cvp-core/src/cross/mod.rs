@@ -20,4 +20,7 @@ pub mod path_network;
 pub mod reproject;
 pub mod surface_map;
 
-pub use parameterize::{cross_parameterize, BaseShape, CrossMap, CrossParamOptions, SurfacePoints};
+pub use parameterize::{
+    cross_parameterize, cross_parameterize_guided, BaseShape, CrossMap, CrossParamOptions,
+    SurfacePoints,
+};

@@ -15,7 +15,7 @@ use crate::cross::map_reprojection::{
 };
 use crate::cross::migration_smoothing::{initial_points, smooth, SmoothingStats};
 use crate::cross::patch_map::{parameterize, PatchLayout};
-use crate::cross::path_network::{build_networks, NetworkMesh, NetworkStats};
+use crate::cross::path_network::{build_networks, NetworkMesh, NetworkStats, SourceImage};
 use crate::cross::surface_map::{map_vertices, Locator, WorkingPoint};
 use crate::error::{CvpError, Result};
 use crate::mesh::surface::PreparedSurface;
@@ -403,6 +403,51 @@ pub fn cross_parameterize(
     names: &[String],
     opts: &CrossParamOptions,
 ) -> Result<CrossMap> {
+    cross_parameterize_guided(
+        source,
+        target,
+        source_features,
+        target_features,
+        names,
+        opts,
+        None,
+    )
+}
+
+/// [`cross_parameterize`] with a dense first guess of the correspondence: `guide[i]` is where
+/// source main vertex `i` goes, in target coordinates (e.g. [`crate::register::register`]'s
+/// positions). The target's paths then follow the source's paths carried over by the guess
+/// instead of by affine fits of the nearby pairs, so a path cannot take another way round a
+/// limb than the guess says (the wrong homotopy class of greedy insertion). Errors as
+/// [`cross_parameterize`], and an argument error when `guide` does not have one finite point
+/// per source main vertex.
+pub fn cross_parameterize_guided(
+    source: &PreparedSurface,
+    target: &PreparedSurface,
+    source_features: &[u32],
+    target_features: &[u32],
+    names: &[String],
+    opts: &CrossParamOptions,
+    guide: Option<&[DVec3]>,
+) -> Result<CrossMap> {
+    if let Some(g) = guide {
+        if g.len() != source.main_positions.len() {
+            return Err(CvpError::argument(
+                "guide",
+                format!(
+                    "{} points for {} source main-surface vertices",
+                    g.len(),
+                    source.main_positions.len()
+                ),
+            ));
+        }
+        if let Some(i) = g.iter().position(|p| !p.is_finite()) {
+            return Err(CvpError::argument(
+                "guide",
+                format!("point {i} is not finite"),
+            ));
+        }
+    }
     let mut times = Vec::new();
     let t0 = Instant::now();
     let u = source_features.len();
@@ -495,7 +540,11 @@ pub fn cross_parameterize(
     for n in nets.iter_mut() {
         n.split_rounds = opts.split_rounds;
     }
-    let (comb, net_stats) = build_networks(&mut nets, names)?;
+    let image = guide.map(|g| SourceImage {
+        main_faces: source.main_faces.clone(),
+        positions: g.iter().map(|&p| pull_back.transform_point3(p)).collect(),
+    });
+    let (comb, net_stats) = build_networks(&mut nets, names, image)?;
     let regions = comb.regions();
     if regions.len() != 2 * u - 4
         || regions.iter().any(|r| r.corners.len() != 3)

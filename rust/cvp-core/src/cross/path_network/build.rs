@@ -9,7 +9,7 @@ use super::candidates::{
     STRAIGHT,
 };
 use super::combinatorics::{Combinatorics, Corner, Region};
-use super::guide::Frames;
+use super::guide::{Frames, SourceImage};
 use super::network_mesh::{diag, on_both, warm_both, NetworkMesh, Scratch};
 use super::trace::{trace_fixed, trace_tree_path, try_diagonal, try_tree_path, TreeTrace};
 use crate::error::{CvpError, Result};
@@ -52,12 +52,13 @@ pub struct NetworkStats {
 pub fn build_networks(
     meshes: &mut [NetworkMesh; 2],
     names: &[String],
+    image: Option<SourceImage>,
 ) -> Result<(Combinatorics, NetworkStats)> {
     let order = CandidateOrder::measure(meshes, names)?;
     let mut b = Builder {
         comb: Combinatorics::new(order.features()),
         stats: NetworkStats::default(),
-        frames: feature_frames(meshes, &order.dist),
+        frames: feature_frames(meshes, &order.dist, image),
         order,
         pool: (0..CANDIDATES).map(|_| Default::default()).collect(),
         names,
@@ -148,7 +149,11 @@ impl CandidateOrder {
 }
 
 /// Feature positions on both meshes, with the combined distances, for the guides.
-fn feature_frames(meshes: &[NetworkMesh; 2], dist: &[Vec<f64>]) -> Frames {
+fn feature_frames(
+    meshes: &[NetworkMesh; 2],
+    dist: &[Vec<f64>],
+    image: Option<SourceImage>,
+) -> Frames {
     let feature_positions = |m: &NetworkMesh| -> Vec<DVec3> {
         m.feature_vertex
             .iter()
@@ -159,6 +164,7 @@ fn feature_frames(meshes: &[NetworkMesh; 2], dist: &[Vec<f64>]) -> Frames {
         source: feature_positions(&meshes[0]),
         target: feature_positions(&meshes[1]),
         dist: dist.to_vec(),
+        image,
     }
 }
 
@@ -488,6 +494,12 @@ fn keep_untouched_traces(
     paths: &[Vec<u32>; 2],
 ) {
     for (k, path) in paths.iter().enumerate() {
+        // Local splits add vertices after the marks were sized: grow them (new vertices false).
+        if let Some(&top) = path.iter().max() {
+            if taken[k].len() <= top as usize {
+                taken[k].resize(top as usize + 1, false);
+            }
+        }
         for &v in &path[1..path.len() - 1] {
             taken[k][v as usize] = true;
         }
@@ -495,7 +507,11 @@ fn keep_untouched_traces(
     tree_traces.retain(|&(l, a), t| {
         l != leaf
             && a != anchor
-            && (0..2).all(|k| t.touched[k].iter().all(|&v| !taken[k][v as usize]))
+            && (0..2).all(|k| {
+                t.touched[k]
+                    .iter()
+                    .all(|&v| !taken[k].get(v as usize).copied().unwrap_or(false))
+            })
     });
     for (k, path) in paths.iter().enumerate() {
         for &v in &path[1..path.len() - 1] {

@@ -131,6 +131,30 @@ pub struct Frames {
     pub(super) source: Vec<DVec3>,
     pub(super) target: Vec<DVec3>,
     pub(super) dist: Vec<Vec<f64>>,
+    /// A dense first guess of the correspondence, when there is one: it carries source paths
+    /// over instead of the local affine fits.
+    pub(super) image: Option<SourceImage>,
+}
+
+/// Where every point of the source's main surface goes on the target, as a dense first guess
+/// (a registration): per source main vertex, its image in the target's working frame (the
+/// frame the target's network mesh is in), and the source's main faces to interpolate it.
+#[derive(Debug, Clone)]
+pub struct SourceImage {
+    pub main_faces: Vec<[u32; 3]>,
+    pub positions: Vec<DVec3>,
+}
+
+impl SourceImage {
+    /// The image of working-mesh vertex `v` of the source, or None for a vertex on a capped
+    /// hole (the guess covers only the main surface).
+    fn of_vertex(&self, mesh: &crate::mesh::working_mesh::WorkingMesh, v: u32) -> Option<DVec3> {
+        let (f, w) = mesh.vertex_location(v);
+        let (of, ob) = mesh.original_location(f, w);
+        let corners = self.main_faces.get(of as usize)?;
+        let [a, b, c] = corners.map(|k| self.positions[k as usize]);
+        Some(a * ob.x + b * ob.y + c * ob.z)
+    }
 }
 
 impl Frames {
@@ -162,9 +186,18 @@ pub(super) fn guide_from(
     path: &[u32],
 ) -> Guide {
     let align = frames.local_align(a, b);
-    let points = path
-        .iter()
-        .map(|&v| align.transform_point3(meshes[0].mesh.positions[v as usize]))
-        .collect();
+    let carried = |v: u32| align.transform_point3(meshes[0].mesh.positions[v as usize]);
+    let points = match &frames.image {
+        // A cap vertex (outside the guess) is carried by the local fit.
+        Some(image) => path
+            .iter()
+            .map(|&v| {
+                image
+                    .of_vertex(&meshes[0].mesh, v)
+                    .unwrap_or_else(|| carried(v))
+            })
+            .collect(),
+        None => path.iter().map(|&v| carried(v)).collect(),
+    };
     Guide::new(points, 0.02 * diag(&meshes[1].mesh))
 }

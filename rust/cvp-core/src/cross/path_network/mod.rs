@@ -61,6 +61,6 @@ mod tests;
 
 pub use build::{build_networks, NetworkStats};
 pub use combinatorics::{Combinatorics, Corner, Region};
-pub use guide::{affine_fit, affine_fit_weighted, Frames, Guide};
+pub use guide::{affine_fit, affine_fit_weighted, Frames, Guide, SourceImage};
 pub use local_splits::SPLIT_ROUNDS;
 pub use network_mesh::{path_polyline, NetworkMesh};

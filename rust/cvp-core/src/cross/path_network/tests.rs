@@ -72,6 +72,7 @@ fn weighted_affine_fit_recovers_an_exact_map_for_any_weights() {
         dist: (0..9)
             .map(|i| (0..9).map(|j| (i as f64 - j as f64).abs()).collect())
             .collect(),
+        image: None,
     };
     let fit = frames.local_align(2, 3);
     assert!((fit.transform_point3(from[7]) - to[7]).length() < 1e-12);
