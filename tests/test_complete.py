@@ -8,6 +8,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import cvp_rs
 import numpy as np
@@ -20,7 +21,7 @@ SPARSE_BIPED = ["head_top", "l_hand", "r_hand", "l_elbow", "r_elbow", "l_knee", 
 
 
 def _subset(path, names) -> dict:
-    data = json.loads(open(path).read())
+    data = json.loads(Path(path).read_text())
     by = {p["name"]: p for p in data["pairs"]}
     return {"format": data["format"], "pairs": [by[n] for n in names if n in by]}
 
