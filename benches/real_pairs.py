@@ -442,6 +442,7 @@ def run_case(case: Case, pictures: Path | None) -> dict:
         "features": "full" if case.subset is None else "sparse",
         "feature_file": case.features.name,
         "pairs": len(pairs),
+        "pairs_used": tr.report["feature_pairs"],
         "time_cvp_s": t_cvp,
         "joints_outside_target": tr.report["joints_outside_target"],
     }
@@ -474,7 +475,9 @@ def rig_name(path: Path) -> str:
 
 def _slug(case: Case) -> str:
     base = f"{case.source.stem}__{case.target.stem}__{'full' if case.subset is None else 'sparse'}"
-    return base + ("__demo" if case.features == DEMO else "")
+    if case.features == DEMO:
+        return base + "__demo"
+    return base + ("__corrected" if case.features == KNIGHT_CORRECTED else "")
 
 
 def _key_vertex_map(key: cvp_rs.Rig, tgt: cvp_rs.Mesh) -> np.ndarray:
@@ -572,6 +575,12 @@ def _pct(x) -> str:
     return "—" if x is None or (isinstance(x, float) and np.isnan(x)) else f"{100 * x:.1f}%"
 
 
+def _pairs(r: dict) -> str:
+    """Given pairs, and the pairs used when the completion added some."""
+    used = r.get("pairs_used", r["pairs"])
+    return str(r["pairs"]) if used == r["pairs"] else f"{r['pairs']} → {used}"
+
+
 def markdown(rows: list[dict], refs: list[dict]) -> str:
     out = io.StringIO()
     out.write(
@@ -591,7 +600,7 @@ def markdown(rows: list[dict], refs: list[dict]) -> str:
             f"{_pct(r['cvp_mirror_median'])} ({_pct(r['cvp_mirror_max'])}) / "
             f"{_pct(r['base_mirror_median'])} ({_pct(r['base_mirror_max'])})"
         )
-        out.write(f"| {r['case']} | {r['features']} | {r['pairs']} | " + " | ".join(cells) + " |\n")
+        out.write(f"| {r['case']} | {r['features']} | {_pairs(r)} | " + " | ".join(cells) + " |\n")
     out.write(
         "\nReference: each artist rig on its own surface (landmarks: the source side of its feature file)\n\n"
     )
@@ -619,7 +628,7 @@ def markdown(rows: list[dict], refs: list[dict]) -> str:
                 f"{r['cvp_ak_weight_l1']:.3f} / {r['base_ak_weight_l1']:.3f}",
                 f"{_pct(r['cvp_ak_dominant'])} / {_pct(r['base_ak_dominant'])}",
             ]
-            out.write(f"| {r['case']} | {r['features']} | {r['pairs']} | " + " | ".join(cells) + " |\n")
+            out.write(f"| {r['case']} | {r['features']} | {_pairs(r)} | " + " | ".join(cells) + " |\n")
     return out.getvalue()
 
 

@@ -9,9 +9,10 @@
 //! 1. **Limb tips**: beyond every deforming joint without deforming children (toes, finger
 //!    tips, tail tip, ears): the vertex it dominates farthest along its bone.
 //! 2. **Junctions**: where a joint with two or more deforming children branches (hips → legs,
-//!    chest → arms and neck): for each child, the vertex of the child's *ring* (the surface
-//!    around the child joint, see [`ring`]) nearest the branching joint: the armpit, the
-//!    groin, the neck's root.
+//!    chest → arms and neck): for each child, the vertex of the child's *ring* nearest the
+//!    branching joint: the armpit, the groin, the neck's root. A joint's ring is the surface
+//!    around it: vertices dominated by it, its parent or its children, near the plane through
+//!    it across the limb.
 //! 3. **Bends**: at every joint inside a chain (one deforming child: knees, elbows, wrists,
 //!    ankles, the spine): the front-most and back-most vertices of its ring, front being the
 //!    character's facing made perpendicular to the bone (its up where the bone points forward).
