@@ -404,7 +404,7 @@ def run_case(case: Case, workdir: Path) -> dict:
     )
     diag = float(np.linalg.norm(target_pos.max(0) - target_pos.min(0)))
 
-    picks = geodesic_fps(sw, surf.main_faces, FEATURE_COUNT)
+    picks = geodesic_fps(sw, surf.main_faces, FEATURES["count"])
     images = apply(sim, phi(sw[picks]))
     tgt_vertex = [int(np.argmin(((target_pos - p) ** 2).sum(1))) for p in images]
     data = {
@@ -533,6 +533,8 @@ def markdown(rows: list[dict]) -> str:
 
 #: Keyword arguments every ``cvp_rs.transfer`` of the run gets (``--transfer-options``).
 TRANSFER_OPTIONS: dict = {}
+#: Feature pairs per case (``--features``; FEATURE_COUNT by default, 8 for the sparse column).
+FEATURES = {"count": FEATURE_COUNT}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -550,8 +552,10 @@ def main(argv: list[str] | None = None) -> int:
         default="{}",
         help="JSON keyword arguments for every cvp_rs.transfer (e.g. '{\"complete\": false}')",
     )
+    ap.add_argument("--features", type=int, default=FEATURE_COUNT, help="feature pairs per case (FPS)")
     args = ap.parse_args(argv)
     require_data()
+    FEATURES["count"] = args.features
     TRANSFER_OPTIONS.update(json.loads(args.transfer_options))
     options = json.loads(args.cross_options)
     if options:

@@ -305,3 +305,24 @@ def test_left_right_swapped_on_one_side_is_reported(tmp_path):
     named = tr.report["warnings"][0].rsplit(": ", 1)[1].split(", ")
     # Most of the pairs named first are the swapped ones (the fit also leaves the tail out).
     assert sum(n.startswith(("l_", "r_")) for n in named) >= 4, named
+
+
+@pytest.mark.parametrize("name", PAIRS)
+def test_joints_inside_the_source_land_inside_the_target(outputs, name):
+    """Issue 15's goal for joints: every joint inside its own surface lands inside the target
+    (those the volume map put outside are moved in and reported)."""
+    tr, _ = outputs[name]
+
+    def closed(surface):
+        if surface.closed_positions is not None:
+            return surface.closed_positions, surface.closed_faces
+        return surface.main_positions, surface.main_faces
+
+    sv, sf = closed(tr.source.surface())
+    tv, tf = closed(tr.target.surface())
+    in_source = cvp_rs.volume_map(sv, sf, sv, tr.source.bind_positions, sv, sf).inside
+    in_target = cvp_rs.volume_map(tv, tf, tv, tr.joints, tv, tf).inside
+    lost = [tr.source.joint_names[j] for j in np.flatnonzero(in_source & ~in_target)]
+    assert lost == []
+    moved = set(tr.report["joints_moved_inside"])
+    assert moved <= {tr.source.joint_names[j] for j in np.flatnonzero(in_source)}

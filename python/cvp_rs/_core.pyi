@@ -191,6 +191,7 @@ class _TransferDict(TypedDict):
     joints: _F64  # (J, 3)
     joint_inside: _Bool  # (J,)
     joint_distance: _F64  # (J,)
+    joints_moved_inside: _I64  # joints moved back inside the target, ascending
     bind: _F64  # (J, 4, 4) row-major
     weight_joints: _U16  # (N + S, max_influences)
     weights: _F32  # (N + S, max_influences)

@@ -211,6 +211,8 @@ class _TransferReportAlways(TypedDict):
     feature_pairs_given: int
     joints: int
     joints_outside_target: list[str]
+    #: Joints inside the source that the volume map put outside the target, moved inside.
+    joints_moved_inside: list[str]
     joint_distance_to_surface_max: float
     patch_area_mismatch: list[PatchMismatch]
     vertices_off_main_surface: int

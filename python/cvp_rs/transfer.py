@@ -147,7 +147,11 @@ def transfer(
     )
     times["transfer"] = time.perf_counter() - t
     inside = r["joint_inside"]
-    log(f"joints: {src.joint_count} mapped, {int((~inside).sum())} outside the target")
+    moved = len(r["joints_moved_inside"])
+    log(
+        f"joints: {src.joint_count} mapped, {int((~inside).sum())} outside the target"
+        + (f" ({moved} moved back inside)" if moved else "")
+    )
     log(
         f"weights: up to {max_influences} influences per vertex; "
         f"UVs {'copied' if r['uv'] is not None else 'none'}"
@@ -162,6 +166,7 @@ def transfer(
         "feature_pairs_given": sum(1 for e in feature_list(pairs) if not e["added"]),
         "joints": src.joint_count,
         "joints_outside_target": [src.joint_names[j] for j in np.flatnonzero(~inside)],
+        "joints_moved_inside": [src.joint_names[int(j)] for j in r["joints_moved_inside"]],
         "joint_distance_to_surface_max": float(r["joint_distance"].max()),
         # Where the correspondence is least pinned down: see CrossMap.patch_area_mismatch.
         "patch_area_mismatch": cm.patch_area_mismatch(min_ratio=LOOSE_PATCH_RATIO),

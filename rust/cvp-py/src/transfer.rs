@@ -239,6 +239,13 @@ pub fn transfer<'py>(
     d.set_item("joint_inside", arr1(py, r.joint_inside.clone()))?;
     d.set_item("joint_distance", arr1(py, r.joint_distance.clone()))?;
     d.set_item(
+        "joints_moved_inside",
+        arr1(
+            py,
+            r.joints_moved_inside.iter().map(|&j| j as i64).collect(),
+        ),
+    )?;
+    d.set_item(
         "bind",
         crate::convert::arr3(py, r.bind.iter().flat_map(row_major).collect(), 4, 4)?,
     )?;

@@ -6,6 +6,7 @@
 //! source's bind orientation and takes its bind position from the volume map, so rotation keys
 //! copy unchanged and the character still stands the way the target stands.
 
+mod joints_inside;
 mod uv_seams;
 mod weights;
 
@@ -115,6 +116,9 @@ pub struct TransferResult {
     pub joint_inside: Vec<bool>,
     /// Each mapped joint's distance to the target's closed main surface.
     pub joint_distance: Vec<f64>,
+    /// Joints inside the source that the volume map put outside the target, moved inside
+    /// (to their own depth in the source below the target's closest surface point), ascending.
+    pub joints_moved_inside: Vec<u32>,
     /// Joint bind matrices in armature space: the source's bind rotation and scale, the mapped
     /// position.
     pub bind: Vec<DMat4>,
@@ -344,7 +348,7 @@ pub fn transfer(
     let sc = cage_of(source, target, maps)?;
     let (tv, tf) = target.surface.closed_main()?;
     let cage = Cage::new(&source.surface.name, &sc.vertices, &sc.faces)?;
-    let vm = cage.map_points(&sc.images, &bind_positions, &tv, &tf)?;
+    let mut vm = cage.map_points(&sc.images, &bind_positions, &tv, &tf)?;
 
     let feats =
         |pos: &[DVec3], raw: &[u32]| raw.iter().map(|&v| pos[v as usize]).collect::<Vec<_>>();
@@ -352,6 +356,16 @@ pub fn transfer(
         &feats(source.positions, &pairs.raw_vertex[0]),
         &feats(target.positions, &pairs.raw_vertex[1]),
     );
+    let (sv, sf) = source.surface.closed_main()?;
+    let joints_moved_inside = joints_inside::keep_joints_inside(
+        (&sv, &sf),
+        (&tv, &tf),
+        &bind_positions,
+        armature.x_axis.truncate().length(),
+        &mut vm.positions,
+        &mut vm.inside,
+        &mut vm.distance,
+    )?;
     let inv_arm = armature.inverse();
     let bind = bind_src
         .iter()
@@ -405,6 +419,7 @@ pub fn transfer(
         joints: vm.positions,
         joint_inside: vm.inside,
         joint_distance: vm.distance,
+        joints_moved_inside,
         bind,
         weight_joints,
         weights,
