@@ -6,7 +6,9 @@ in the same run):
 - every test-data pair (``tests/data/features``) with its file as given (*full*) and with a
   *sparse* subset: bipeds head_top, l_hand, r_hand, l_elbow, r_elbow, l_knee, r_knee and crotch
   (belly where the file has no crotch); quadrupeds nose, tail_tip and the four paws;
-- the demo file (Knight → SMPL with 25 pairs, ``python/cvp_rs/examples``) as an extra row;
+- the demo file (Knight → SMPL, the test-data file corrected front/back and at the legs by
+  ``tools/correct_knight_features.py``, ``python/cvp_rs/examples``) as an extra row, and the
+  test-data file with only its front/back corrected (:func:`knight_front_back_corrected`);
 - the answer key: Husky → ``Quaternius_ShibaInu_static.obj`` and ShibaInu →
   ``Quaternius_Husky_static.obj`` with the features of ``benches/place_features.py`` (full, 14
   pairs, and the sparse six), compared with the target's own artist rig;
@@ -297,20 +299,16 @@ KNIGHT_CORRECTED = HERE / "features" / "Quaternius_KnightCharacter__SMPL_human_m
 
 
 def knight_front_back_corrected(out: Path = KNIGHT_CORRECTED) -> Path:
-    """The test-data Knight → SMPL file with every knight point reflected front/back (y ↦ 2c − y,
-    c the middle of the knight's POSITION-space bbox along y, its front/back axis: the knight
-    faces −y, its toes and IK pole targets lie there) and snapped to the nearest knight vertex.
-    Target points and names are kept. A stated rule, so the benchmark can show what the pairs
-    would give if they were not a mirror image."""
+    """The test-data Knight → SMPL file with only its front/back mirror corrected (rule 1 of
+    ``tools/correct_knight_features.py``; the demo's file applies rule 2 too, re-placing the leg
+    points). Target points and names are kept. A stated rule, so the benchmark can show what the
+    pairs would give if they were not a mirror image."""
+    sys.path.insert(0, str(HERE.parent / "tools"))
+    from correct_knight_features import reflect_front_back
+
     src = FEATURES / "Quaternius_KnightCharacter__SMPL_human_man.json"
-    data = json.loads(src.read_text())
     rig = cvp_rs.load_rig(SOURCES / "Quaternius_KnightCharacter.glb")
-    pos = np.asarray(rig.positions)
-    c = 0.5 * (pos[:, 1].min() + pos[:, 1].max())
-    for p in data["pairs"]:
-        q = np.asarray(p["source"], float)
-        q[1] = 2 * c - q[1]
-        p["source"] = [float(x) for x in pos[int(np.argmin(((pos - q) ** 2).sum(1)))]]
+    data = reflect_front_back(json.loads(src.read_text()), rig)
     data["note"] = f"written by benches/real_pairs.py knight_front_back_corrected() from {src.name}"
     out.write_text(json.dumps(data, indent=1) + "\n")
     return out

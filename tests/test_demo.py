@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
-import dataclasses
+import json
 import os
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import cvp_rs
@@ -38,7 +39,7 @@ def demo():
 
 @pytest.mark.parametrize("side", ["L", "R"])
 def test_demo_arm_weights_stay_off_the_torso(demo, side):
-    # Measured 0.079 (L) and 0.091 (R); with the test data's 21-pair file (no armpits) the left arm
+    # Measured 0.098 (L) and 0.099 (R); with the test data's 21-pair file as given the left arm
     # carries 0.240 of its weight on the chest and flank, which walks as a "wing".
     assert arm_weight_on_torso(demo, side) < 0.2
 
@@ -56,11 +57,10 @@ def test_demo_arm_joints_land_inside_the_target(demo):
 HIP_JOINTS_ABOVE_Y = 0.7
 KNEE_JOINTS_Y = (0.40, 0.62)
 LEG_POINTS = ("l_knee", "r_knee", "l_hip", "r_hip")
-ADDED = ["l_armpit", "r_armpit", "l_knee_back", "r_knee_back"]
 
 
 def test_demo_hip_joints_land_at_the_targets_hips(demo):
-    # Measured 0.83 (R) and 0.94 (L); with the test data file's leg points 0.59 and 0.56 (below).
+    # Measured 0.80 (L) and 0.82 (R); with the test data file's leg points 0.59 and 0.56 (below).
     names = demo.source.joint_names
     for side in "LR":
         y = demo.joints[names.index(f"UpperLeg.{side}")][1]
@@ -73,50 +73,48 @@ def knee_heights(tr: cvp_rs.Transfer) -> list[float]:
 
 
 def test_demo_knee_joints_land_at_the_targets_knees(demo):
-    # Measured 0.45 (L) and 0.51 (R). Without the backs of the knees the left one lands at the
-    # ankle (next test).
+    # Measured 0.42 (L) and 0.47 (R). Without the completion the left one lands below the knee
+    # (next test).
     for side, y in zip("LR", knee_heights(demo)):
         assert KNEE_JOINTS_Y[0] < y < KNEE_JOINTS_Y[1], f"LowerLeg.{side} at y = {y:.2f}"
 
 
-def test_without_the_knee_backs_a_knee_lands_at_the_ankle(demo):
-    """Why the demo's file pins the backs of the knees (tools/place_knee_backs.py): with only
-    the kneecaps, the knight's left-knee ring maps to SMPL's ankle (the given pairs used
-    exactly: no completion)."""
-    p = cvp_rs.load_features(example_path("features"), demo.source, demo.target)
-    keep = ~np.isin(p.names, ["l_knee_back", "r_knee_back"])
-    fewer = dataclasses.replace(
-        p,
-        names=[n for n, k in zip(p.names, keep) if k],
-        **{
-            f: getattr(p, f)[keep]
-            for f in ("source_vertex", "target_vertex", "source_main", "target_main")
-            + ("source_snap_distance", "target_snap_distance")
-        },
-    )
-    left, right = knee_heights(cvp_rs.transfer(demo.source, demo.target, fewer, complete=False))
-    assert left < 0.3 and KNEE_JOINTS_Y[0] < right < KNEE_JOINTS_Y[1]  # measured 0.21, 0.61
+def test_without_completion_the_left_knee_lands_below_the_knee(demo):
+    """Why the demo completes its pairs: with the 21 given pairs alone the knight's left-knee
+    ring maps below SMPL's knee (measured y 0.37 and 0.49); the pairs the completion adds (both
+    sides of the hips' bends, junctions at the wrists and shoulders) bring both into the knee
+    band (0.42 and 0.47)."""
+    exact = cvp_rs.transfer(demo.source, demo.target, example_path("features"), complete=False)
+    left, right = knee_heights(exact)
+    assert left < KNEE_JOINTS_Y[0] and KNEE_JOINTS_Y[0] < right < KNEE_JOINTS_Y[1]
+    assert demo.report["feature_pairs"] > demo.report["feature_pairs_given"] == 21
+    added = [e["added"] for e in demo.report["features"] if e["added"]]
+    assert any("bend at UpperLeg.L" in a for a in added), added
 
 
 @pytest.mark.needs_data
-def test_demo_features_extend_the_test_data_file(demo):
-    """The test data's 21 pairs, the knight's four leg points re-placed at its leg joints
-    (tools/place_leg_features.py), plus two armpits (tools/place_armpits.py) and the backs of
-    the knees (tools/place_knee_backs.py)."""
+def test_demo_features_are_the_test_data_file_corrected(demo):
+    """The test data's 21 pairs with the knight's points reflected front/back and its four leg
+    points re-placed at its leg joints (tools/correct_knight_features.py, which reproduces the
+    bundled file exactly); SMPL's points and the names are the given ones."""
+    sys.path.insert(0, str(ROOT / "tools"))
+    from correct_knight_features import corrected
+
     s, t, f = pair_files("Quaternius_KnightCharacter__SMPL_human_man.json")
+    doc = json.loads(Path(f).read_text())
+    bundled_doc = json.loads(example_path("features").read_text())
+    assert corrected(doc, demo.source) == bundled_doc
     given = cvp_rs.load_features(f, demo.source, demo.target)
     bundled = cvp_rs.load_features(example_path("features"), demo.source, demo.target)
-    n = len(given.names)
-    assert list(bundled.names[:n]) == list(given.names)
-    assert list(bundled.names[n:]) == ADDED
-    # The target's points are the given ones; so are the source's but for the leg points.
-    np.testing.assert_array_equal(bundled.target_vertex[:n], given.target_vertex)
-    moved = np.isin(given.names, LEG_POINTS)
-    np.testing.assert_array_equal(bundled.source_vertex[:n][~moved], given.source_vertex[~moved])
-    # Each re-placed point is at its joint's height (skin space is z up), within 0.1 leg length.
+    assert list(bundled.names) == list(given.names)
+    np.testing.assert_array_equal(bundled.target_vertex, given.target_vertex)
+    # The given pairs are a mirror image (the transfer warns); the bundled ones are not.
+    assert cvp_rs.transfer(s, t, f, complete=False).report["warnings"]
+    assert demo.report["warnings"] == []
+    # Each re-placed leg point is at its joint's height (skin space is z up), within 0.1 leg length.
     rig, names = demo.source, list(demo.source.joint_names)
     bind = rig.bind_positions
-    for k in np.flatnonzero(moved):
+    for k in np.flatnonzero(np.isin(given.names, LEG_POINTS)):
         side, kind = given.names[k].split("_")
         joint = bind[names.index(("LowerLeg." if kind == "knee" else "UpperLeg.") + side.upper())]
         length = (
@@ -124,12 +122,11 @@ def test_demo_features_extend_the_test_data_file(demo):
         )
         z = rig.positions[bundled.source_vertex[k]][2]
         assert abs(z - joint[2]) < 0.1 * length, given.names[k]
-        assert bundled.source_vertex[k] != given.source_vertex[k]
 
 
 @pytest.mark.needs_data
 def test_test_data_features_bleed_the_left_arm_and_compress_the_legs():
-    """The reasons for the demo's own file (armpits, leg points), kept as measured facts: the
+    """The reasons for the demo's corrections (front/back, leg points), kept as measured facts: the
     given pairs used exactly (``complete=False``; the file is a mirror image, so the transfer
     would not complete it either)."""
     s, t, f = pair_files("Quaternius_KnightCharacter__SMPL_human_man.json")
