@@ -16,7 +16,7 @@ RUST_ALLOWED = {
     "io": {"mesh"},
     "cross": {"mesh"},
     "register": {"mesh"},
-    "complete": {"mesh", "register"},
+    "complete": {"mesh", "io", "register"},
     "volume": {"mesh"},
     "transfer": {"mesh", "io", "cross", "volume"},
 }

@@ -31,6 +31,7 @@ __all__ = [
     "cross_parameterize",
     "register",
     "complete_features",
+    "mirror_check",
     "snap_feature_pairs",
     "transfer",
     "smooth_over_edges",
@@ -268,18 +269,20 @@ def complete_features(
     joint_names: list[str],
     parents: list[int],
     joint_positions: _F64,
-    deforming: list[bool],
-    dominant: _I64,
-    up: list[float],
-    facing: list[float],
+    joints: npt.NDArray[np.uint16],
+    weights: npt.NDArray[np.float32],
     spacing: float = 0.05,
     max_distance: float = 0.03,
     min_bone: float = 0.03,
 ) -> _CompletionDict:
     """Registers the source onto the target through the given pairs (default options), then
-    completes the pairs from the source's skeleton (`cvp_core::complete::complete_features`).
+    completes the pairs from the source's skeleton (`cvp_core::complete::register_and_complete`;
+    the skeleton from `SourceSkeleton::from_skinning`: raw `joints`/`weights` (N, 8)).
     Returns `added` and `skipped` (dicts: name, kind, joint, source and target main vertices,
     reason), `registered` (the source's main vertices on the target) and `registration_stats`."""
+
+def mirror_check(source: _F64, target: _F64) -> tuple[bool, float]:
+    """`cvp_core::complete::mirror_check`: (mirrored, ratio) of matching source and target points."""
 
 def snap_feature_pairs(
     file: str,

@@ -25,31 +25,6 @@ from .results import ProposedPair
 from .rig import Mesh, Rig, load_any
 
 
-def dominant_joints(rig: Rig) -> tuple[np.ndarray, np.ndarray]:
-    """(dominant joint per raw vertex, −1 where a vertex has no weight; per joint, whether it
-    has weight on some vertex)."""
-    n, j = len(rig.positions), rig.joint_count
-    dense = np.zeros((n, j))
-    idx = np.asarray(rig.joints, dtype=np.int64)
-    w = np.asarray(rig.weights, dtype=np.float64)
-    for k in range(idx.shape[1]):
-        np.add.at(dense, (np.arange(n), idx[:, k]), w[:, k])
-    dominant = np.where(dense.max(1) > 0, dense.argmax(1), -1)
-    return dominant, dense.sum(0) > 0
-
-
-def _skin_directions(rig: Rig) -> tuple[np.ndarray, np.ndarray]:
-    """The character's (up, facing) (:func:`cvp_rs.preview.character_frame`) in skin space."""
-    from .preview import character_frame
-
-    up, facing = character_frame(rig)
-    lin = np.linalg.inv(rig.skin_to_world[:3, :3])
-    u, f = lin @ up, lin @ facing
-    u /= np.linalg.norm(u)
-    f -= (f @ u) * u
-    return u, f / np.linalg.norm(f)
-
-
 def complete_features(
     source: str | os.PathLike[str] | Rig,
     target: str | os.PathLike[str] | Rig | Mesh,
@@ -79,8 +54,6 @@ def complete_features(
     if len(fp) < 4:
         raise ArgumentError(f"{fp.path}: {len(fp)} pairs; completion needs at least 4 (not coplanar)")
     ss, ts = src.surface(), tgt.surface()
-    dominant, deforming = dominant_joints(src)
-    up, facing = _skin_directions(src)
     d = _core.complete_features(
         ss.handle(),
         ts.handle(),
@@ -90,10 +63,8 @@ def complete_features(
         list(src.joint_names),
         [int(p) for p in src.joint_parents],
         np.ascontiguousarray(src.bind_positions, dtype=np.float64),
-        [bool(x) for x in deforming],
-        np.ascontiguousarray(dominant[ss.raw_of_main_vertex], dtype=np.int64),
-        [float(x) for x in up],
-        [float(x) for x in facing],
+        np.ascontiguousarray(src.joints, dtype=np.uint16),
+        np.ascontiguousarray(src.weights, dtype=np.float32),
         spacing=spacing,
         max_distance=max_distance,
         min_bone=min_bone,

@@ -220,42 +220,13 @@ def feature_list(pairs: FeaturePairs) -> list[FeatureEntry]:
     return out
 
 
-#: A mirrored feature set is reported when the best proper similarity misses the pairs by at
-#: least this factor more than the best mirrored one (RMS). On the test data: the mirrored
-#: Knight file 1.52, the Fox file with its l_/r_ targets swapped 1.16; the three sound files
-#: 0.67-0.86 (nearly coplanar sparse pairs can give an affine fit with det < 0 without being
-#: mirrored, so the determinant alone is not enough).
-MIRROR_MARGIN = 1.1
-
-
-def _similarity_rms(src: np.ndarray, dst: np.ndarray) -> float:
-    """RMS miss of the best proper similarity (rotation, uniform scale, translation) src → dst."""
-    a, b = src - src.mean(0), dst - dst.mean(0)
-    u, s, vt = np.linalg.svd(b.T @ a / len(src))
-    d = np.ones(3)
-    d[2] = np.sign(np.linalg.det(u @ vt)) or 1.0
-    var = (a**2).sum() / len(src)
-    scale = float((s * d).sum() / var) if var > 0 else 1.0
-    r = (u * d) @ vt
-    return float(np.sqrt((((scale * a @ r.T) - b) ** 2).sum(1).mean()))
-
-
-def _affine_det(src: np.ndarray, dst: np.ndarray) -> float:
-    """Determinant of the least-squares affine map src → dst."""
-    sol, *_ = np.linalg.lstsq(np.hstack([src, np.ones((len(src), 1))]), dst, rcond=None)
-    return float(np.linalg.det(sol[:3].T))
-
-
 def mirrored_pairs(src: Rig, tgt: Mesh, pairs: FeaturePairs) -> tuple[bool, float]:
     """(whether the pairs describe a mirror image of the source, how much better a mirrored
-    similarity fits them than any proper one). Mirrored: the affine fit has det < 0 *and* the
-    mirrored similarity fits at least :data:`MIRROR_MARGIN` times better (nearly coplanar sparse
-    pairs can give det < 0 without being mirrored, so the determinant alone is not enough)."""
-    s_pts, t_pts = src.positions[pairs.source_vertex], tgt.positions[pairs.target_vertex]
-    proper = _similarity_rms(s_pts, t_pts)
-    mirrored = _similarity_rms(s_pts * np.array([-1.0, 1.0, 1.0]), t_pts)
-    ratio = proper / mirrored if mirrored > 0 else 1.0
-    return _affine_det(s_pts, t_pts) < 0 and ratio >= MIRROR_MARGIN, ratio
+    similarity fits them than any proper one): ``cvp_core::complete::mirror_check`` (det < 0 of
+    the affine fit *and* a mirrored fit at least ``MIRROR_MARGIN`` = 1.1 times better)."""
+    s_pts = np.ascontiguousarray(src.positions[pairs.source_vertex], dtype=np.float64)
+    t_pts = np.ascontiguousarray(tgt.positions[pairs.target_vertex], dtype=np.float64)
+    return _core.mirror_check(s_pts, t_pts)
 
 
 def feature_warnings(src: Rig, tgt: Mesh, pairs: FeaturePairs, armature: np.ndarray) -> list[str]:

@@ -37,13 +37,20 @@ fn main() -> ExitCode {
         d.len()
     };
     println!(
-        "{} ({} joints, {} clips) -> {} ({} vertices), {} feature pairs",
+        "{} ({} joints, {} clips) -> {} ({} vertices), {} feature pairs ({} given, {} added{})",
         source.display(),
         names.len(),
         run.rig.clips.len(),
         target.display(),
         run.target.positions.len(),
-        run.pairs.len()
+        run.pairs.len(),
+        run.given,
+        run.pairs.len() - run.given,
+        if run.pairs.len() == run.given {
+            "; a mirror image is not completed"
+        } else {
+            ""
+        }
     );
     println!(
         "cross-parameterization: {} base triangles, {} paths, {} local splits",

@@ -17,7 +17,7 @@ use common::data_dir;
 const DUMP: &str = r#"
 import sys, numpy as np, cvp_rs
 src, tgt, feat, out = sys.argv[1:5]
-tr = cvp_rs.transfer(src, tgt, feat, complete=False)  # the Rust example does not complete
+tr = cvp_rs.transfer(src, tgt, feat)
 cm = tr.cross_map
 arrays = {
     "t2s_face": cm.target_to_source.face.astype("<i8"), "t2s_bary": cm.target_to_source.bary.astype("<f8"),

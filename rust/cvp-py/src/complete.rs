@@ -2,11 +2,11 @@
 //! reads the target positions from.
 
 use cvp_core::complete::{
-    complete_features as core_complete, CompletionOptions, ProposedPair, SourceSkeleton,
+    mirror_check as core_mirror_check, register_and_complete, CompletionOptions, ProposedPair,
+    SourceSkeleton,
 };
-use cvp_core::register::{register as core_register, RegistrationOptions};
-use glam::DVec3;
-use numpy::{PyReadonlyArray1, PyReadonlyArray2};
+use cvp_core::register::RegistrationOptions;
+use numpy::{PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
@@ -36,24 +36,14 @@ fn proposed<'py>(py: Python<'py>, list: &[ProposedPair]) -> PyResult<Bound<'py, 
     Ok(out)
 }
 
-fn direction(name: &str, v: Vec<f64>) -> PyResult<DVec3> {
-    if v.len() != 3 {
-        return Err(ArgumentError::new_err(format!(
-            "{name}: expected 3 components, got {}",
-            v.len()
-        )));
-    }
-    Ok(DVec3::new(v[0], v[1], v[2]))
-}
-
 /// Registers the source onto the target through the given pairs (default options), then
-/// completes the pairs from the source's skeleton (`cvp_core::complete::complete_features`).
+/// completes the pairs from the source's skeleton (`cvp_core::complete::register_and_complete`;
+/// the skeleton from `SourceSkeleton::from_skinning`: raw `joints`/`weights` (N, 8)).
 /// Returns `added` and `skipped` (dicts: name, kind, joint, source and target main vertices,
 /// reason), `registered` (the source's main vertices on the target) and `registration_stats`.
 #[pyfunction]
 #[pyo3(signature = (source, target, source_features, target_features, names, joint_names,
-    parents, joint_positions, deforming, dominant, up, facing, spacing=0.05, max_distance=0.03,
-    min_bone=0.03))]
+    parents, joint_positions, joints, weights, spacing=0.05, max_distance=0.03, min_bone=0.03))]
 #[allow(clippy::too_many_arguments)]
 pub fn complete_features<'py>(
     py: Python<'py>,
@@ -65,30 +55,37 @@ pub fn complete_features<'py>(
     joint_names: Vec<String>,
     parents: Vec<i32>,
     joint_positions: PyReadonlyArray2<'py, f64>,
-    deforming: Vec<bool>,
-    dominant: PyReadonlyArray1<'py, i64>,
-    up: Vec<f64>,
-    facing: Vec<f64>,
+    joints: PyReadonlyArray2<'py, u16>,
+    weights: PyReadonlyArray2<'py, f32>,
     spacing: f64,
     max_distance: f64,
     min_bone: f64,
 ) -> PyResult<Py<PyDict>> {
     let sfeat = indices("source_features", &source_features)?;
     let tfeat = indices("target_features", &target_features)?;
-    let dominant: Vec<i32> = dominant
-        .as_array()
-        .iter()
-        .map(|&d| i32::try_from(d).unwrap_or(i32::MAX))
-        .collect();
-    let sk = SourceSkeleton {
-        names: joint_names,
-        parents,
-        positions: points_from_numpy("joint_positions", "bind positions", &joint_positions)?,
-        deforming,
-        dominant,
-        up: direction("up", up)?,
-        facing: direction("facing", facing)?,
+    let rows8 = |what: &str, shape: &[usize]| -> PyResult<()> {
+        if shape[1] != 8 {
+            return Err(ArgumentError::new_err(format!(
+                "{what}: expected shape (N, 8), got {shape:?}"
+            )));
+        }
+        Ok(())
     };
+    rows8("joints", joints.shape())?;
+    rows8("weights", weights.shape())?;
+    let js: Vec<[u16; 8]> = joints
+        .as_array()
+        .rows()
+        .into_iter()
+        .map(|r| std::array::from_fn(|k| r[k]))
+        .collect();
+    let ws: Vec<[f32; 8]> = weights
+        .as_array()
+        .rows()
+        .into_iter()
+        .map(|r| std::array::from_fn(|k| r[k]))
+        .collect();
+    let positions = points_from_numpy("joint_positions", "bind positions", &joint_positions)?;
     let opts = CompletionOptions {
         spacing,
         max_distance,
@@ -97,9 +94,15 @@ pub fn complete_features<'py>(
     };
     let (s, t) = (source.0.clone(), target.0.clone());
     let (reg, c) = run(py, "complete_features", || {
-        let reg = core_register(&s, &t, &sfeat, &tfeat, &RegistrationOptions::default())?;
-        let c = core_complete(&s, &t, &sk, (&sfeat, &tfeat, &names), &reg, &opts)?;
-        Ok((reg, c))
+        let sk = SourceSkeleton::from_skinning(joint_names, parents, positions, &js, &ws, &s)?;
+        register_and_complete(
+            &s,
+            &t,
+            &sk,
+            (&sfeat, &tfeat, &names),
+            &RegistrationOptions::default(),
+            &opts,
+        )
     })?;
     let out = PyDict::new(py);
     out.set_item("added", proposed(py, &c.added)?)?;
@@ -112,4 +115,23 @@ pub fn complete_features<'py>(
     st.set_item("affine_prealignment", reg.stats.affine_prealignment)?;
     out.set_item("registration_stats", st)?;
     Ok(out.unbind())
+}
+
+/// `cvp_core::complete::mirror_check`: (mirrored, ratio) of matching source and target points.
+#[pyfunction]
+pub fn mirror_check<'py>(
+    source: PyReadonlyArray2<'py, f64>,
+    target: PyReadonlyArray2<'py, f64>,
+) -> PyResult<(bool, f64)> {
+    let s = points_from_numpy("source", "feature points", &source)?;
+    let t = points_from_numpy("target", "feature points", &target)?;
+    if s.len() != t.len() || s.is_empty() {
+        return Err(ArgumentError::new_err(format!(
+            "mirror_check: {} source and {} target points (equal, at least one)",
+            s.len(),
+            t.len()
+        )));
+    }
+    let c = core_mirror_check(&s, &t);
+    Ok((c.mirrored, c.ratio))
 }

@@ -394,6 +394,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(cross::cross_parameterize, m)?)?;
     m.add_function(wrap_pyfunction!(register::register, m)?)?;
     m.add_function(wrap_pyfunction!(complete::complete_features, m)?)?;
+    m.add_function(wrap_pyfunction!(complete::mirror_check, m)?)?;
     m.add_function(wrap_pyfunction!(transfer::snap_feature_pairs, m)?)?;
     m.add_function(wrap_pyfunction!(transfer::transfer, m)?)?;
     mvc::register(m)?;

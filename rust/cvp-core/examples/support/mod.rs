@@ -6,10 +6,12 @@
 use std::path::Path;
 use std::time::Instant;
 
-use cvp_core::cross::{cross_parameterize, CrossMap, CrossParamOptions};
+use cvp_core::complete::{mirror_check, register_and_complete, CompletionOptions, SourceSkeleton};
+use cvp_core::cross::{cross_parameterize_guided, CrossMap, CrossParamOptions};
 use cvp_core::io::features::{snap_feature_pairs, Endpoint, FeaturePairs, FeatureSide};
 use cvp_core::io::{load_gltf_mesh, load_rig, Rig};
 use cvp_core::mesh::{PreparedSurface, TriMesh, DEFAULT_WELD_TOLERANCE};
+use cvp_core::register::RegistrationOptions;
 use cvp_core::transfer::{
     transfer, TransferOptions, TransferResult, TransferSource, TransferTarget,
 };
@@ -123,6 +125,8 @@ pub fn read_pairs(path: &Path) -> Result<PairFile> {
 pub struct Run {
     pub rig: Rig,
     pub target: Target,
+    /// How many of `pairs` the file gave (the rest the completion added).
+    pub given: usize,
     pub pairs: FeaturePairs,
     pub cross: CrossMap,
     pub result: TransferResult,
@@ -164,14 +168,52 @@ pub fn run(source: &Path, target: &Path, features: &Path) -> Result<Run> {
     )?;
     times.push(("prepare", t.elapsed().as_secs_f64()));
 
+    // The given pairs are completed unless they describe a mirror image (as `cvp_rs.transfer`).
     let t = Instant::now();
-    let cross = cross_parameterize(
+    let at = |pos: &[DVec3], raw: &[u32]| raw.iter().map(|&v| pos[v as usize]).collect::<Vec<_>>();
+    let mirror = mirror_check(
+        &at(&rig.positions, &pairs.raw_vertex[0]),
+        &at(&tgt.positions, &pairs.raw_vertex[1]),
+    );
+    let given = pairs.len();
+    let (pairs, guide) = if mirror.mirrored {
+        (pairs, None)
+    } else {
+        let sk = SourceSkeleton::from_skinning(
+            rig.skeleton.iter().map(|j| j.name.clone()).collect(),
+            rig.skeleton
+                .iter()
+                .map(|j| j.parent.map_or(-1, |p| p as i32))
+                .collect(),
+            rig.skeleton
+                .iter()
+                .map(|j| j.inverse_bind.inverse().w_axis.truncate())
+                .collect(),
+            &rig.joints,
+            &rig.weights,
+            &ss,
+        )?;
+        let (reg, c) = register_and_complete(
+            &ss,
+            &ts,
+            &sk,
+            (&pairs.main_vertex[0], &pairs.main_vertex[1], &pairs.names),
+            &RegistrationOptions::default(),
+            &CompletionOptions::default(),
+        )?;
+        (c.extend(&pairs, &ss, &ts), Some(reg.positions))
+    };
+    times.push(("complete", t.elapsed().as_secs_f64()));
+
+    let t = Instant::now();
+    let cross = cross_parameterize_guided(
         &ss,
         &ts,
         &pairs.main_vertex[0],
         &pairs.main_vertex[1],
         &pairs.names,
         &CrossParamOptions::default(),
+        guide.as_deref(),
     )?;
     times.push(("cross_parameterize", t.elapsed().as_secs_f64()));
 
@@ -192,6 +234,7 @@ pub fn run(source: &Path, target: &Path, features: &Path) -> Result<Run> {
     Ok(Run {
         rig,
         target: tgt,
+        given,
         pairs,
         cross,
         result,

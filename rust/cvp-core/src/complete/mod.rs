@@ -27,8 +27,12 @@
 use glam::DVec3;
 
 use crate::error::{CvpError, Result};
+use crate::io::features::FeaturePairs;
 use crate::mesh::surface::PreparedSurface;
-use crate::register::Registration;
+use crate::register::{register, Registration, RegistrationOptions};
+
+mod skeleton;
+pub use skeleton::{foot_joints, name_tokens, skeleton_frame};
 
 /// The source's skeleton in the coordinates of its prepared surface.
 #[derive(Debug, Clone)]
@@ -428,6 +432,89 @@ pub fn complete_features(
         out.added.push(pair);
     }
     Ok(out)
+}
+
+impl Completion {
+    /// `given` followed by the added pairs (raw vertices through the surfaces' main-vertex maps,
+    /// snap distance 0): the feature set a transfer uses.
+    pub fn extend(
+        &self,
+        given: &FeaturePairs,
+        source: &PreparedSurface,
+        target: &PreparedSurface,
+    ) -> FeaturePairs {
+        let mut out = given.clone();
+        let raw = [source.raw_of_main_vertex(), target.raw_of_main_vertex()];
+        for p in &self.added {
+            out.names.push(p.name.clone());
+            for (k, v) in [p.source, p.target].into_iter().enumerate() {
+                out.raw_vertex[k].push(raw[k][v as usize]);
+                out.main_vertex[k].push(v);
+                out.snap_distance[k].push(0.0);
+            }
+        }
+        out
+    }
+}
+
+/// A feature set is taken for a mirror image when its least-squares affine fit has det < 0 *and*
+/// the best mirrored similarity misses the pairs at least this many times less (RMS) than the
+/// best proper one. On the test data: the Knight file 1.52, the Fox file with its l_/r_ targets
+/// swapped 1.16; the sound files 0.67–0.86 (nearly coplanar sparse pairs can give det < 0 without
+/// being mirrored, so the determinant alone is not enough).
+pub const MIRROR_MARGIN: f64 = 1.1;
+
+/// Whether pairs describe a mirror image of the source, and by how much.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MirrorCheck {
+    pub mirrored: bool,
+    /// RMS miss of the best proper similarity over that of the best mirrored one.
+    pub ratio: f64,
+}
+
+/// Checks whether `source[i]` ↔ `target[i]` describe a mirror image ([`MIRROR_MARGIN`]). Such
+/// pairs have one side's front/back or left/right swapped: no orientation-preserving map honours
+/// them, and completing them would spread the mirror over every added pair.
+pub fn mirror_check(source: &[DVec3], target: &[DVec3]) -> MirrorCheck {
+    use crate::mesh::fit::{affine_fit, similarity_fit};
+    let rms = |src: &[DVec3]| {
+        let m = similarity_fit(src, target);
+        let sum: f64 = src
+            .iter()
+            .zip(target)
+            .map(|(&a, &b)| m.transform_point3(a).distance_squared(b))
+            .sum();
+        (sum / src.len().max(1) as f64).sqrt()
+    };
+    let reflected: Vec<DVec3> = source.iter().map(|p| DVec3::new(-p.x, p.y, p.z)).collect();
+    let (proper, mirrored) = (rms(source), rms(&reflected));
+    let ratio = if mirrored > 0.0 {
+        proper / mirrored
+    } else {
+        1.0
+    };
+    let det = affine_fit(source, target).matrix3.determinant();
+    MirrorCheck {
+        mirrored: det < 0.0 && ratio >= MIRROR_MARGIN,
+        ratio,
+    }
+}
+
+/// [`register`]s `source` onto `target` through the given pairs (`reg_opts`), then
+/// [`complete_features`] from that registration: what a transfer does first. Returns both (the
+/// registration's positions guide the path network:
+/// [`crate::cross::cross_parameterize_guided`]). Errors of either.
+pub fn register_and_complete(
+    source: &PreparedSurface,
+    target: &PreparedSurface,
+    sk: &SourceSkeleton,
+    given: (&[u32], &[u32], &[String]),
+    reg_opts: &RegistrationOptions,
+    opts: &CompletionOptions,
+) -> Result<(Registration, Completion)> {
+    let reg = register(source, target, given.0, given.1, reg_opts)?;
+    let c = complete_features(source, target, sk, given, &reg, opts)?;
+    Ok((reg, c))
 }
 
 #[cfg(test)]

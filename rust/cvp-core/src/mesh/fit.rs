@@ -1,4 +1,5 @@
-//! Fits of one point set onto another (the armature's frame, the registration's pre-alignment).
+//! Fits of one point set onto another (the armature's frame, the registration's pre-alignment,
+//! the path network's guides, the mirror check of feature pairs).
 
 use faer::Mat;
 use glam::{DMat3, DMat4, DVec3};
@@ -38,6 +39,36 @@ pub fn similarity_fit(src: &[DVec3], dst: &[DVec3]) -> DMat4 {
     };
     let linear = rot * scale;
     DMat4::from_mat3_translation(linear, md - linear * ms)
+}
+
+/// Least-squares affine map `x ↦ M·x + t` taking `from` onto `to` (identity when degenerate).
+pub fn affine_fit(from: &[DVec3], to: &[DVec3]) -> glam::DAffine3 {
+    affine_fit_weighted(from, to, &vec![1.0; from.len()])
+}
+
+/// Weighted least-squares affine map taking `from` onto `to` (identity when degenerate).
+pub fn affine_fit_weighted(from: &[DVec3], to: &[DVec3], weight: &[f64]) -> glam::DAffine3 {
+    let mut xtx = glam::DMat4::ZERO;
+    let mut xty = [DVec3::ZERO; 4];
+    for ((f, t), &wt) in from.iter().zip(to).zip(weight) {
+        let x = glam::DVec4::new(f.x, f.y, f.z, 1.0);
+        for (r, xr) in x.to_array().iter().enumerate() {
+            *xtx.col_mut(r) += x * (*xr * wt);
+            xty[r] += *t * (*xr * wt);
+        }
+    }
+    if xtx.determinant().abs() < 1e-300 {
+        return glam::DAffine3::IDENTITY;
+    }
+    let inv = xtx.inverse();
+    // W (4×3) = inv · XᵀY; rows of W are the coefficients of x, y, z and 1.
+    let mut w = [DVec3::ZERO; 4];
+    for (r, wr) in w.iter_mut().enumerate() {
+        for (k, xk) in xty.iter().enumerate() {
+            *wr += *xk * inv.col(k)[r];
+        }
+    }
+    glam::DAffine3::from_mat3_translation(glam::DMat3::from_cols(w[0], w[1], w[2]), w[3])
 }
 
 #[cfg(test)]
