@@ -119,6 +119,7 @@ def transfer(
             f"completed the features: {len(pairs) - given} pairs added to the {given} given "
             f"({len(pairs.skipped)} proposals skipped)"
         )
+    t = time.perf_counter()
     cm = cross_parameterize(src, tgt, pairs, guide=pairs.registered if complete and not mirrored else None)
     times["cross_parameterize"] = time.perf_counter() - t
     log(f"surface map: {cm.stats['paths_traced']} paths, {len(cm.base_triangles)} patches")

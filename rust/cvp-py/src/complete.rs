@@ -2,10 +2,9 @@
 //! reads the target positions from.
 
 use cvp_core::complete::{
-    mirror_check as core_mirror_check, register_and_complete, CompletionOptions, ProposedPair,
-    SourceSkeleton,
+    completion_registration, mirror_check as core_mirror_check, register_and_complete,
+    CompletionOptions, ProposedPair, SourceSkeleton,
 };
-use cvp_core::register::RegistrationOptions;
 use numpy::{PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
@@ -100,7 +99,7 @@ pub fn complete_features<'py>(
             &t,
             &sk,
             (&sfeat, &tfeat, &names),
-            &RegistrationOptions::default(),
+            &completion_registration(),
             &opts,
         )
     })?;

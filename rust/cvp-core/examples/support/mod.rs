@@ -6,12 +6,13 @@
 use std::path::Path;
 use std::time::Instant;
 
-use cvp_core::complete::{mirror_check, register_and_complete, CompletionOptions, SourceSkeleton};
+use cvp_core::complete::{
+    completion_registration, mirror_check, register_and_complete, CompletionOptions, SourceSkeleton,
+};
 use cvp_core::cross::{cross_parameterize_guided, CrossMap, CrossParamOptions};
 use cvp_core::io::features::{snap_feature_pairs, Endpoint, FeaturePairs, FeatureSide};
 use cvp_core::io::{load_gltf_mesh, load_rig, Rig};
 use cvp_core::mesh::{PreparedSurface, TriMesh, DEFAULT_WELD_TOLERANCE};
-use cvp_core::register::RegistrationOptions;
 use cvp_core::transfer::{
     transfer, TransferOptions, TransferResult, TransferSource, TransferTarget,
 };
@@ -198,7 +199,7 @@ pub fn run(source: &Path, target: &Path, features: &Path) -> Result<Run> {
             &ts,
             &sk,
             (&pairs.main_vertex[0], &pairs.main_vertex[1], &pairs.names),
-            &RegistrationOptions::default(),
+            &completion_registration(),
             &CompletionOptions::default(),
         )?;
         (c.extend(&pairs, &ss, &ts), Some(reg.positions))

@@ -500,6 +500,18 @@ pub fn mirror_check(source: &[DVec3], target: &[DVec3]) -> MirrorCheck {
     }
 }
 
+/// The registration a completion runs: [`RegistrationOptions::default`] with one NICP step per
+/// stage (8 steps instead of up to 24). The completion snaps its pairs to vertices at least 5 %
+/// of the diagonal apart and the path guide needs the gross correspondence, so the default's
+/// extra steps (measured on CesiumMan → SMPL: registered positions within 0.4 % mean, 1 % at the
+/// 95th percentile of the default's) cost more than they give: 0.87 s → 0.32 s there.
+pub fn completion_registration() -> RegistrationOptions {
+    RegistrationOptions {
+        steps_per_stage: 1,
+        ..RegistrationOptions::default()
+    }
+}
+
 /// [`register`]s `source` onto `target` through the given pairs (`reg_opts`), then
 /// [`complete_features`] from that registration: what a transfer does first. Returns both (the
 /// registration's positions guide the path network:
