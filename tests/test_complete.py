@@ -187,3 +187,28 @@ def test_mirrored_pairs_are_not_completed_and_say_so():
     assert tr.report["warnings"] and "mirror image" in tr.report["warnings"][0]
     assert tr.report["feature_pairs"] == tr.report["feature_pairs_given"] == 21
     assert any("not completing" in m for m in logs)
+
+
+def test_cli_no_complete_uses_the_given_pairs_exactly(tmp_path):
+    s, t, f = pair_files("Fox__Quaternius_Husky_static.json")
+    reports = {}
+    for flag in ([], ["--no-complete"]):
+        out, rep = tmp_path / f"o{len(flag)}.glb", tmp_path / f"r{len(flag)}.json"
+        r = subprocess.run(
+            [sys.executable, "-m", "cvp_rs", "transfer", s, t, "--features", f, "-o", out, "--report", rep]
+            + flag,
+            capture_output=True,
+            text=True,
+        )
+        assert r.returncode == 0, r.stderr
+        reports[bool(flag)] = json.loads(rep.read_text())
+    assert reports[True]["feature_pairs"] == reports[True]["feature_pairs_given"] == 14
+    assert reports[False]["feature_pairs"] > 14 and reports[False]["feature_pairs_given"] == 14
+    assert reports[True]["times"]["complete"] == 0.0 < reports[False]["times"]["complete"]
+
+
+def test_a_guide_of_the_wrong_size_is_refused():
+    s, t, f = pair_files("Fox__Quaternius_Husky_static.json")
+    src, tgt = cvp_rs.load_rig(s), cvp_rs.load_mesh(t)
+    with pytest.raises(cvp_rs.ArgumentError, match="guide: 3 points for"):
+        cvp_rs.cross_parameterize(src, tgt, f, guide=np.zeros((3, 3)))

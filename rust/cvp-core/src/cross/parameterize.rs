@@ -698,3 +698,41 @@ pub fn cross_parameterize_guided(
         stats,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mesh::{MainComponent, TriMesh, DEFAULT_WELD_TOLERANCE};
+    use crate::test_meshes::bumpy_sphere;
+
+    fn surface(name: &str, p: Vec<DVec3>, f: Vec<[u32; 3]>) -> PreparedSurface {
+        let mesh = TriMesh::new(name, p, f).unwrap();
+        PreparedSurface::new(&mesh, DEFAULT_WELD_TOLERANCE, MainComponent::LargestArea).unwrap()
+    }
+
+    /// An affine copy, guided by its exact image: the same paths and maps as the affine guide
+    /// (both carry every source path onto the copy exactly). A guide of the wrong size is refused.
+    #[test]
+    fn an_exact_guide_on_an_affine_copy_changes_nothing_and_a_bad_one_is_refused() {
+        let (p, f) = bumpy_sphere(12);
+        let map = |x: DVec3| DVec3::new(2.0 * x.x + 0.3 * x.y, 0.5 * x.y, 1.5 * x.z) + DVec3::X;
+        let q: Vec<DVec3> = p.iter().map(|&x| map(x)).collect();
+        let (s, t) = (surface("source", p, f.clone()), surface("target", q, f));
+        let feats: Vec<u32> = [0u32, 30, 60, 90, 120, 150, 200, 250]
+            .iter()
+            .map(|&v| v.min(s.main_positions.len() as u32 - 1))
+            .collect();
+        let names: Vec<String> = (0..feats.len()).map(|i| format!("f{i}")).collect();
+        let opts = CrossParamOptions::default();
+        let plain = cross_parameterize(&s, &t, &feats, &feats, &names, &opts).unwrap();
+        let guide: Vec<DVec3> = s.main_positions.iter().map(|&x| map(x)).collect();
+        let guided =
+            cross_parameterize_guided(&s, &t, &feats, &feats, &names, &opts, Some(&guide)).unwrap();
+        assert_eq!(plain.base_triangles, guided.base_triangles);
+        assert_eq!(plain.paths, guided.paths);
+        assert_eq!(plain.target_to_source, guided.target_to_source);
+        let e = cross_parameterize_guided(&s, &t, &feats, &feats, &names, &opts, Some(&guide[1..]))
+            .unwrap_err();
+        assert!(e.to_string().contains("points for"), "{e}");
+    }
+}

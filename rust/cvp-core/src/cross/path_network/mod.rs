@@ -29,7 +29,8 @@
 //!   `MAX_BATCHES` (4) batches, and then the least detouring one.
 //! - **The target follows the source.** The target's search is guided by the source's path,
 //!   carried over by an affine map fitted to the feature pairs near that path (see
-//!   `Frames::local_align`).
+//!   `Frames::local_align`), or by a dense first guess of the correspondence when the caller
+//!   has one (`SourceImage`: a registration, see `cross_parameterize_guided`).
 //!
 //! What keeps it fast without changing any choice (each checked to give byte-identical maps):
 //! a search stops once the best end slot of every sector its caller wants is settled; traces are
