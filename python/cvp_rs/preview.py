@@ -23,7 +23,7 @@ from __future__ import annotations
 import io
 import os
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal, Union, cast
@@ -660,6 +660,38 @@ def _compose(rows: list[list[tuple[Panel, np.ndarray]]], panel_width: int) -> Pr
     return Preview(png=buf.getvalue(), image=image, panels=[p for _, p in axes])
 
 
+def _world(obj: Rig | Mesh) -> Callable[[np.ndarray], np.ndarray]:
+    """A rig's skin-space points in its world coordinates; a mesh's as they are."""
+    return obj.to_world if isinstance(obj, Rig) else (lambda p: np.asarray(p, dtype=np.float64))
+
+
+def _front_and_back(
+    obj: Rig | Mesh, side: str, note: str, markers: np.ndarray, colours: np.ndarray, **panel: object
+) -> list[tuple[Panel, np.ndarray]]:
+    """One mesh from the front and the back, titled "`side` FILE: VIEW`note`", `markers` (raw
+    vertices) drawn as dots."""
+    world = _world(obj)
+    verts = world(obj.positions)
+    return [
+        (
+            Panel(
+                f"{side} {os.path.basename(obj.path)}: {view}{note}",
+                obj.path,
+                None,
+                None,
+                view,
+                verts,
+                obj.faces,
+                world(obj.positions[markers]),
+                [],
+                **panel,  # type: ignore[arg-type]
+            ),
+            colours,
+        )
+        for view in ("front", "back")
+    ]
+
+
 def render_network(cross_map: CrossMap, panel_width: int = 480) -> Preview:
     """The two path networks of a cross-parameterization, to see them: each mesh from the front
     and the back, faces coloured by patch (patch k has the same colour on both meshes, so a
@@ -682,32 +714,12 @@ def render_network(cross_map: CrossMap, panel_width: int = 480) -> Preview:
             cross_map.pairs.target_vertex,
         ),
     ):
-        world = obj.to_world if isinstance(obj, Rig) else (lambda p: np.asarray(p, dtype=np.float64))
         colours = np.where(
             (patch >= 0)[:, None], joint_palette(len(cross_map.base_triangles))[np.maximum(patch, 0)], 0.6
         )
-        verts, lines = world(obj.positions), [world(p) for p in paths]
-        name = os.path.basename(obj.path)
+        lines = [_world(obj)(p) for p in paths]
         rows.append(
-            [
-                (
-                    Panel(
-                        f"{side} {name}: {view}, colour = patch",
-                        obj.path,
-                        None,
-                        None,
-                        view,
-                        verts,
-                        obj.faces,
-                        world(obj.positions[vertex]),
-                        [],
-                        lines=lines,
-                        face_colours=True,
-                    ),
-                    colours,
-                )
-                for view in ("front", "back")
-            ]
+            _front_and_back(obj, side, ", colour = patch", vertex, colours, lines=lines, face_colours=True)
         )
     return _compose(rows, panel_width)
 
@@ -727,10 +739,7 @@ def render_pairs(source: Rig, target: Rig | Mesh, pairs: FeaturePairs, panel_wid
     frame carried over by the rotation that best fits the pairs (in world coordinates)."""
     up, facing = character_frame(source)
     s_world = source.to_world(source.positions[pairs.source_vertex])
-    t_world = (target.to_world if isinstance(target, Rig) else np.asarray)(
-        target.positions[pairs.target_vertex]
-    )
-    rot = _kabsch(s_world, np.asarray(t_world, dtype=np.float64))
+    rot = _kabsch(s_world, _world(target)(target.positions[pairs.target_vertex]))
     frames = ((up, facing), (rot @ up, rot @ facing))
     added = [bool(a) for a in (pairs.added or ("",) * len(pairs))]
     labels = [str(i) for i in range(len(pairs))]
@@ -738,31 +747,9 @@ def render_pairs(source: Rig, target: Rig | Mesh, pairs: FeaturePairs, panel_wid
     for (side, obj, vertex), (u, f) in zip(
         (("source", source, pairs.source_vertex), ("target", target, pairs.target_vertex)), frames
     ):
-        world = obj.to_world if isinstance(obj, Rig) else (lambda p: np.asarray(p, dtype=np.float64))
-        verts = world(obj.positions)
-        name = os.path.basename(obj.path)
-        given = len(added) - sum(added)
+        note = f", {len(added) - sum(added)} given (black) + {sum(added)} added (orange)"
+        grey = np.full((len(obj.positions), 3), 0.8)
         rows.append(
-            [
-                (
-                    Panel(
-                        f"{side} {name}: {view}, {given} given (black) + {sum(added)} added (orange)",
-                        obj.path,
-                        None,
-                        None,
-                        view,
-                        verts,
-                        obj.faces,
-                        world(obj.positions[vertex]),
-                        [],
-                        up=u,
-                        facing=f,
-                        labels=labels,
-                        label_added=added,
-                    ),
-                    np.full((len(verts), 3), 0.8),
-                )
-                for view in ("front", "back")
-            ]
+            _front_and_back(obj, side, note, vertex, grey, up=u, facing=f, labels=labels, label_added=added)
         )
     return _compose(rows, panel_width)
