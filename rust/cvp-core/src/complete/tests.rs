@@ -75,15 +75,9 @@ fn adds_the_tip_and_both_sides_of_the_bend_without_touching_given_pairs() {
     let g = given(&s);
     let names: Vec<String> = (0..g.len()).map(|i| format!("g{i}")).collect();
     let reg = register(&s, &t, &g, &g, &RegistrationOptions::default()).unwrap();
-    let c = complete_features(
-        &s,
-        &t,
-        &sk,
-        (&g, &g, &names),
-        &reg,
-        &CompletionOptions::default(),
-    )
-    .unwrap();
+    let opts = CompletionOptions::default();
+    let run = || complete_features(&s, &t, &sk, (&g, &g, &names), &reg, &opts).unwrap();
+    let c = run();
     let kinds: Vec<(AddedKind, &str)> = c
         .added
         .iter()
@@ -119,15 +113,7 @@ fn adds_the_tip_and_both_sides_of_the_bend_without_touching_given_pairs() {
     all.dedup();
     assert_eq!(all.len(), g.len() + c.added.len());
     // Deterministic.
-    let again = complete_features(
-        &s,
-        &t,
-        &sk,
-        (&g, &g, &names),
-        &reg,
-        &CompletionOptions::default(),
-    )
-    .unwrap();
+    let again = run();
     assert_eq!(c, again);
 }
 
@@ -137,30 +123,17 @@ fn mismatched_skeletons_are_argument_errors() {
     let g = given(&s);
     let names: Vec<String> = (0..g.len()).map(|i| format!("g{i}")).collect();
     let reg = register(&s, &t, &g, &g, &RegistrationOptions::default()).unwrap();
+    let error = |sk: &SourceSkeleton| {
+        let opts = CompletionOptions::default();
+        complete_features(&s, &t, sk, (&g, &g, &names), &reg, &opts)
+            .unwrap_err()
+            .to_string()
+    };
     sk.dominant[3] = 7;
-    let e = complete_features(
-        &s,
-        &t,
-        &sk,
-        (&g, &g, &names),
-        &reg,
-        &CompletionOptions::default(),
-    )
-    .unwrap_err();
-    assert!(
-        e.to_string().contains("dominant joint 7 is out of range"),
-        "{e}"
-    );
+    let e = error(&sk);
+    assert!(e.contains("dominant joint 7 is out of range"), "{e}");
     sk.dominant[3] = 0;
     sk.parents[2] = 5;
-    let e = complete_features(
-        &s,
-        &t,
-        &sk,
-        (&g, &g, &names),
-        &reg,
-        &CompletionOptions::default(),
-    )
-    .unwrap_err();
-    assert!(e.to_string().contains("parent 5 is out of range"), "{e}");
+    let e = error(&sk);
+    assert!(e.contains("parent 5 is out of range"), "{e}");
 }
