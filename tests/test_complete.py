@@ -212,3 +212,17 @@ def test_a_guide_of_the_wrong_size_is_refused():
     src, tgt = cvp_rs.load_rig(s), cvp_rs.load_mesh(t)
     with pytest.raises(cvp_rs.ArgumentError, match="guide: 3 points for"):
         cvp_rs.cross_parameterize(src, tgt, f, guide=np.zeros((3, 3)))
+
+
+def test_base_triangles_turned_inside_out_are_reported():
+    """The consistency check of the base domains: patches facing opposite ways flag the
+    mirrored Knight file (measured 8 of its 26 flat patches), not the sound pairs (0 of 22-64)."""
+    s, t, f = pair_files("Quaternius_KnightCharacter__SMPL_human_man.json")
+    mirrored = cvp_rs.transfer(s, t, f).report["patch_normal_mismatch"]
+    assert len(mirrored) >= 5 and all(m["angle"] > 90 for m in mirrored)
+    s, t, f = pair_files("Quaternius_Husky__koala_low_resolution.json")
+    for complete in (False, True):
+        assert cvp_rs.transfer(s, t, f, complete=complete).report["patch_normal_mismatch"] == []
+    tr = cvp_rs.transfer(s, t, f)
+    with pytest.raises(cvp_rs.ArgumentError, match="must be proper"):
+        tr.cross_map.patch_normal_mismatch(-np.eye(3))

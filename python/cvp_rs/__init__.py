@@ -17,7 +17,7 @@ from .errors import ArgumentError, CvpError, FeatureError, FileFormatError, Inte
 from .features import FeaturePairs, load_features, parse_features
 from .mvc import MvcCage, VolumeMapResult, mvc_interpolate, mvc_weights, volume_map
 from .register import Registration, register
-from .results import CrossStats, PatchMismatch, SurfaceSummary, TransferReport
+from .results import CrossStats, PatchMismatch, PatchNormalMismatch, SurfaceSummary, TransferReport
 from .rig import Channel, Clip, Mesh, Part, Rig, load_mesh, load_rig
 from .surface import DEFAULT_WELD_TOLERANCE, Component, Surface
 from .transfer import Transfer, transfer
@@ -26,6 +26,7 @@ __all__ = [
     "CrossMap",
     "CrossStats",
     "PatchMismatch",
+    "PatchNormalMismatch",
     "SurfaceSummary",
     "TransferReport",
     "SurfaceMap",

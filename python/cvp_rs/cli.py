@@ -82,6 +82,11 @@ def _run_transfer(
     outside = tr.report["joints_outside_target"]
     if outside:
         log(f"note: {len(outside)} joint(s) landed outside the target: {', '.join(outside)}")
+    for flip in tr.report["patch_normal_mismatch"][:3]:
+        log(
+            f"note: base triangle ({', '.join(flip['features'])}) faces opposite ways on the two meshes "
+            f"({flip['angle']:.0f} degrees apart): check those pairs (mirrored or misplaced)"
+        )
     loose = tr.report["patch_area_mismatch"]
     for m in loose[:3]:
         log(

@@ -13,7 +13,7 @@ from . import _core
 from .errors import ArgumentError, MeshError
 from .features import FeaturePairs, load_features
 from .mvc import MvcCage, VolumeMapResult
-from .results import CrossStats, PatchMismatch
+from .results import CrossStats, PatchMismatch, PatchNormalMismatch
 from .rig import Mesh, Rig, load_any
 
 #: Shape given to every base triangle: all equilateral, or sides from the paths' lengths.
@@ -136,6 +136,55 @@ class CrossMap:
                 "source_share": float(s0[i]),
                 "target_share": float(s1[i]),
                 "ratio": float(ratio[i]),
+            }
+            for i in order
+        ]
+
+    def patch_normal_mismatch(
+        self, rotation: npt.ArrayLike, min_flatness: float = 0.3
+    ) -> list[PatchNormalMismatch]:
+        """Base triangles whose patches face opposite ways on the two meshes, worst first.
+
+        A patch's facing is the area-weighted sum of its faces' normals; the source's is turned
+        by `rotation` (3 × 3, e.g. the transfer's armature, whose scale is divided out) into the
+        target's frame. Patches that curl around a limb have no facing to speak of, so only those
+        whose summed normal is at least `min_flatness` times their area on both meshes are
+        compared. A pair of patches more than 90° apart is a base triangle turned inside out on
+        one mesh: the signature of mirrored pairs (one side's front/back swapped) or of a path in
+        the wrong place. Reported: ``features``, ``angle`` (degrees), ``source_share`` and
+        ``target_share``.
+        """
+        r = np.asarray(rotation, dtype=np.float64)[:3, :3]
+        det = float(np.linalg.det(r))
+        if not np.isfinite(det) or det <= 0:
+            raise ArgumentError(f"patch_normal_mismatch: rotation must be proper (det > 0), got det {det:g}")
+        r = r / np.cbrt(det)
+        facing = []
+        for obj, patch in ((self.source, self.source_patch), (self.target, self.target_patch)):
+            p, f = obj.positions, obj.faces
+            cross = np.cross(p[f[:, 1]] - p[f[:, 0]], p[f[:, 2]] - p[f[:, 0]])
+            n = len(self.base_triangles)
+            net, area = np.zeros((n, 3)), np.zeros(n)
+            on = patch >= 0
+            np.add.at(net, patch[on], cross[on])
+            np.add.at(area, patch[on], np.linalg.norm(cross[on], axis=1))
+            facing.append((net, area))
+        (ns, a_s), (nt, a_t) = facing
+        ns = ns @ r.T
+        ls, lt = np.linalg.norm(ns, axis=1), np.linalg.norm(nt, axis=1)
+        flat = (ls >= min_flatness * a_s) & (lt >= min_flatness * a_t) & (ls > 0) & (lt > 0)
+        cos = np.einsum("ij,ij->i", ns, nt) / np.maximum(ls * lt, 1e-300)
+        angle = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+        keep = np.flatnonzero(flat & (angle > 90.0))
+        order = keep[np.argsort(-angle[keep], kind="stable")]
+        s0, s1 = (np.asarray(x, dtype=float) for x in self.stats["patch_area_share"])
+        names = self.pairs.names
+        return [
+            {
+                "features": tuple(names[int(j)] for j in self.base_triangles[i]),
+                "angle": float(angle[i]),
+                "source_share": float(s0[i]),
+                "target_share": float(s1[i]),
             }
             for i in order
         ]

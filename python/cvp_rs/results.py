@@ -179,6 +179,17 @@ class PatchMismatch(TypedDict):
     ratio: float
 
 
+class PatchNormalMismatch(TypedDict):
+    """One entry of ``CrossMap.patch_normal_mismatch``: a base triangle whose patches face
+    opposite ways on the two meshes."""
+
+    features: tuple[str, ...]
+    #: Angle between the two patches' facings (degrees, > 90).
+    angle: float
+    source_share: float
+    target_share: float
+
+
 class TransferTimes(TypedDict):
     """Seconds per stage of :func:`cvp_rs.transfer`."""
 
@@ -215,6 +226,8 @@ class _TransferReportAlways(TypedDict):
     joints_moved_inside: list[str]
     joint_distance_to_surface_max: float
     patch_area_mismatch: list[PatchMismatch]
+    #: Base triangles turned inside out on one mesh (``CrossMap.patch_normal_mismatch``).
+    patch_normal_mismatch: list[PatchNormalMismatch]
     vertices_off_main_surface: int
     uv_seam_vertices_split: int
     max_influences: MaxInfluences

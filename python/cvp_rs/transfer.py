@@ -171,6 +171,7 @@ def transfer(
         "joint_distance_to_surface_max": float(r["joint_distance"].max()),
         # Where the correspondence is least pinned down: see CrossMap.patch_area_mismatch.
         "patch_area_mismatch": cm.patch_area_mismatch(min_ratio=LOOSE_PATCH_RATIO),
+        "patch_normal_mismatch": cm.patch_normal_mismatch(r["armature"][:3, :3]),
         "vertices_off_main_surface": int(r["vertices_off_main_surface"]),
         "uv_seam_vertices_split": int(r["uv_seam_vertices_split"]),
         "max_influences": max_influences,

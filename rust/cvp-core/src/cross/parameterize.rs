@@ -280,7 +280,21 @@ fn distortion(mesh: &WorkingMesh, layout: &PatchLayout) -> Distortion {
     }
 }
 
-/// Converts working points of `into` to points on its original (file) faces.
+/// The vertex of `surf`'s boundary loops (the rims of its capped holes) nearest `p` (ties: the
+/// first in loop order); None without holes.
+fn nearest_rim_vertex(surf: &PreparedSurface, p: DVec3) -> Option<u32> {
+    let mut best: Option<(f64, u32)> = None;
+    for &v in surf.main_boundary_loops.iter().flatten() {
+        let d = surf.main_positions[v as usize].distance_squared(p);
+        if best.is_none_or(|(b, _)| d < b) {
+            best = Some((d, v));
+        }
+    }
+    best.map(|(_, v)| v)
+}
+
+/// Converts working points of `into` to points on its original (file) faces. An image in a
+/// capped hole goes to a rim vertex of the hole (counted in `caps`).
 fn to_original(
     into: &PreparedSurface,
     mesh: &WorkingMesh,
@@ -303,11 +317,16 @@ fn to_original(
             if face == CAP_FACE {
                 *caps += 1;
                 let t = mesh.faces[wp.face as usize];
-                let k = (0..3)
+                // The rim vertex of the point's triangle with the largest weight; a triangle
+                // inside a subdivided cap has none (all its corners are cap vertices), so then
+                // the rim vertex nearest the point.
+                let rim = (0..3)
                     .filter(|&k| t[k] < n_main)
                     .max_by(|&a, &b| wp.bary[a].total_cmp(&wp.bary[b]).then(b.cmp(&a)))
-                    .expect("a cap triangle touches its hole's rim");
-                let (f, corner) = vertex_face[t[k] as usize];
+                    .map(|k| t[k])
+                    .or_else(|| nearest_rim_vertex(into, mesh.point_in_face(wp.face, wp.bary)))
+                    .expect("a capped surface has a boundary loop");
+                let (f, corner) = vertex_face[rim as usize];
                 face = f;
                 bary = DVec3::ZERO;
                 bary[corner] = 1.0;
@@ -704,6 +723,48 @@ mod tests {
     use super::*;
     use crate::mesh::{MainComponent, TriMesh, DEFAULT_WELD_TOLERANCE};
     use crate::test_meshes::bumpy_sphere;
+
+    /// A point inside a subdivided cap, in a triangle with no rim corner, goes to the nearest
+    /// rim vertex (this was the "a cap triangle touches its hole's rim" panic).
+    #[test]
+    fn an_image_deep_in_a_subdivided_cap_goes_to_the_nearest_rim_vertex() {
+        let (p, f) = bumpy_sphere(12);
+        // Open the sphere: drop the faces around the north pole (vertex 0 ring).
+        let keep: Vec<[u32; 3]> = f
+            .iter()
+            .copied()
+            .filter(|t| t.iter().all(|&v| p[v as usize].z < 0.8))
+            .collect();
+        let s = surface("open", p, keep);
+        assert_eq!(s.main_boundary_loops.len(), 1);
+        let (mut mesh, _) = working_copy(&s, &CrossParamOptions::default()).unwrap();
+        mesh.subdivide();
+        let n_main = s.main_positions.len() as u32;
+        let deep = (0..mesh.faces.len())
+            .find(|&f| {
+                mesh.face_origin[f] == CAP_FACE && mesh.faces[f].iter().all(|&v| v >= n_main)
+            })
+            .expect("a cap triangle without a rim corner") as u32;
+        let w = DVec3::splat(1.0 / 3.0);
+        let at = mesh.point_in_face(deep, w);
+        let mut caps = 0;
+        let out = to_original(
+            &s,
+            &mesh,
+            &[WorkingPoint {
+                face: deep,
+                bary: w,
+            }],
+            &mut caps,
+        );
+        assert_eq!(caps, 1);
+        let (raw_face, bary) = out[0];
+        let main_face = s.main_face_of_raw[raw_face as usize] as usize;
+        let corner = (0..3).find(|&k| bary[k] == 1.0).unwrap();
+        let v = s.main_faces[main_face][corner];
+        assert_eq!(Some(v), nearest_rim_vertex(&s, at));
+        assert!(s.main_boundary_loops[0].contains(&v));
+    }
 
     fn surface(name: &str, p: Vec<DVec3>, f: Vec<[u32; 3]>) -> PreparedSurface {
         let mesh = TriMesh::new(name, p, f).unwrap();
