@@ -21,6 +21,7 @@ import numpy as np
 
 from . import _core
 from .atomic import write_atomic
+from .complete import complete_features
 from .cross import CrossMap, cross_parameterize
 from .errors import ArgumentError, FileFormatError
 from .features import FeaturePairs, load_features
@@ -103,14 +104,11 @@ def transfer(
         f"{os.path.basename(tgt.path)} ({len(tgt.positions)} vertices), {len(pairs)} feature pairs"
     )
 
-    t = time.perf_counter()
     given_pairs = pairs
     mirrored = mirrored_pairs(src, tgt, pairs)[0]
     if complete and mirrored:
         log("not completing the features: they describe a mirror image (see the warning)")
     if complete and not mirrored and pairs.registered is None:
-        from .complete import complete_features
-
         t = time.perf_counter()
         given = len(pairs)
         pairs = complete_features(src, tgt, pairs)
