@@ -26,6 +26,13 @@ def _subset(path, names) -> dict:
     return {"format": data["format"], "pairs": [by[n] for n in names if n in by]}
 
 
+def _cli(*args: object, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    """`python -m cvp_rs ARGS...`, output captured."""
+    return subprocess.run(
+        [sys.executable, "-m", "cvp_rs", *map(str, args)], env=env, capture_output=True, text=True
+    )
+
+
 @pytest.fixture(scope="module")
 def completed():
     out = {}
@@ -105,25 +112,7 @@ def test_completion_is_thread_count_independent(tmp_path):
     for threads in ("1", "2"):
         out = tmp_path / f"full{threads}.json"
         env = dict(os.environ, RAYON_NUM_THREADS=threads)
-        r = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "cvp_rs",
-                "features",
-                "complete",
-                s,
-                t,
-                "--features",
-                f,
-                "-o",
-                out,
-                "--quiet",
-            ],
-            env=env,
-            capture_output=True,
-            text=True,
-        )
+        r = _cli("features", "complete", s, t, "--features", f, "-o", out, "--quiet", env=env)
         assert r.returncode == 0, r.stderr
         outs.append(out.read_bytes())
     assert outs[0] == outs[1]
@@ -132,25 +121,7 @@ def test_completion_is_thread_count_independent(tmp_path):
 def test_cli_complete_writes_the_file_and_the_preview(tmp_path):
     s, t, f = pair_files("CesiumMan__SMPL_human_man.json")
     out, png = tmp_path / "full.json", tmp_path / "full.png"
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "cvp_rs",
-            "features",
-            "complete",
-            s,
-            t,
-            "--features",
-            f,
-            "-o",
-            out,
-            "--preview",
-            png,
-        ],
-        capture_output=True,
-        text=True,
-    )
+    r = _cli("features", "complete", s, t, "--features", f, "-o", out, "--preview", png)
     assert r.returncode == 0, r.stderr
     assert "pairs added to the 22 given" in r.stderr
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -169,11 +140,7 @@ def test_bad_input_gets_named_errors(tmp_path):
     out = tmp_path / "full.json"
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps(_subset(f, ["head_top", "l_hand", "r_hand"])))
-    r = subprocess.run(
-        [sys.executable, "-m", "cvp_rs", "features", "complete", s, t, "--features", bad, "-o", out],
-        capture_output=True,
-        text=True,
-    )
+    r = _cli("features", "complete", s, t, "--features", bad, "-o", out)
     assert r.returncode == 2 and "at least 4 are needed" in r.stderr and "Traceback" not in r.stderr
     assert not out.exists()
 
@@ -194,12 +161,7 @@ def test_cli_no_complete_uses_the_given_pairs_exactly(tmp_path):
     reports = {}
     for flag in ([], ["--no-complete"]):
         out, rep = tmp_path / f"o{len(flag)}.glb", tmp_path / f"r{len(flag)}.json"
-        r = subprocess.run(
-            [sys.executable, "-m", "cvp_rs", "transfer", s, t, "--features", f, "-o", out, "--report", rep]
-            + flag,
-            capture_output=True,
-            text=True,
-        )
+        r = _cli("transfer", s, t, "--features", f, "-o", out, "--report", rep, *flag)
         assert r.returncode == 0, r.stderr
         reports[bool(flag)] = json.loads(rep.read_text())
     assert reports[True]["feature_pairs"] == reports[True]["feature_pairs_given"] == 14
