@@ -12,7 +12,7 @@ from typing import Literal, TypedDict, final
 import numpy as np
 import numpy.typing as npt
 
-from .results import CrossStats, ProposedPair
+from .results import CrossStats, ProposedPair, RegistrationStats
 
 # In registration order (PyO3 builds the runtime __all__ as items are added).
 __all__ = [
@@ -388,21 +388,11 @@ def reproject_map(
 
 # --- register (cvp_core::register): landmark-constrained non-rigid registration ---------------
 
-class _RegistrationStatsDict(TypedDict):
-    stages: int
-    steps: int
-    landmark_residual_max: float
-    mean_distance: float
-    max_distance: float
-    accepted_forward: float
-    accepted_backward: float
-    affine_prealignment: bool
-
 class _RegistrationDict(TypedDict):
     positions: _F64
     target_face: _I64
     bary: _F64
-    stats: _RegistrationStatsDict
+    stats: RegistrationStats
 
 def register(
     source: PreparedSurface,
