@@ -153,6 +153,57 @@ def place_quadruped(v: np.ndarray, f: np.ndarray) -> dict[str, int]:
     return out
 
 
+def place_biped(v: np.ndarray) -> dict[str, int]:
+    """Eight pairs an animator marks on a standing biped, in scene axes (+Y up, facing +Z, left
+    +X: the glTF convention, which every shared biped follows in its scene; SMPL's OBJ too):
+
+    ``head_top`` the highest vertex; ``face_front`` the most forward vertex in the top 12 % of the
+    height; ``l_hand`` / ``r_hand`` the vertices farthest to the left / right (T- or A-pose
+    fingertips); ``l_toe`` / ``r_toe`` and ``l_heel`` / ``r_heel`` the most forward / backward
+    vertex among those within 4 % of the height of the lowest one, on each side of the
+    mid-plane (x = the bbox middle). Ties (within 0.5 % of the extent) go to the lowest index.
+    """
+    lo, hi = v.min(0), v.max(0)
+    ext = hi - lo
+    tol = 0.005 * float(ext.max())
+    y, x, z = v[:, 1] - lo[1], v[:, 0] - (lo[0] + hi[0]) / 2, v[:, 2]
+    h = float(ext[1])
+    every = np.ones(len(v), bool)
+    idx = np.arange(len(v), dtype=np.float64)
+    out = {
+        "head_top": _pick(v, every, y, tol, idx),
+        "face_front": _pick(v, y >= 0.88 * h, z, tol, idx),
+        "l_hand": _pick(v, every, x, tol, idx),
+        "r_hand": _pick(v, every, -x, tol, idx),
+    }
+    sole = y <= 0.04 * h
+    for side, m in (("l", x > 0), ("r", x < 0)):
+        out[f"{side}_toe"] = _pick(v, sole & m, z, tol, idx)
+        out[f"{side}_heel"] = _pick(v, sole & m, -z, tol, idx)
+    return out
+
+
+def _all_vertices(obj) -> tuple[np.ndarray, np.ndarray]:
+    """(positions of every vertex in a face, in scene space for a rig and file space for a mesh;
+    the same in the feature file's space)."""
+    used = np.unique(obj.faces)
+    if isinstance(obj, cvp_rs.Rig):
+        return obj.to_world(obj.positions[used]), used
+    return obj.positions[used], used
+
+
+def biped_features_for(source: cvp_rs.Rig, target: cvp_rs.Mesh) -> dict:
+    """:func:`place_biped` on every vertex of both (pieces included), endpoints as vertex indices."""
+    sw, si = _all_vertices(source)
+    tw, ti = _all_vertices(target)
+    s_pts, t_pts = place_biped(sw), place_biped(tw)
+    return {
+        "format": "cvp-features/1",
+        "comment": "placed by benches/place_features.py (place_biped) from each mesh's own vertices",
+        "pairs": [{"name": k, "source": int(si[s_pts[k]]), "target": int(ti[t_pts[k]])} for k in s_pts],
+    }
+
+
 def _main_surface(obj) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(positions in the file's own space, faces, raw index per main vertex) of the main surface."""
     s = obj.surface()

@@ -12,6 +12,7 @@ import numpy as np
 from . import _core
 from .errors import FeatureError, FileFormatError
 from .results import ProposedPair
+from .envelope import envelope_endpoints
 from .rig import Mesh, Rig, load_any
 
 FORMAT = "cvp-features/1"
@@ -92,8 +93,10 @@ def parse_features(
             raise FeatureError(f"{path}: pair '{name}': 'added' must be a string (the reason)")
         added.append(why)
     ends = {
-        side: [_endpoint(path, n, side, pr[side]) for n, pr in zip(names, pairs)]
-        for side in ("source", "target")
+        side: envelope_endpoints(
+            obj, [_endpoint(path, n, side, pr[side]) for n, pr in zip(names, pairs)], path, names, side
+        )
+        for side, obj in (("source", source), ("target", target))
     }
 
     # A rig's positions are in its file's POSITION space; its surface is in skin space.

@@ -111,7 +111,8 @@ def _read_source_json(path: str) -> tuple[dict[str, Any], list[bytes]]:
 
 def _copy_material(doc: gl.GLTF2, blob: _Blob, tr: Transfer) -> int | None:
     """Copies the source material most of the target lands on, with its base colour texture."""
-    src = tr.source
+    # The faces the map landed on are the mapped source's: an envelope's, for a pieced source.
+    src = tr.cross_map.source
     faces = tr.cross_map.target_to_source.face
     faces = faces[faces >= 0]
     if not len(faces):

@@ -210,6 +210,39 @@ class FeatureEntry(TypedDict):
     added: str
 
 
+class EnvelopeSummary(TypedDict):
+    """How an envelope around a pieced character fits it (``report["envelope"]``, ``cvp-rs
+    info``); distances × the character's bbox diagonal."""
+
+    reason: str
+    vertices: int
+    faces: int
+    voxel_size: float
+    #: Envelope vertex → nearest part: largest and mean.
+    max_distance_to_parts: float
+    mean_distance_to_parts: float
+    #: Part vertex → envelope: largest.
+    max_distance_from_parts: float
+    #: Solid voxels left out of the ball (handles cut, pieces too far from the rest).
+    voxels_left_out: int
+
+
+class _PartRuleAlways(TypedDict):
+    part: int
+    vertices: int
+    #: Bounding-box diagonal × the character's.
+    size: float
+    rule: str
+    why: str
+
+
+class PartRule(_PartRuleAlways, total=False):
+    """How one target part off the mapped surface got its weights (``report["parts"]``)."""
+
+    #: The joint a ``rigid`` part follows.
+    joint: int
+
+
 class _TransferReportAlways(TypedDict):
     source: str
     target: str
@@ -236,6 +269,10 @@ class _TransferReportAlways(TypedDict):
     times: TransferTimes
     #: Problems a user must see (e.g. mirrored feature pairs), one sentence each.
     warnings: list[str]
+    #: The envelopes the maps ran on, per side, when the character is made of pieces.
+    envelope: dict[str, EnvelopeSummary]
+    #: Every target part off the mapped surface and the rule that gave it weights.
+    parts: list[PartRule]
 
 
 class TransferReport(_TransferReportAlways, total=False):
@@ -268,12 +305,14 @@ class RegistrationStats(TypedDict):
 __all__ = [
     "ClipInfo",
     "CrossStats",
+    "EnvelopeSummary",
     "CrossTimes",
     "Distortion",
     "FileInfo",
     "MaxInfluences",
     "MeshInfo",
     "MigrationSmoothing",
+    "PartRule",
     "PatchMismatch",
     "RegistrationStats",
     "Reprojection",

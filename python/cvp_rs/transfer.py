@@ -23,10 +23,23 @@ from . import _core
 from .atomic import write_atomic
 from .complete import complete_features
 from .cross import CrossMap, cross_parameterize
+from .envelope import (
+    EnvelopeMode,
+    PartsMode,
+    apply_part_rules,
+    check_modes,
+    envelope_of,
+    envelope_reason,
+    enveloped,
+    part_rules,
+    require_usable,
+    uv_from_envelope,
+    weights_from_envelope,
+)
 from .errors import ArgumentError, FileFormatError
-from .features import FeaturePairs, load_features
+from .features import FORMAT, FeaturePairs, load_features, parse_features
 from .gltf_writer import write_transfer
-from .results import FeatureEntry, MaxInfluences, TransferReport, TransferTimes
+from .results import EnvelopeSummary, FeatureEntry, MaxInfluences, PartRule, TransferReport, TransferTimes
 from .rig import Mesh, Rig, load_mesh, load_rig
 
 Progress = Callable[[str], None]
@@ -74,6 +87,8 @@ def transfer(
     clips: list[str] | None = None,
     progress: Progress | None = None,
     complete: bool = True,
+    envelope: EnvelopeMode = "auto",
+    parts: PartsMode = "auto",
 ) -> Transfer:
     """Gives `target` the skeleton, weights, UVs and clips of `source` (see the module docs).
 
@@ -82,15 +97,45 @@ def transfer(
     which then also guides the path network); ``complete=False`` uses the given pairs exactly,
     with the paths guided by affine fits of the pairs. Pairs that are already completed (a
     ``FeaturePairs`` with ``registered``) are used as they are.
+
+    A character made of pieces (no single component covers it: :func:`cvp_rs.envelope.
+    envelope_reason`) is mapped through an envelope around all its pieces (``envelope="auto"``;
+    ``"always"`` / ``"never"`` force it); target parts off the mapped surface get weights by
+    `parts` (``"auto"``, ``"nearest"``, ``"rigid"``: :mod:`cvp_rs.envelope`), and the report
+    lists each part's rule.
     """
     if max_influences not in (4, 8):
         raise ArgumentError(f"max_influences: must be 4 or 8, not {max_influences}")
+    check_modes(envelope, parts)
     log = progress or (lambda _msg: None)
     times: dict[str, float] = {}
     t0 = time.perf_counter()
-    src = source if isinstance(source, Rig) else load_rig(source)
-    tgt = target if isinstance(target, Mesh) else load_mesh(target)
-    pairs = features if isinstance(features, FeaturePairs) else load_features(features, src, tgt)
+    src0 = source if isinstance(source, Rig) else load_rig(source)
+    tgt0 = target if isinstance(target, Mesh) else load_mesh(target)
+    src, tgt = src0, tgt0
+    envelopes: dict[str, EnvelopeSummary] = {}
+    for side, obj in (("source", src0), ("target", tgt0)):
+        why = envelope_reason(obj) if envelope == "auto" else ("requested" if envelope == "always" else None)
+        if why is None:
+            continue
+        stand_in = envelope_of(obj)
+        e = enveloped(stand_in)
+        assert e is not None
+        require_usable(e.summary, os.path.basename(obj.path))
+        envelopes[side] = e.summary
+        log(
+            f"{side} {os.path.basename(obj.path)}: {why}: mapped through an envelope of "
+            f"{e.summary['vertices']} vertices (parts within "
+            f"{e.summary['max_distance_from_parts']:.1%} of the diagonal)"
+        )
+        if side == "source":
+            src = stand_in  # type: ignore[assignment]
+        else:
+            tgt = stand_in  # type: ignore[assignment]
+    if isinstance(features, FeaturePairs):
+        pairs = features if not envelopes else _onto_envelopes(features, src, tgt)
+    else:
+        pairs = load_features(features, src, tgt)
     names = [c.name for c in src.clips]
     if clips is not None:
         missing = [c for c in clips if c not in names]
@@ -144,6 +189,10 @@ def transfer(
         np.ascontiguousarray(s2t.bary, dtype=np.float64),
         max_influences,
     )
+    if enveloped(tgt) is not None:
+        r, part_list = _back_to_parts(r, tgt0, tgt, parts)
+    else:
+        r, part_list = _apply_rules(r, tgt0, parts)
     times["transfer"] = time.perf_counter() - t
     inside = r["joint_inside"]
     moved = len(r["joints_moved_inside"])
@@ -182,12 +231,16 @@ def transfer(
             transfer=times["transfer"],
         ),
         "warnings": feature_warnings(src, tgt, given_pairs, r["armature"]),
+        "envelope": envelopes,
+        "parts": part_list,
     }
     for w in report["warnings"]:
         log(f"warning: {w}")
+    for rule in part_list:
+        log(f"part {rule['part']} ({rule['vertices']} vertices): {rule['rule']}, {rule['why']}")
     return Transfer(
-        source=src,
-        target=tgt,
+        source=src0,
+        target=tgt0,
         pairs=pairs,
         cross_map=cm,
         armature=r["armature"],
@@ -203,6 +256,61 @@ def transfer(
         faces=r["faces"],
         vertex_of_output=r["vertex_of_output"],
     )
+
+
+def _onto_envelopes(pairs: FeaturePairs, src: Rig, tgt: Mesh) -> FeaturePairs:
+    """Pairs given as raw vertices of the original pieces, on the envelope stand-ins."""
+    data = {
+        "format": FORMAT,
+        "pairs": [
+            {"name": n, "source": int(a), "target": int(b), "added": why}
+            for n, a, b, why in zip(
+                pairs.names, pairs.source_vertex, pairs.target_vertex, pairs.added or [""] * len(pairs)
+            )
+        ],
+    }
+    return parse_features(data, src, tgt, pairs.path)
+
+
+def _apply_rules(r: dict, tgt: Mesh, parts: PartsMode) -> tuple[dict, list[PartRule]]:
+    """A target with parts beside its main surface: each part's weights by its rule."""
+    s = tgt.surface()
+    if len(s.components) == 1:
+        return r, []
+    comp, rules = part_rules(tgt, parts, s.raw_face_of_main_face)
+    r = dict(r)
+    r["weight_joints"], r["weights"] = apply_part_rules(r["weight_joints"], r["weights"], comp, rules)
+    return r, rules
+
+
+def _back_to_parts(r: dict, tgt: Mesh, stand_in: Mesh, parts: PartsMode) -> tuple[dict, list[PartRule]]:
+    """The transfer onto a target's envelope, given to the target's own vertices: weights from
+    the closest envelope point, then each part's rule; UVs from the closest envelope face."""
+    n_env = len(stand_in.positions)
+    joints, weights = weights_from_envelope(
+        tgt.positions, stand_in.positions, stand_in.faces, r["weight_joints"][:n_env], r["weights"][:n_env]
+    )
+    comp, rules = part_rules(tgt, parts, None)
+    joints, weights = apply_part_rules(joints, weights, comp, rules)
+    out = dict(r)
+    out["weight_joints"], out["weights"] = joints, weights
+    if r["uv"] is not None:
+        vo = np.asarray(r["vertex_of_output"], dtype=np.int64)
+        uv, faces, vertex_of_output = uv_from_envelope(
+            np.asarray(tgt.positions, dtype=np.float64),
+            np.asarray(tgt.faces, dtype=np.int64),
+            np.asarray(stand_in.positions, dtype=np.float64)[vo],
+            np.asarray(r["faces"], dtype=np.int64),
+            np.asarray(r["uv"]),
+        )
+        out["uv"], out["faces"], out["vertex_of_output"] = uv, faces, vertex_of_output
+        out["uv_seam_vertices_split"] = len(vertex_of_output) - len(tgt.positions)
+    else:
+        out["faces"] = np.asarray(tgt.faces, dtype=np.int64)
+        out["vertex_of_output"] = np.arange(len(tgt.positions))
+        out["uv_seam_vertices_split"] = 0
+    out["vertices_off_main_surface"] = len(tgt.positions)
+    return out, rules
 
 
 def feature_list(pairs: FeaturePairs) -> list[FeatureEntry]:

@@ -6,6 +6,7 @@
 mod complete;
 mod convert;
 mod cross;
+mod envelope;
 mod errors;
 mod mvc;
 mod register;
@@ -397,6 +398,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(complete::mirror_check, m)?)?;
     m.add_function(wrap_pyfunction!(transfer::snap_feature_pairs, m)?)?;
     m.add_function(wrap_pyfunction!(transfer::transfer, m)?)?;
+    m.add_function(wrap_pyfunction!(envelope::build_envelope, m)?)?;
+    m.add_function(wrap_pyfunction!(envelope::closest_points, m)?)?;
     mvc::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

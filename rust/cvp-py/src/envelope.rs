@@ -1,0 +1,83 @@
+//! Binding of the envelope around a character made of pieces (`cvp_core::mesh::envelope`) and of
+//! the closest-point queries that carry attributes between the envelope and the pieces.
+
+use cvp_core::error::CvpError;
+use cvp_core::mesh::bvh::FaceBvh;
+use cvp_core::mesh::envelope::{build_envelope as core_build_envelope, EnvelopeOptions};
+use numpy::PyReadonlyArray2;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::convert::{
+    arr1, arr2, faces_from_numpy, faces_to_numpy, points_from_numpy, points_to_numpy,
+};
+use crate::errors::run;
+
+/// One closed, manifold genus-0 envelope around every face of `positions`/`faces`
+/// (`cvp_core::mesh::envelope::build_envelope`). Returns `positions`, `faces` and the fit
+/// statistics (`voxel_size`, `max_distance_to_parts`, `mean_distance_to_parts`,
+/// `max_distance_from_parts`, `voxels_inside`, `voxels_left_out`).
+#[pyfunction]
+#[pyo3(signature = (positions, faces, resolution=96, closing_voxels=2.0, smoothing_iterations=12))]
+pub fn build_envelope<'py>(
+    py: Python<'py>,
+    positions: PyReadonlyArray2<'py, f64>,
+    faces: PyReadonlyArray2<'py, i64>,
+    resolution: usize,
+    closing_voxels: f64,
+    smoothing_iterations: usize,
+) -> PyResult<Bound<'py, PyDict>> {
+    let p = points_from_numpy("build_envelope", "positions", &positions)?;
+    let f = faces_from_numpy("build_envelope", &faces, p.len())?;
+    let opts = EnvelopeOptions {
+        resolution,
+        closing_voxels,
+        smoothing_iterations,
+    };
+    let env = run(py, "build_envelope", || core_build_envelope(&p, &f, &opts))?;
+    let d = PyDict::new(py);
+    d.set_item("positions", points_to_numpy(py, &env.positions)?)?;
+    d.set_item("faces", faces_to_numpy(py, &env.faces)?)?;
+    d.set_item("voxel_size", env.voxel_size)?;
+    d.set_item("max_distance_to_parts", env.max_distance_to_parts)?;
+    d.set_item("mean_distance_to_parts", env.mean_distance_to_parts)?;
+    d.set_item("max_distance_from_parts", env.max_distance_from_parts)?;
+    d.set_item("voxels_inside", env.voxels_inside)?;
+    d.set_item("voxels_left_out", env.voxels_left_out)?;
+    Ok(d)
+}
+
+/// For every point, the closest point of the mesh `positions`/`faces`: `(face (N,) int64,
+/// bary (N, 3), distance (N,))`, the lowest face index among equals.
+#[pyfunction]
+pub fn closest_points<'py>(
+    py: Python<'py>,
+    points: PyReadonlyArray2<'py, f64>,
+    positions: PyReadonlyArray2<'py, f64>,
+    faces: PyReadonlyArray2<'py, i64>,
+) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+    let q = points_from_numpy("closest_points", "points", &points)?;
+    let p = points_from_numpy("closest_points", "positions", &positions)?;
+    let f = faces_from_numpy("closest_points", &faces, p.len())?;
+    let hits = run(py, "closest_points", || {
+        if f.is_empty() {
+            return Err(CvpError::argument(
+                "closest_points: faces",
+                "there are none",
+            ));
+        }
+        if let Some(i) = q.iter().chain(&p).position(|x| !x.is_finite()) {
+            return Err(CvpError::argument(
+                "closest_points: points",
+                format!("point {i} (queries, then mesh vertices) is not finite"),
+            ));
+        }
+        let bvh = FaceBvh::new(&p, &f);
+        Ok(q.iter().map(|&x| bvh.closest_point(x)).collect::<Vec<_>>())
+    })?;
+    Ok((
+        arr1(py, hits.iter().map(|h| h.face as i64).collect()).into_any(),
+        arr2(py, hits.iter().flat_map(|h| h.bary).collect(), 3)?,
+        arr1(py, hits.iter().map(|h| h.distance).collect()).into_any(),
+    ))
+}
