@@ -79,7 +79,7 @@ def envelope_reason(obj: Rig | Mesh) -> str | None:
     )
 
 
-def envelope_of(obj: T, *, resolution: int = 96, closing_voxels: float = 2.0) -> T:
+def envelope_of(obj: T, *, resolution: int = 96, closing_voxels: float = 1.0) -> T:
     """A stand-in for `obj` whose mesh is one envelope around all its parts (see the module docs).
 
     For a :class:`Rig`, the stand-in's joints, weights and first UV set are those of the closest
@@ -91,7 +91,14 @@ def envelope_of(obj: T, *, resolution: int = 96, closing_voxels: float = 2.0) ->
     f = np.ascontiguousarray(obj.faces, dtype=np.int64)
     s = obj.surface()
     keep = s.component_of_face >= 0
-    env = _core.build_envelope(p, f[keep], resolution=resolution, closing_voxels=closing_voxels)
+    # Pieces farther apart than the closing bridges are left out of the ball: widen it (up to
+    # 4 voxels) until at most 5 % of the solid is.
+    closing = closing_voxels
+    while True:
+        env = _core.build_envelope(p, f[keep], resolution=resolution, closing_voxels=closing)
+        if env["voxels_left_out"] <= 0.05 * env["voxels_inside"] or closing >= 4.0:
+            break
+        closing = min(2.0 * closing, 4.0)
     ep, ef = env["positions"], env["faces"]
     used = np.unique(f[keep])
     diag = float(np.linalg.norm(np.ptp(p[used], axis=0)))
@@ -99,13 +106,14 @@ def envelope_of(obj: T, *, resolution: int = 96, closing_voxels: float = 2.0) ->
         "reason": envelope_reason(obj) or "requested",
         "vertices": int(len(ep)),
         "faces": int(len(ef)),
-        "voxel_size": float(env["voxel_size"]),
+        "voxel_size": float(env["voxel_size"]) / diag,
         "max_distance_to_parts": float(env["max_distance_to_parts"]) / diag,
         "mean_distance_to_parts": float(env["mean_distance_to_parts"]) / diag,
         "max_distance_from_parts": float(env["max_distance_from_parts"]) / diag,
         "voxels_left_out": int(env["voxels_left_out"]),
+        "closing_voxels": float(closing),
     }
-    nearest = _nearest_vertex(ep, p)
+    nearest = _nearest_vertex(ep, ef, p)
     meta = EnvelopeOf(original=obj, envelope_vertex_of_raw=nearest, summary=summary)
     if isinstance(obj, Rig):
         face, bary, _ = _core.closest_points(ep, p, f[keep])
@@ -192,15 +200,11 @@ def envelope_endpoints(
     return out
 
 
-def _nearest_vertex(points: np.ndarray, queries: np.ndarray) -> np.ndarray:
-    """Per query, the index of the nearest of `points` (lowest index among equals), in blocks."""
-    out = np.empty(len(queries), dtype=np.int64)
-    pp = (points * points).sum(axis=1)
-    for s in range(0, len(queries), 2048):
-        q = queries[s : s + 2048]
-        d = pp[None, :] - 2.0 * q @ points.T
-        out[s : s + 2048] = np.argmin(d, axis=1)
-    return out
+def _nearest_vertex(positions: np.ndarray, faces: np.ndarray, queries: np.ndarray) -> np.ndarray:
+    """Per query, the vertex nearest to it of the mesh's closest face (its largest barycentric
+    coordinate; the lower corner among equals)."""
+    face, bary, _ = _core.closest_points(np.ascontiguousarray(queries, dtype=np.float64), positions, faces)
+    return faces[face, np.argmax(bary, axis=1)]
 
 
 def _interpolate_influences(

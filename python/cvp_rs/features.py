@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 
 from . import _core
+from .envelope import envelope_endpoints
 from .errors import FeatureError, FileFormatError
 from .results import ProposedPair
-from .envelope import envelope_endpoints
 from .rig import Mesh, Rig, load_any
 
 FORMAT = "cvp-features/1"

@@ -225,6 +225,8 @@ class EnvelopeSummary(TypedDict):
     max_distance_from_parts: float
     #: Solid voxels left out of the ball (handles cut, pieces too far from the rest).
     voxels_left_out: int
+    #: The closing radius used (voxels): gaps up to about twice it are bridged.
+    closing_voxels: float
 
 
 class _PartRuleAlways(TypedDict):

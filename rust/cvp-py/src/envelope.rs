@@ -18,7 +18,7 @@ use crate::errors::run;
 /// statistics (`voxel_size`, `max_distance_to_parts`, `mean_distance_to_parts`,
 /// `max_distance_from_parts`, `voxels_inside`, `voxels_left_out`).
 #[pyfunction]
-#[pyo3(signature = (positions, faces, resolution=96, closing_voxels=2.0, smoothing_iterations=12))]
+#[pyo3(signature = (positions, faces, resolution=96, closing_voxels=1.0, smoothing_iterations=12))]
 pub fn build_envelope<'py>(
     py: Python<'py>,
     positions: PyReadonlyArray2<'py, f64>,

@@ -37,7 +37,7 @@ impl Default for EnvelopeOptions {
     fn default() -> Self {
         EnvelopeOptions {
             resolution: 96,
-            closing_voxels: 2.0,
+            closing_voxels: 1.0,
             smoothing_iterations: 12,
         }
     }
@@ -760,9 +760,17 @@ mod tests {
         for k in 0..4 {
             octahedron(DVec3::new(k as f64 * 2.1, 0.0, 0.0), 1.0, &mut soup);
         }
-        let env = build_envelope(&soup.0, &soup.1, &EnvelopeOptions::default()).unwrap();
+        // Gaps of 0.1 between the tips: 1.2 voxels at this resolution, bridged by a closing of 2.
+        let opts = EnvelopeOptions {
+            closing_voxels: 2.0,
+            ..Default::default()
+        };
+        let env = build_envelope(&soup.0, &soup.1, &opts).unwrap();
         check_sphere(&env);
         assert_eq!(env.voxels_left_out, 0);
+        // With a closing of 1 the same gaps are not bridged: all but one piece is left out.
+        let apart = build_envelope(&soup.0, &soup.1, &EnvelopeOptions::default()).unwrap();
+        assert!(apart.voxels_left_out > 2 * apart.voxels_inside);
         // Every piece's vertex is near the one envelope (the tips are the worst: smoothing rounds
         // them).
         assert!(
