@@ -93,7 +93,9 @@ def test_single_part_characters_need_no_envelope(rigs, meshes):
 def test_mannequin_onto_smpl_transfers_through_its_envelope(tmp_path):
     """The crash of the issue (one pair per joint → InternalError) is gone: eight pairs by the
     biped rule, the envelope, the completion; left joints land on SMPL's left (+X)."""
-    tr = cvp_rs.transfer(SOURCES / "GDQuest_mannequiny-0.3.0.glb", SMPL, _rule_pairs(tmp_path, "GDQuest_mannequiny-0.3.0.glb"))
+    tr = cvp_rs.transfer(
+        SOURCES / "GDQuest_mannequiny-0.3.0.glb", SMPL, _rule_pairs(tmp_path, "GDQuest_mannequiny-0.3.0.glb")
+    )
     assert "source" in tr.report["envelope"] and "target" not in tr.report["envelope"]
     assert tr.report["warnings"] == []
     names = tr.source.joint_names
@@ -123,7 +125,10 @@ def test_never_an_internal_error_without_the_envelope(tmp_path):
     are refused with a named FeatureError (not the cap-triangle InternalError of the issue)."""
     with pytest.raises(cvp_rs.FeatureError, match="pairs.json: pair '"):
         cvp_rs.transfer(
-            SOURCES / "GDQuest_mannequiny-0.3.0.glb", SMPL, _rule_pairs(tmp_path, "GDQuest_mannequiny-0.3.0.glb"), envelope="never"
+            SOURCES / "GDQuest_mannequiny-0.3.0.glb",
+            SMPL,
+            _rule_pairs(tmp_path, "GDQuest_mannequiny-0.3.0.glb"),
+            envelope="never",
         )
 
 
@@ -189,3 +194,36 @@ def test_bad_modes_are_named():
         _core.closest_points(np.zeros((1, 3)), np.zeros((3, 3)), np.zeros((0, 3), np.int64))
     with pytest.raises(cvp_rs.ArgumentError, match="envelope: resolution"):
         _core.build_envelope(np.eye(3), np.array([[0, 1, 2]]), resolution=2)
+
+
+def test_cli_transfer_and_info_say_when_an_envelope_is_used(tmp_path):
+    import subprocess
+
+    from cvp_rs import cli, envelope
+
+    assert cli.ENVELOPE_MODES == envelope.ENVELOPE_MODES and cli.PARTS_RULES == envelope.PARTS_RULES
+    mq = str(SOURCES / "GDQuest_mannequiny-0.3.0.glb")
+    info = subprocess.run([sys.executable, "-m", "cvp_rs", "info", mq], capture_output=True, text=True)
+    assert info.returncode == 0, info.stderr
+    assert "envelope         used: the largest of its 59 parts" in info.stdout, info.stdout
+    assert "parts within" in info.stdout
+    one = subprocess.run([sys.executable, "-m", "cvp_rs", "info", str(SMPL)], capture_output=True, text=True)
+    assert "envelope         not needed" in one.stdout
+    out = tmp_path / "o.glb"
+    cmd = [
+        sys.executable,
+        "-m",
+        "cvp_rs",
+        "transfer",
+        str(SOURCES / "CesiumMan.glb"),
+        str(_cut_smpl(tmp_path)),
+    ]
+    run = subprocess.run(
+        [*cmd, "--features", str(CESIUM), "-o", str(out), "--parts", "rigid"], capture_output=True, text=True
+    )
+    assert run.returncode == 0, run.stderr
+    assert "target smpl_cut.obj: the largest of its" in run.stderr and ": rigid, as asked" in run.stderr
+    bad = subprocess.run(
+        [*cmd, "--features", str(CESIUM), "-o", str(out), "--parts", "glued"], capture_output=True, text=True
+    )
+    assert bad.returncode == 2 and "invalid choice: 'glued'" in bad.stderr

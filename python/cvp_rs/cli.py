@@ -15,7 +15,13 @@ from . import __version__
 from .errors import CvpError
 
 if TYPE_CHECKING:
+    from .envelope import EnvelopeMode, PartsMode
     from .results import MaxInfluences
+
+# cvp_rs.envelope's ENVELOPE_MODES and PARTS_RULES, here so that the parser imports no numpy
+# (tests/test_envelope.py checks they agree).
+ENVELOPE_MODES = ("auto", "always", "never")
+PARTS_RULES = ("auto", "nearest", "rigid")
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
@@ -56,6 +62,8 @@ def _run_transfer(
     quiet: bool,
     preview: bool,
     complete: bool = True,
+    envelope: EnvelopeMode = "auto",
+    parts: PartsMode = "auto",
 ) -> int:
     from .transfer import report_json, transfer
 
@@ -63,7 +71,15 @@ def _run_transfer(
     if preview:
         _check_png(Path(out).with_suffix(".png"))
     tr = transfer(
-        source, target, features, max_influences=max_influences, clips=clips, progress=log, complete=complete
+        source,
+        target,
+        features,
+        max_influences=max_influences,
+        clips=clips,
+        progress=log,
+        complete=complete,
+        envelope=envelope,
+        parts=parts,
     )
     path = tr.save(out)
     log(f"wrote {path} ({path.stat().st_size} bytes)")
@@ -112,6 +128,8 @@ def _cmd_transfer(args: argparse.Namespace) -> int:
         quiet=args.quiet,
         preview=args.preview,
         complete=not args.no_complete,
+        envelope=args.envelope,
+        parts=args.parts,
     )
 
 
@@ -250,6 +268,20 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-complete",
         action="store_true",
         help="use the given feature pairs exactly (default: complete them first, see `features complete`)",
+    )
+    p.add_argument(
+        "--envelope",
+        choices=ENVELOPE_MODES,
+        default="auto",
+        help="map characters made of pieces through one envelope around them: auto (when no part "
+        "covers the character), always, never",
+    )
+    p.add_argument(
+        "--parts",
+        choices=PARTS_RULES,
+        default="auto",
+        help="weights of target parts off the mapped surface: nearest (closest surface point), rigid "
+        "(one joint per part), auto (rigid for small or enclosed parts)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(run=_cmd_transfer)

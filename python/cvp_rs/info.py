@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import os
 
-from .results import FileInfo, MeshInfo, RigInfo
+from .envelope import envelope_of, envelope_reason, enveloped
+from .results import EnvelopeSummary, FileInfo, MeshInfo, RigInfo
 from .rig import GLTF_SUFFIXES, Mesh, Rig, load_mesh, load_rig
 
 
@@ -25,6 +26,10 @@ def describe(path: str | os.PathLike[str]) -> FileInfo:
     else:
         obj = load_mesh(p)
     s = obj.surface()
+    envelope: EnvelopeSummary | None = None
+    if envelope_reason(obj) is not None:
+        e = enveloped(envelope_of(obj))
+        envelope = e.summary if e is not None else None
     if isinstance(obj, Rig):
         return RigInfo(
             file=p,
@@ -34,6 +39,7 @@ def describe(path: str | os.PathLike[str]) -> FileInfo:
             parts=len(obj.parts),
             parts_skinned=sum(1 for q in obj.parts if q.binding == "skinned"),
             parts_rigid=sum(1 for q in obj.parts if q.binding == "rigid"),
+            envelope=envelope,
             joints=obj.joint_count,
             joint_roots=[obj.joint_names[j] for j in range(obj.joint_count) if obj.joint_parents[j] < 0],
             influences_per_vertex=4 * obj.influence_sets,
@@ -44,7 +50,12 @@ def describe(path: str | os.PathLike[str]) -> FileInfo:
             ],
         )
     return MeshInfo(
-        file=p, kind="mesh", **s.summary(), bbox_diagonal=s.bbox_diagonal, parts=len(obj.part_names)
+        file=p,
+        kind="mesh",
+        **s.summary(),
+        bbox_diagonal=s.bbox_diagonal,
+        parts=len(obj.part_names),
+        envelope=envelope,
     )
 
 
@@ -82,6 +93,17 @@ def format_info(d: FileInfo) -> str:
         f"component {d['main_component']}: {d['main_vertices']} vertices, {d['main_faces']} faces, "
         f"{closed}, genus {genus}",
     )
+    e = d["envelope"]
+    if e is None:
+        row("envelope", "not needed: the main surface covers the character")
+    else:
+        row("envelope", f"used: {e['reason']}")
+        row(
+            "",
+            f"{e['vertices']} vertices, genus 0; parts within {e['max_distance_from_parts']:.1%} of "
+            f"the diagonal; envelope to parts {e['mean_distance_to_parts']:.2%} mean, "
+            f"{e['max_distance_to_parts']:.1%} max",
+        )
     row("size", f"bbox diagonal {d['bbox_diagonal']:.4g}")
     if d["kind"] == "rig":
         row("joints", f"{d['joints']} (roots: {', '.join(d['joint_roots'])})")

@@ -45,11 +45,32 @@ class ClipInfo(TypedDict):
     channels: int
 
 
+class EnvelopeSummary(TypedDict):
+    """How an envelope around a pieced character fits it (``report["envelope"]``, ``cvp-rs
+    info``); distances × the character's bbox diagonal."""
+
+    reason: str
+    vertices: int
+    faces: int
+    voxel_size: float
+    #: Envelope vertex → nearest part: largest and mean.
+    max_distance_to_parts: float
+    mean_distance_to_parts: float
+    #: Part vertex → envelope: largest.
+    max_distance_from_parts: float
+    #: Solid voxels left out of the ball (handles cut, pieces too far from the rest).
+    voxels_left_out: int
+    #: The closing radius used (voxels): gaps up to about twice it are bridged.
+    closing_voxels: float
+
+
 class _FileFacts(SurfaceSummary):
     file: str
     bbox_diagonal: float
     #: glTF primitives (rig or mesh), 1 for other formats.
     parts: int
+    #: The envelope a transfer maps this character through (it is made of pieces), else None.
+    envelope: EnvelopeSummary | None
 
 
 class MeshInfo(_FileFacts):
@@ -208,25 +229,6 @@ class FeatureEntry(TypedDict):
     target_vertex: int
     #: Why the completion added it; "" for a pair the user gave.
     added: str
-
-
-class EnvelopeSummary(TypedDict):
-    """How an envelope around a pieced character fits it (``report["envelope"]``, ``cvp-rs
-    info``); distances × the character's bbox diagonal."""
-
-    reason: str
-    vertices: int
-    faces: int
-    voxel_size: float
-    #: Envelope vertex → nearest part: largest and mean.
-    max_distance_to_parts: float
-    mean_distance_to_parts: float
-    #: Part vertex → envelope: largest.
-    max_distance_from_parts: float
-    #: Solid voxels left out of the ball (handles cut, pieces too far from the rest).
-    voxels_left_out: int
-    #: The closing radius used (voxels): gaps up to about twice it are bridged.
-    closing_voxels: float
 
 
 class _PartRuleAlways(TypedDict):
