@@ -14,12 +14,13 @@ from pathlib import Path
 import cvp_rs
 import numpy as np
 import pytest
-from cvp_rs import _core
+from cvp_rs import _core, results
 from cvp_rs.envelope import envelope_of, envelope_reason, enveloped
 from data_paths import FEATURES, SOURCES, TARGETS
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benches"))
 from place_features import biped_features_for  # noqa: E402
+from test_typing import check_shape  # noqa: E402
 
 pytestmark = pytest.mark.needs_data
 SMPL = TARGETS / "SMPL_human_man.obj"
@@ -80,6 +81,9 @@ def test_envelope_of_the_mannequin_is_one_closed_sphere_near_its_pieces(rigs):
     tip = int(np.argmax(world[:, 0]))  # +X = the character's left
     top = stand_in.joint_names[stand_in.joints[tip, np.argmax(stand_in.weights[tip])]]
     assert top.endswith(".l"), top
+    from cvp_rs.info import describe
+
+    check_shape(describe(rig.path), results.RigInfo, "describe")
     # Deterministic.
     again = envelope_of(rig)
     assert np.array_equal(again.positions, stand_in.positions) and np.array_equal(again.faces, stand_in.faces)
@@ -97,6 +101,7 @@ def test_mannequin_onto_smpl_transfers_through_its_envelope(tmp_path):
         SOURCES / "GDQuest_mannequiny-0.3.0.glb", SMPL, _rule_pairs(tmp_path, "GDQuest_mannequiny-0.3.0.glb")
     )
     assert "source" in tr.report["envelope"] and "target" not in tr.report["envelope"]
+    check_shape(tr.report, results.TransferReport, "report", complete=False)
     assert tr.report["warnings"] == []
     names = tr.source.joint_names
     for j, n in enumerate(names):
@@ -160,6 +165,8 @@ def test_rigid_parts_follow_one_joint_each(tmp_path):
     tr = cvp_rs.transfer(SOURCES / "CesiumMan.glb", _cut_smpl(tmp_path), CESIUM, parts="rigid")
     comp = cvp_rs.load_mesh(tmp_path / "smpl_cut.obj").surface()
     assert all(p["rule"] == "rigid" and "joint" in p for p in tr.report["parts"])
+    check_shape(tr.report, results.TransferReport, "report", complete=False)
+    check_shape(tr.report["parts"], list[results.PartRule], "parts")
     assert np.allclose(tr.weights[:, 0], 1.0) and np.all(tr.weights[:, 1:] == 0)
     assert len({p["joint"] for p in tr.report["parts"]}) >= 4, tr.report["parts"]
     assert len(tr.report["parts"]) == len(comp.components)

@@ -64,6 +64,8 @@ def _fits(value: object, tp: Any) -> bool:
         return isinstance(value, bool)
     if tp is str:
         return isinstance(value, str)
+    if _is_typeddict(tp):
+        return isinstance(value, dict)
     origin = typing.get_origin(tp)
     return isinstance(value, origin or tp) if isinstance(origin or tp, type) else True
 

@@ -70,7 +70,7 @@ class _FileFacts(SurfaceSummary):
     #: glTF primitives (rig or mesh), 1 for other formats.
     parts: int
     #: The envelope a transfer maps this character through (it is made of pieces), else None.
-    envelope: EnvelopeSummary | None
+    envelope: Optional[EnvelopeSummary]
 
 
 class MeshInfo(_FileFacts):
