@@ -110,8 +110,18 @@ def _pick(v: np.ndarray, mask: np.ndarray, score: np.ndarray, tol: float, tie: n
     return int(near[np.lexsort((near, tie[near]))[0]])
 
 
-def place_quadruped(v: np.ndarray, f: np.ndarray) -> dict[str, int]:
-    """Name → vertex index of `v` for the 14 quadruped landmarks of the module docs."""
+def place_quadruped(v: np.ndarray, f: np.ndarray, lenient: bool = False) -> dict[str, int]:
+    """Name → vertex index of `v` for the 14 quadruped landmarks of the module docs. `lenient`
+    leaves out a landmark whose region is empty (a low-poly mesh) instead of raising."""
+
+    def pick(*a) -> int:
+        try:
+            return _pick(*a)
+        except ValueError:
+            if not lenient:
+                raise
+            return -1
+
     fr = quadruped_frame(v, f)
     u = (v - v.min(0)) @ fr["up"]
     u = u - u.min()
@@ -122,17 +132,17 @@ def place_quadruped(v: np.ndarray, f: np.ndarray) -> dict[str, int]:
     off_mid = np.abs(lf)
     tl, th = 0.005 * big_l, 0.005 * big_h
     out: dict[str, int] = {}
-    out["nose"] = _pick(v, u >= big_h / 2, fw, tl, off_mid)
-    out["tail_tip"] = _pick(v, np.ones(len(v), bool), -fw, tl, off_mid)
+    out["nose"] = pick(v, u >= big_h / 2, fw, tl, off_mid)
+    out["tail_tip"] = pick(v, np.ones(len(v), bool), -fw, tl, off_mid)
     front35 = fw >= fw.max() - 0.35 * big_l
-    out["head_top"] = _pick(v, strip & front35, u, th, off_mid)
+    out["head_top"] = pick(v, strip & front35, u, th, off_mid)
     fn = fw[out["nose"]]
-    out["chin"] = _pick(v, strip & (fw >= fn - 0.10 * big_l), -u, th, off_mid)
+    out["chin"] = pick(v, strip & (fw >= fn - 0.10 * big_l), -u, th, off_mid)
     front = fw >= (fw.max() + fw.min()) / 2
     for side, sign in (("l", 1.0), ("r", -1.0)):
         m = front & (sign * lf > 0)
         centre = np.abs(sign * lf - (sign * lf[m]).mean())
-        out[f"{side}_ear"] = _pick(v, m, u, th, centre)
+        out[f"{side}_ear"] = pick(v, m, u, th, centre)
     cf = (fr["centroid"] - fr["mid"]) @ fr["forward"]
     cl = (fr["centroid"] - fr["mid"]) @ fr["left"]
     for end, fs in (("front", 1.0), ("hind", -1.0)):
@@ -144,13 +154,13 @@ def place_quadruped(v: np.ndarray, f: np.ndarray) -> dict[str, int]:
     paws = [out[k] for k in ("l_front_paw", "r_front_paw", "l_hind_paw", "r_hind_paw")]
     f_mid = float(fw[paws].mean())
     slab = strip & (np.abs(fw - f_mid) <= 0.03 * big_l)
-    out["back_mid"] = _pick(v, slab, u, th, off_mid)
-    out["belly_mid"] = _pick(v, slab, -u, th, off_mid)
+    out["back_mid"] = pick(v, slab, u, th, off_mid)
+    out["belly_mid"] = pick(v, slab, -u, th, off_mid)
     ub, ut = u[out["belly_mid"]], u[out["back_mid"]]
     band = strip & (u >= ub) & (u <= (ub + ut) / 2)
-    out["chest"] = _pick(v, band, fw, tl, off_mid)
-    out["rump"] = _pick(v, band, -fw, tl, off_mid)
-    return out
+    out["chest"] = pick(v, band, fw, tl, off_mid)
+    out["rump"] = pick(v, band, -fw, tl, off_mid)
+    return {k: i for k, i in out.items() if i >= 0}
 
 
 def place_biped(v: np.ndarray) -> dict[str, int]:
@@ -215,10 +225,25 @@ def _main_surface(obj) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return p, s.main_faces, s.raw_of_main_vertex
 
 
-def features_for(source: cvp_rs.Rig, target: cvp_rs.Mesh) -> dict:
+def features_for(
+    source: cvp_rs.Rig, target: cvp_rs.Mesh, names: list[str] | None = None, lenient: bool = False
+) -> dict:
+    """The quadruped pairs (all 14, or `names`). `lenient`: landmarks missing on either mesh are
+    left out, and a pair whose vertex an earlier pair already uses on either side is dropped
+    (a tailless koala's tail tip is its rump)."""
     sp, sf, _ = _main_surface(source)
     tp, tf, _ = _main_surface(target)
-    s_pts, t_pts = place_quadruped(sp, sf), place_quadruped(tp, tf)
+    s_pts, t_pts = place_quadruped(sp, sf, lenient), place_quadruped(tp, tf, lenient)
+    if names is not None or lenient:
+        keep: dict[str, int] = {}
+        used_s: set[int] = set()
+        used_t: set[int] = set()
+        for k in names or list(s_pts):
+            if k in s_pts and k in t_pts and s_pts[k] not in used_s and t_pts[k] not in used_t:
+                keep[k] = s_pts[k]
+                used_s.add(s_pts[k])
+                used_t.add(t_pts[k])
+        s_pts = keep
     return {
         "format": "cvp-features/1",
         "comment": "placed by benches/place_features.py from each mesh's own geometry",
