@@ -234,3 +234,18 @@ def test_cli_transfer_and_info_say_when_an_envelope_is_used(tmp_path):
         [*cmd, "--features", str(CESIUM), "-o", str(out), "--parts", "glued"], capture_output=True, text=True
     )
     assert bad.returncode == 2 and "invalid choice: 'glued'" in bad.stderr
+
+
+def test_a_non_manifold_target_is_repaired_by_its_envelope(tmp_path):
+    """SMPL with a fin: one extra triangle on an existing edge makes that edge non-manifold."""
+    m = cvp_rs.load_mesh(SMPL)
+    a, b = m.faces[0, 0], m.faces[0, 1]
+    tip = (m.positions[a] + m.positions[b]) / 2 + [0.0, 0.0, 0.05]
+    v = np.concatenate([m.positions, tip[None]])
+    f = np.concatenate([m.faces, [[a, b, len(m.positions)]]])
+    path = _write_obj(tmp_path / "fin.obj", v, f)
+    with pytest.raises(cvp_rs.MeshError, match=rf"fin.obj: edge \({min(a, b)}, {max(a, b)}\)|fin.obj: edge \({a}, {b}\)|fin.obj: edge \({b}, {a}\)"):
+        cvp_rs.transfer(SOURCES / "CesiumMan.glb", path, CESIUM, envelope="never")
+    tr = cvp_rs.transfer(SOURCES / "CesiumMan.glb", path, CESIUM)
+    assert "non-manifold" in tr.report["envelope"]["target"]["reason"]
+    assert len(tr.weights) == len(v) and np.allclose(tr.weights.sum(axis=1), 1.0, atol=1e-5)

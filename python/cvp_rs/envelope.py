@@ -58,12 +58,22 @@ class EnvelopeOf:
 
 
 def envelope_reason(obj: Rig | Mesh) -> str | None:
-    """Why `obj` needs an envelope (no single component covers the character), or None.
-
-    The largest component (by area) must span at least :data:`MIN_MAIN_EXTENT` of the whole
-    mesh's bounding box along every axis and hold at least :data:`MIN_MAIN_AREA` of its area.
+    """Why `obj` needs an envelope, or None: its main surface cannot carry the maps (non-manifold,
+    inconsistently oriented, a handle), or no single component covers the character: the largest
+    (by area) must span at least :data:`MIN_MAIN_EXTENT` of the whole mesh's bounding box along
+    every axis and hold at least :data:`MIN_MAIN_AREA` of its area.
     """
     s = obj.surface()
+    m = s.main
+    if not m.manifold or not m.consistently_oriented or m.genus != 0:
+        what = (
+            "non-manifold"
+            if not m.manifold
+            else "not consistently oriented"
+            if not m.consistently_oriented
+            else f"of genus {m.genus}"
+        )
+        return f"its main surface is {what}; the envelope around it is a genus-0 manifold"
     if len(s.components) == 1:
         return None
     used = np.unique(obj.faces[s.component_of_face >= 0])
