@@ -244,8 +244,51 @@ def test_a_non_manifold_target_is_repaired_by_its_envelope(tmp_path):
     v = np.concatenate([m.positions, tip[None]])
     f = np.concatenate([m.faces, [[a, b, len(m.positions)]]])
     path = _write_obj(tmp_path / "fin.obj", v, f)
-    with pytest.raises(cvp_rs.MeshError, match=rf"fin.obj: edge \({min(a, b)}, {max(a, b)}\)|fin.obj: edge \({a}, {b}\)|fin.obj: edge \({b}, {a}\)"):
+    with pytest.raises(
+        cvp_rs.MeshError,
+        match=rf"fin.obj: edge \({min(a, b)}, {max(a, b)}\): non-manifold",
+    ):
         cvp_rs.transfer(SOURCES / "CesiumMan.glb", path, CESIUM, envelope="never")
     tr = cvp_rs.transfer(SOURCES / "CesiumMan.glb", path, CESIUM)
     assert "non-manifold" in tr.report["envelope"]["target"]["reason"]
     assert len(tr.weights) == len(v) and np.allclose(tr.weights.sum(axis=1), 1.0, atol=1e-5)
+
+
+def test_features_complete_on_a_pieced_source_writes_points_on_its_pieces(tmp_path):
+    import subprocess
+
+    mq = SOURCES / "GDQuest_mannequiny-0.3.0.glb"
+    pairs = _rule_pairs(tmp_path, "GDQuest_mannequiny-0.3.0.glb")
+    out = tmp_path / "full.json"
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "cvp_rs",
+            "features",
+            "complete",
+            str(mq),
+            str(SMPL),
+            "--features",
+            str(pairs),
+            "-o",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert run.returncode == 0, run.stderr
+    assert "mapped through an envelope" in run.stderr
+    doc = json.loads(out.read_text())
+    assert len(doc["pairs"]) > 8 and any("added" in p for p in doc["pairs"])
+    # Every source point is a vertex of some piece (the file loads without the envelope's help).
+    rig = cvp_rs.load_rig(mq)
+    m = np.linalg.inv(rig.mesh_to_skin)
+    pos = rig.positions @ m[:3, :3].T + m[:3, 3]
+    for p in doc["pairs"]:
+        assert np.min(np.linalg.norm(pos - np.asarray(p["source"]), axis=1)) < 1e-9, p["name"]
+    # And it transfers as given.
+    tr = cvp_rs.transfer(mq, SMPL, out)
+    assert tr.report["feature_pairs_given"] == len(doc["pairs"]) or tr.report["feature_pairs"] >= len(
+        doc["pairs"]
+    )

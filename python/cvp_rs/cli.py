@@ -135,7 +135,8 @@ def _cmd_transfer(args: argparse.Namespace) -> int:
 
 def _cmd_features_complete(args: argparse.Namespace) -> int:
     from .complete import complete_features, save_features
-    from .rig import load_any
+    from .envelope import with_envelopes
+    from .rig import Mesh, Rig, load_any
 
     out = Path(args.output)
     if out.suffix.lower() != ".json":
@@ -148,6 +149,9 @@ def _cmd_features_complete(args: argparse.Namespace) -> int:
     src = load_any(args.source, prefer_rig=True)
     tgt = load_any(args.target, prefer_rig=False)
     log(f"loaded {os.path.basename(src.path)} and {os.path.basename(tgt.path)}")
+    if isinstance(src, Rig) and isinstance(tgt, Mesh):
+        # Pieced characters are completed (and previewed) on their envelopes, as transfer maps them.
+        src, tgt, _ = with_envelopes(src, tgt, "auto", log)
     fp = complete_features(src, tgt, args.features, spacing=args.spacing)  # type: ignore[arg-type]
     given = sum(1 for a in fp.added if not a)
     log(f"registered and completed: {len(fp) - given} pairs added to the {given} given")

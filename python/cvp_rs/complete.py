@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -19,6 +20,7 @@ import numpy as np
 
 from . import _core
 from .atomic import write_atomic
+from .envelope import EnvelopeMode, check_modes, original_vertices, with_envelopes
 from .errors import ArgumentError
 from .features import FORMAT, FeaturePairs, load_features
 from .results import ProposedPair
@@ -33,6 +35,8 @@ def complete_features(
     spacing: float = 0.05,
     max_distance: float = 0.03,
     min_bone: float = 0.03,
+    envelope: EnvelopeMode = "auto",
+    progress: Callable[[str], None] | None = None,
 ) -> FeaturePairs:
     """The given `pairs` followed by the pairs the completion adds (module docs; the rules in
     ``cvp_core::complete``). The result's ``added`` holds each pair's reason ("" for given
@@ -43,6 +47,10 @@ def complete_features(
     `max_distance`: how far (same unit) a registered point may lie off the target to be used;
     `min_bone`: bones shorter than this (relative to the source's diagonal) add nothing.
 
+    A character made of pieces is completed on its envelope, as :func:`cvp_rs.transfer` maps it
+    (`envelope`: ``auto``, ``always``, ``never``); the result's vertices are then the
+    envelope's, and :func:`save_features` writes the pieces' vertices nearest to them.
+
     Raises :class:`ArgumentError` for fewer than 4 pairs, coplanar source pairs or a source
     without a skinned skeleton, :class:`FeatureError` for a bad feature file.
     """
@@ -50,6 +58,9 @@ def complete_features(
     if not isinstance(src, Rig):
         raise ArgumentError(f"{src.path}: completion reads the source's skeleton; it has none")
     tgt = load_any(target, prefer_rig=False)
+    check_modes(envelope, "auto")
+    if not isinstance(pairs, FeaturePairs):
+        src, tgt, _ = with_envelopes(src, tgt, envelope, progress or (lambda _m: None))  # type: ignore[arg-type]
     fp = pairs if isinstance(pairs, FeaturePairs) else load_features(pairs, src, tgt)
     if len(fp) < 4:
         raise ArgumentError(f"{fp.path}: {len(fp)} pairs; completion needs at least 4 (not coplanar)")
@@ -93,6 +104,7 @@ def features_json(fp: FeaturePairs, source: Rig | Mesh, target: Rig | Mesh) -> d
     POSITION space, a mesh's coordinates), ``"added": reason`` on added pairs."""
 
     def file_space(obj: Rig | Mesh, raw: np.ndarray) -> np.ndarray:
+        obj, raw = original_vertices(obj, raw)
         p = np.asarray(obj.positions, dtype=np.float64)[raw]
         if isinstance(obj, Rig):
             m = np.linalg.inv(obj.mesh_to_skin)

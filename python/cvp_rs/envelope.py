@@ -20,6 +20,8 @@ Parts rules (:data:`PARTS_RULES`) for every target vertex off the surface the ma
 from __future__ import annotations
 
 import dataclasses
+import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal, TypeVar
 
@@ -164,6 +166,48 @@ def envelope_of(obj: T, *, resolution: int = 96, closing_voxels: float = 1.0) ->
         )
     out.__dict__["envelope"] = meta  # frozen dataclass: no setattr
     return out
+
+
+def with_envelopes(
+    source: Rig, target: Mesh, mode: EnvelopeMode, log: Callable[[str], None]
+) -> tuple[Rig, Mesh, dict[str, EnvelopeSummary]]:
+    """The source and target as the maps take them: each replaced by its envelope stand-in when
+    `mode` says so (``auto``: when :func:`envelope_reason` gives a reason), with the summaries
+    of those used by side (``"source"``, ``"target"``)."""
+    out: list[Rig | Mesh] = []
+    summaries: dict[str, EnvelopeSummary] = {}
+    for side, obj in (("source", source), ("target", target)):
+        why = envelope_reason(obj) if mode == "auto" else ("requested" if mode == "always" else None)
+        if why is None or enveloped(obj) is not None:
+            out.append(obj)
+            continue
+        stand_in = envelope_of(obj)
+        e = enveloped(stand_in)
+        assert e is not None
+        require_usable(e.summary, os.path.basename(obj.path))
+        summaries[side] = e.summary
+        log(
+            f"{side} {os.path.basename(obj.path)}: {why}: mapped through an envelope of "
+            f"{e.summary['vertices']} vertices (parts within "
+            f"{e.summary['max_distance_from_parts']:.1%} of the diagonal)"
+        )
+        out.append(stand_in)
+    src, tgt = out
+    assert isinstance(src, Rig) and isinstance(tgt, Mesh)
+    return src, tgt, summaries
+
+
+def original_vertices(obj: Rig | Mesh, vertices: np.ndarray) -> tuple[Rig | Mesh, np.ndarray]:
+    """(the object a file's endpoints refer to, the vertices there): for an envelope stand-in,
+    its original and, per envelope vertex, the nearest vertex of the original's closest face."""
+    e = enveloped(obj)
+    if e is None:
+        return obj, np.asarray(vertices)
+    orig = e.original
+    pts = np.ascontiguousarray(obj.positions[np.asarray(vertices, dtype=np.int64)], dtype=np.float64)
+    used = orig.surface().component_of_face >= 0
+    faces = np.ascontiguousarray(orig.faces[used], dtype=np.int64)
+    return orig, _nearest_vertex(np.ascontiguousarray(orig.positions, dtype=np.float64), faces, pts)
 
 
 def enveloped(obj: Rig | Mesh) -> EnvelopeOf | None:

@@ -28,18 +28,16 @@ from .envelope import (
     PartsMode,
     apply_part_rules,
     check_modes,
-    envelope_of,
-    envelope_reason,
     enveloped,
     part_rules,
-    require_usable,
     uv_from_envelope,
     weights_from_envelope,
+    with_envelopes,
 )
 from .errors import ArgumentError, FileFormatError
 from .features import FORMAT, FeaturePairs, load_features, parse_features
 from .gltf_writer import write_transfer
-from .results import EnvelopeSummary, FeatureEntry, MaxInfluences, PartRule, TransferReport, TransferTimes
+from .results import FeatureEntry, MaxInfluences, PartRule, TransferReport, TransferTimes
 from .rig import Mesh, Rig, load_mesh, load_rig
 
 Progress = Callable[[str], None]
@@ -112,26 +110,7 @@ def transfer(
     t0 = time.perf_counter()
     src0 = source if isinstance(source, Rig) else load_rig(source)
     tgt0 = target if isinstance(target, Mesh) else load_mesh(target)
-    src, tgt = src0, tgt0
-    envelopes: dict[str, EnvelopeSummary] = {}
-    for side, obj in (("source", src0), ("target", tgt0)):
-        why = envelope_reason(obj) if envelope == "auto" else ("requested" if envelope == "always" else None)
-        if why is None:
-            continue
-        stand_in = envelope_of(obj)
-        e = enveloped(stand_in)
-        assert e is not None
-        require_usable(e.summary, os.path.basename(obj.path))
-        envelopes[side] = e.summary
-        log(
-            f"{side} {os.path.basename(obj.path)}: {why}: mapped through an envelope of "
-            f"{e.summary['vertices']} vertices (parts within "
-            f"{e.summary['max_distance_from_parts']:.1%} of the diagonal)"
-        )
-        if side == "source":
-            src = stand_in  # type: ignore[assignment]
-        else:
-            tgt = stand_in  # type: ignore[assignment]
+    src, tgt, envelopes = with_envelopes(src0, tgt0, envelope, log)
     if isinstance(features, FeaturePairs):
         pairs = features if not envelopes else _onto_envelopes(features, src, tgt)
     else:
