@@ -292,3 +292,41 @@ def test_features_complete_on_a_pieced_source_writes_points_on_its_pieces(tmp_pa
     assert tr.report["feature_pairs_given"] == len(doc["pairs"]) or tr.report["feature_pairs"] >= len(
         doc["pairs"]
     )
+
+
+def test_the_mannequin_largest_piece_alone_never_hits_an_internal_error(tmp_path):
+    """The issue's crash path (the 334-vertex piece mapped alone, its hole capped): pairs by
+    farthest-point sampling on the piece, targets at the same bbox-relative places on SMPL,
+    with and without completion. Before the cap fix of issue 15 this raised InternalError ("a
+    cap triangle touches its hole's rim"); 24 seeded cases were run by hand, 4 are kept here."""
+    r = cvp_rs.load_rig(SOURCES / "GDQuest_mannequiny-0.3.0.glb")
+    m = cvp_rs.load_mesh(SMPL)
+    rv = r.surface().raw_of_main_vertex
+    sp = r.positions[rv]
+    rng = np.random.default_rng(0)
+    lo, hi = sp.min(0), sp.max(0)
+    tl, th = m.positions.min(0), m.positions.max(0)
+    done = 0
+    for k in (6, 7, 8, 9):
+        idx = [int(rng.integers(len(rv)))]
+        for _ in range(k - 1):
+            idx.append(int(np.argmax(np.min(np.linalg.norm(sp[:, None] - sp[idx][None], axis=2), axis=1))))
+        tp = tl + (sp[idx] - lo) / (hi - lo) * (th - tl)
+        tv = [int(np.argmin(np.linalg.norm(m.positions - p, axis=1))) for p in tp]
+        doc = {
+            "format": "cvp-features/1",
+            "pairs": [
+                {"name": f"p{i}", "source": int(rv[a]), "target": b} for i, (a, b) in enumerate(zip(idx, tv))
+            ],
+        }
+        f = tmp_path / f"piece{k}.json"
+        f.write_text(json.dumps(doc))
+        for complete in (True, False):
+            try:
+                cvp_rs.transfer(r, m, f, envelope="never", complete=complete)
+                done += 1
+            except cvp_rs.InternalError:
+                raise
+            except cvp_rs.CvpError:
+                pass  # a named refusal is fine
+    assert done >= 4
