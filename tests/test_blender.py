@@ -70,7 +70,27 @@ def _with_first_animation(path: Path, k: int, out: Path) -> Path:
 @pytest.mark.parametrize("name", PAIRS)
 def test_blender_imports_and_poses_the_output(tmp_path, name):
     s, t, f = pair_files(name)
-    tr = cvp_rs.transfer(s, t, f)
+    _check_in_blender(cvp_rs.transfer(s, t, f), tmp_path)
+
+
+@pytest.mark.parametrize("case", ["pieced source", "pieced target"])
+def test_blender_imports_and_poses_transfers_through_envelopes(tmp_path, case):
+    """The mannequin (59 pieces) onto SMPL, and CesiumMan onto SMPL cut into segments."""
+    from data_paths import FEATURES, SOURCES, TARGETS
+    from test_envelope import _cut_smpl, _rule_pairs
+
+    smpl = TARGETS / "SMPL_human_man.obj"
+    if case == "pieced source":
+        mq = "GDQuest_mannequiny-0.3.0.glb"
+        tr = cvp_rs.transfer(SOURCES / mq, smpl, _rule_pairs(tmp_path, mq))
+    else:
+        cesium = FEATURES / "CesiumMan__SMPL_human_man.json"
+        tr = cvp_rs.transfer(SOURCES / "CesiumMan.glb", _cut_smpl(tmp_path), cesium)
+    assert tr.report["envelope"]
+    _check_in_blender(tr, tmp_path)
+
+
+def _check_in_blender(tr: cvp_rs.Transfer, tmp_path: Path) -> None:
     path = tr.save(tmp_path / "out.glb")
     n = len(tr.target.positions)
     out = cvp_rs.load_rig(path)
