@@ -424,29 +424,29 @@ def uv_from_envelope(
         uv_of_corner[:, k] = np.einsum("nk,nkc->nc", bary, out_uv[corners].astype(np.float64))
     uv_of_corner = uv_of_corner.astype(np.float32)
     n = len(raw_positions)
-    uv = np.zeros((n, 2), np.float32)
-    have = np.zeros(n, bool)
-    faces = raw_faces.copy()
-    copies: dict[tuple[int, float, float], int] = {}
-    extra_uv: list[np.ndarray] = []
-    extra_vertex: list[int] = []
-    for fi in range(len(raw_faces)):
-        for k in range(3):
-            v = int(raw_faces[fi, k])
-            t = uv_of_corner[fi, k]
-            if not have[v]:
-                uv[v], have[v] = t, True
-            elif not np.array_equal(uv[v], t):
-                key = (v, float(t[0]), float(t[1]))
-                if key not in copies:
-                    copies[key] = n + len(extra_vertex)
-                    extra_vertex.append(v)
-                    extra_uv.append(t)
-                faces[fi, k] = copies[key]
-    # Vertices in no face keep (0, 0).
-    all_uv = np.concatenate([uv, np.asarray(extra_uv, np.float32).reshape(-1, 2)])
-    vertex_of_output = np.concatenate([np.arange(n), np.asarray(extra_vertex, np.int64)])
-    return all_uv, faces, vertex_of_output
+    corner_vertex = raw_faces.reshape(-1).astype(np.int64)
+    corner_uv = uv_of_corner.reshape(-1, 2)
+    # Distinct (vertex, uv) per corner, in corner order: a vertex's first one keeps its index,
+    # the others become copies appended in the order they first appear.
+    bits = np.ascontiguousarray(corner_uv).view(np.int32).astype(np.int64)
+    key = np.column_stack([corner_vertex, bits])
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    order = np.argsort(first, kind="stable")  # distinct keys by first appearance
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    key_vertex = corner_vertex[first[order]]
+    is_first = np.zeros(len(order), bool)
+    _, first_of_vertex = np.unique(key_vertex, return_index=True)
+    is_first[first_of_vertex] = True
+    out_index = np.empty(len(order), np.int64)
+    out_index[is_first] = key_vertex[is_first]
+    out_index[~is_first] = n + np.arange(int((~is_first).sum()))
+    faces = out_index[rank[inverse]].reshape(-1, 3)
+    uv = np.zeros((n + int((~is_first).sum()), 2), np.float32)  # vertices in no face: (0, 0)
+    uv[out_index] = corner_uv[first[order]]
+    vertex_of_output = np.concatenate([np.arange(n), key_vertex[~is_first]])
+    return uv, faces, vertex_of_output
 
 
 def require_usable(summary: EnvelopeSummary, name: str) -> None:
