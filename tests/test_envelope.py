@@ -330,3 +330,19 @@ def test_the_mannequin_largest_piece_alone_never_hits_an_internal_error(tmp_path
             except cvp_rs.CvpError:
                 pass  # a named refusal is fine
     assert done >= 4
+
+
+def test_uv_from_envelope_copies_vertices_on_a_seam():
+    """A square of two triangles whose envelope faces lie in two UV charts (chart B = chart A
+    moved by 10 in u): the two shared corners are copied, each face keeps its own chart."""
+    from cvp_rs.envelope import uv_from_envelope
+
+    raw = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
+    faces = np.array([[0, 1, 2], [0, 2, 3]])
+    out_p = np.concatenate([raw[[0, 1, 2]], raw[[0, 2, 3]]])
+    out_f = np.array([[0, 1, 2], [3, 4, 5]])
+    out_uv = np.concatenate([out_p[:3, :2], out_p[3:, :2] + [10.0, 0.0]]).astype(np.float32)
+    uv, f, vo = uv_from_envelope(raw, faces, out_p, out_f, out_uv)
+    assert len(uv) == 6 and list(vo) == [0, 1, 2, 3, 0, 2]
+    assert f.tolist() == [[0, 1, 2], [4, 5, 3]]
+    assert np.allclose(uv[f[0]], raw[faces[0], :2]) and np.allclose(uv[f[1]], raw[faces[1], :2] + [10, 0])
