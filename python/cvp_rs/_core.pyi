@@ -34,6 +34,8 @@ __all__ = [
     "mirror_check",
     "snap_feature_pairs",
     "transfer",
+    "build_envelope",
+    "closest_points",
     "smooth_over_edges",
     "reproject_map",
     "MvcCage",
@@ -201,6 +203,28 @@ class _TransferDict(TypedDict):
     vertex_of_output: _I64  # (N + S,)
     uv_seam_vertices_split: int
     vertices_off_main_surface: int
+
+class _EnvelopeDict(TypedDict):
+    positions: _F64  # (V, 3)
+    faces: _I64  # (F, 3)
+    voxel_size: float
+    max_distance_to_parts: float
+    mean_distance_to_parts: float
+    max_distance_from_parts: float
+    voxels_inside: int
+    voxels_left_out: int
+
+def build_envelope(
+    positions: _F64,
+    faces: _I64,
+    resolution: int = 96,
+    closing_voxels: float = 1.0,
+    smoothing_iterations: int = 12,
+) -> _EnvelopeDict:
+    """One closed, manifold genus-0 envelope around every face (cvp_core::mesh::envelope)."""
+
+def closest_points(points: _F64, positions: _F64, faces: _I64) -> tuple[_I64, _F64, _F64]:
+    """(face, bary (N, 3), distance) of the closest point of the mesh to every point."""
 
 def load_rig(path: str | PathLike[str]) -> _RigDict:
     """Rig arrays (see ``cvp_rs.Rig``)."""

@@ -23,7 +23,7 @@ import dataclasses
 import os
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal, TypeVar
+from typing import Literal, overload
 
 import numpy as np
 
@@ -45,8 +45,6 @@ EnvelopeMode = Literal["auto", "always", "never"]
 PartsMode = Literal["auto", "nearest", "rigid"]
 PARTS_RULES: tuple[PartsMode, ...] = ("auto", "nearest", "rigid")
 ENVELOPE_MODES: tuple[EnvelopeMode, ...] = ("auto", "always", "never")
-
-T = TypeVar("T", Rig, Mesh)
 
 
 @dataclass(frozen=True)
@@ -91,7 +89,13 @@ def envelope_reason(obj: Rig | Mesh) -> str | None:
     )
 
 
-def envelope_of(obj: T, *, resolution: int = 96, closing_voxels: float = 1.0) -> T:
+@overload
+def envelope_of(obj: Rig, *, resolution: int = ..., closing_voxels: float = ...) -> Rig: ...
+@overload
+def envelope_of(obj: Mesh, *, resolution: int = ..., closing_voxels: float = ...) -> Mesh: ...
+@overload
+def envelope_of(obj: Rig | Mesh, *, resolution: int = ..., closing_voxels: float = ...) -> Rig | Mesh: ...
+def envelope_of(obj: Rig | Mesh, *, resolution: int = 96, closing_voxels: float = 1.0) -> Rig | Mesh:
     """A stand-in for `obj` whose mesh is one envelope around all its parts (see the module docs).
 
     For a :class:`Rig`, the stand-in's joints, weights and first UV set are those of the closest
@@ -127,6 +131,7 @@ def envelope_of(obj: T, *, resolution: int = 96, closing_voxels: float = 1.0) ->
     }
     nearest = _nearest_vertex(ep, ef, p)
     meta = EnvelopeOf(original=obj, envelope_vertex_of_raw=nearest, summary=summary)
+    out: Rig | Mesh
     if isinstance(obj, Rig):
         face, bary, _ = _core.closest_points(ep, p, f[keep])
         corners = f[keep][face]

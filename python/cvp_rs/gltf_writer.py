@@ -20,6 +20,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pygltflib as gl
 
+from .rig import Rig
+
 if TYPE_CHECKING:
     from .transfer import Transfer
 
@@ -113,6 +115,7 @@ def _copy_material(doc: gl.GLTF2, blob: _Blob, tr: Transfer) -> int | None:
     """Copies the source material most of the target lands on, with its base colour texture."""
     # The faces the map landed on are the mapped source's: an envelope's, for a pieced source.
     src = tr.cross_map.source
+    assert isinstance(src, Rig)
     faces = tr.cross_map.target_to_source.face
     faces = faces[faces >= 0]
     if not len(faces):

@@ -28,8 +28,8 @@ def describe(path: str | os.PathLike[str]) -> FileInfo:
     s = obj.surface()
     envelope: EnvelopeSummary | None = None
     if envelope_reason(obj) is not None:
-        e = enveloped(envelope_of(obj))
-        envelope = e.summary if e is not None else None
+        wrapped = enveloped(envelope_of(obj))
+        envelope = wrapped.summary if wrapped is not None else None
     if isinstance(obj, Rig):
         return RigInfo(
             file=p,

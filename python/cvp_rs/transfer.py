@@ -16,6 +16,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -39,6 +40,9 @@ from .features import FORMAT, FeaturePairs, load_features, parse_features
 from .gltf_writer import write_transfer
 from .results import FeatureEntry, MaxInfluences, PartRule, TransferReport, TransferTimes
 from .rig import Mesh, Rig, load_mesh, load_rig
+
+if TYPE_CHECKING:
+    from ._core import _TransferDict
 
 Progress = Callable[[str], None]
 
@@ -251,18 +255,20 @@ def _onto_envelopes(pairs: FeaturePairs, src: Rig, tgt: Mesh) -> FeaturePairs:
     return parse_features(data, src, tgt, pairs.path)
 
 
-def _apply_rules(r: dict, tgt: Mesh, parts: PartsMode) -> tuple[dict, list[PartRule]]:
+def _apply_rules(r: _TransferDict, tgt: Mesh, parts: PartsMode) -> tuple[_TransferDict, list[PartRule]]:
     """A target with parts beside its main surface: each part's weights by its rule."""
     s = tgt.surface()
     if len(s.components) == 1:
         return r, []
     comp, rules = part_rules(tgt, parts, s.raw_face_of_main_face)
-    r = dict(r)
+    r = r.copy()
     r["weight_joints"], r["weights"] = apply_part_rules(r["weight_joints"], r["weights"], comp, rules)
     return r, rules
 
 
-def _back_to_parts(r: dict, tgt: Mesh, stand_in: Mesh, parts: PartsMode) -> tuple[dict, list[PartRule]]:
+def _back_to_parts(
+    r: _TransferDict, tgt: Mesh, stand_in: Mesh, parts: PartsMode
+) -> tuple[_TransferDict, list[PartRule]]:
     """The transfer onto a target's envelope, given to the target's own vertices: weights from
     the closest envelope point, then each part's rule; UVs from the closest envelope face."""
     n_env = len(stand_in.positions)
@@ -271,7 +277,7 @@ def _back_to_parts(r: dict, tgt: Mesh, stand_in: Mesh, parts: PartsMode) -> tupl
     )
     comp, rules = part_rules(tgt, parts, None)
     joints, weights = apply_part_rules(joints, weights, comp, rules)
-    out = dict(r)
+    out = r.copy()
     out["weight_joints"], out["weights"] = joints, weights
     if r["uv"] is not None:
         vo = np.asarray(r["vertex_of_output"], dtype=np.int64)
