@@ -346,3 +346,32 @@ def test_uv_from_envelope_copies_vertices_on_a_seam():
     assert len(uv) == 6 and list(vo) == [0, 1, 2, 3, 0, 2]
     assert f.tolist() == [[0, 1, 2], [4, 5, 3]]
     assert np.allclose(uv[f[0]], raw[faces[0], :2]) and np.allclose(uv[f[1]], raw[faces[1], :2] + [10, 0])
+
+
+def test_transfers_through_envelopes_are_the_same_bytes_for_any_thread_count(tmp_path):
+    import hashlib
+    import os
+    import subprocess
+
+    mq = SOURCES / "GDQuest_mannequiny-0.3.0.glb"
+    pairs = _rule_pairs(tmp_path, "GDQuest_mannequiny-0.3.0.glb")
+    cut = _cut_smpl(tmp_path)
+    for source, target, feats in ((mq, SMPL, pairs), (SOURCES / "CesiumMan.glb", cut, CESIUM)):
+        digests = []
+        for threads in ("1", "2"):
+            out = tmp_path / f"out_{threads}.glb"
+            env = dict(os.environ, RAYON_NUM_THREADS=threads)
+            cmd = [
+                sys.executable,
+                "-m",
+                "cvp_rs",
+                "transfer",
+                str(source),
+                str(target),
+                "--features",
+                str(feats),
+            ]
+            r = subprocess.run([*cmd, "-o", str(out), "--quiet"], capture_output=True, text=True, env=env)
+            assert r.returncode == 0, r.stderr
+            digests.append(hashlib.sha256(out.read_bytes()).hexdigest())
+        assert digests[0] == digests[1], source.name
