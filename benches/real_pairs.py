@@ -285,6 +285,8 @@ class Case:
     features: Path
     subset: list[str] | None  # None: the file as given
     answer_key: Path | None = None  # the target's own rig
+    #: Pairs from cvp_rs.suggest_features instead of the file (which still gives the landmarks).
+    suggest: bool = False
 
 
 def biped(name: str) -> bool:
@@ -314,7 +316,9 @@ def knight_front_back_corrected(out: Path = KNIGHT_CORRECTED) -> Path:
     return out
 
 
-def all_cases() -> list[Case]:
+def all_cases(suggest: bool = False) -> list[Case]:
+    """Every case; with `suggest`, each pair (not the extra demo rows) once more with suggested
+    pairs."""
     out = []
     for fp in sorted(FEATURES.glob("*.json")):
         s, t = fp.stem.split("__")
@@ -336,6 +340,15 @@ def all_cases() -> list[Case]:
         key = SOURCES / (Path(t).stem.removesuffix("_static") + ".glb")
         for subset in (None, SPARSE_QUADRUPED):
             out.append(Case(f"{src.stem} → {tgt.stem} (key)", src, tgt, feature_path(s, t), subset, key))
+    if suggest:
+        extra = []
+        seen = set()
+        for c in out:
+            plain = "(" not in c.label.replace("(key)", "")
+            if c.subset is None and (c.source, c.target) not in seen and plain:
+                seen.add((c.source, c.target))
+                extra.append(Case(c.label, c.source, c.target, c.features, None, c.answer_key, suggest=True))
+        out += extra
     return out
 
 
@@ -406,7 +419,10 @@ def rig_metrics(
 def run_case(case: Case, pictures: Path | None) -> dict:
     rig = cvp_rs.load_rig(case.source)
     tgt = cvp_rs.load_mesh(case.target)
-    pairs = cvp_rs.parse_features(_features(case), rig, tgt, path=str(case.features))
+    if case.suggest:
+        pairs = cvp_rs.suggest_features(rig, tgt)
+    else:
+        pairs = cvp_rs.parse_features(_features(case), rig, tgt, path=str(case.features))
     ssurf, tsurf = rig.surface(), tgt.surface()
     tp = tgt.positions
     diag = tsurf.bbox_diagonal
@@ -437,7 +453,7 @@ def run_case(case: Case, pictures: Path | None) -> dict:
 
     row = {
         "case": case.label,
-        "features": "full" if case.subset is None else "sparse",
+        "features": "suggested" if case.suggest else "full" if case.subset is None else "sparse",
         "feature_file": case.features.name,
         "pairs": len(pairs),
         "pairs_used": tr.report["feature_pairs"],
@@ -658,6 +674,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--pictures", default=None, help="folder for the previews (default: a temporary one)")
     ap.add_argument("--no-pictures", action="store_true")
     ap.add_argument(
+        "--suggest", action="store_true", help="add a row per pair with cvp_rs.suggest_features' pairs"
+    )
+    ap.add_argument(
         "--option",
         action="append",
         default=[],
@@ -673,7 +692,7 @@ def main(argv: list[str] | None = None) -> int:
     if pictures is not None:
         pictures.mkdir(parents=True, exist_ok=True)
     rows = []
-    for c in all_cases():
+    for c in all_cases(args.suggest):
         t = time.perf_counter()
         try:
             r = run_case(c, pictures)

@@ -19,6 +19,7 @@ from .mvc import MvcCage, VolumeMapResult, mvc_interpolate, mvc_weights, volume_
 from .register import Registration, register
 from .results import CrossStats, PatchMismatch, PatchNormalMismatch, SurfaceSummary, TransferReport
 from .rig import Channel, Clip, Mesh, Part, Rig, load_mesh, load_rig
+from .suggest import suggest_features
 from .surface import DEFAULT_WELD_TOLERANCE, Component, Surface
 from .transfer import Transfer, transfer
 
@@ -35,6 +36,7 @@ __all__ = [
     "cross_parameterize",
     "complete_features",
     "save_features",
+    "suggest_features",
     "DEFAULT_WELD_TOLERANCE",
     "ArgumentError",
     "Channel",

@@ -118,8 +118,11 @@ def features_json(fp: FeaturePairs, source: Rig | Mesh, target: Rig | Mesh) -> d
         pair: dict = {"name": name, "source": sp[i].tolist(), "target": tp[i].tolist()}
         if reasons[i]:
             pair["added"] = reasons[i]
+        if fp.confidence:
+            pair["confidence"] = fp.confidence[i]
+            pair["reason"] = fp.reasons[i]
         out.append(pair)
-    return {
+    doc: dict = {
         "format": FORMAT,
         "source_file": os.path.basename(source.path),
         "target_file": os.path.basename(target.path),
@@ -127,6 +130,9 @@ def features_json(fp: FeaturePairs, source: Rig | Mesh, target: Rig | Mesh) -> d
         "target: the file's own coordinates",
         "pairs": out,
     }
+    if fp.warnings:
+        doc["warnings"] = list(fp.warnings)
+    return doc
 
 
 def save_features(

@@ -42,6 +42,12 @@ class FeaturePairs:
     skipped: tuple[ProposedPair, ...] = ()
     #: The completion's registration: (N_main, 3) source main vertices on the target.
     registered: np.ndarray | None = None
+    #: Per pair, how sure :func:`cvp_rs.suggest_features` is (0–1) and its rule; empty when no
+    #: pair was suggested.
+    confidence: tuple[float, ...] = ()
+    reasons: tuple[str, ...] = ()
+    #: What a user must check about these pairs, one sentence each.
+    warnings: tuple[str, ...] = ()
 
     def __len__(self) -> int:
         return len(self.names)

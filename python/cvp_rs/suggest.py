@@ -1,0 +1,503 @@
+"""Feature pairs without a user: automatic detection for standing bipeds and quadrupeds (issue 16).
+
+:func:`suggest_features` finds, on both meshes, a *frame* (left, up, forward) and the landmarks an
+animator marks (head, hands, feet; nose, tail, paws, ears), then hands them to the transfer's
+completion (:func:`cvp_rs.complete_features`) like pairs a user gave.
+
+Frames, no file axis assumed:
+
+- **Source** (a rig): up is the scene's +Y (glTF's convention) taken into skin space; left is the
+  mean direction from right-named to left-named joints (``L``/``Left`` tokens), made
+  perpendicular to up, else the scene's +X (a glTF character faces +Z, its left at +X); forward
+  = left × up.
+- **Target** (any axes, any scale, any facing): the three principal axes of its surface (area
+  weighted); the *left–right* line is the one across which the mesh is most nearly mirror
+  symmetric (mean distance of the reflected vertices to the surface). Up and forward are the
+  two others in one of 8 sign/role combinations, chosen by shape: both meshes are put in their
+  frames, each axis scaled to the unit box, and the combination whose symmetric chamfer
+  distance to the source is smallest wins (the head is up, the toes and the face forward *where
+  the source has them*). Given pairs (``features=``, at least 4) decide the frame instead: the
+  rotation of their similarity fit applied to the source's frame.
+
+Kind: a mesh whose forward extent is under :data:`BIPED_DEPTH` of its height is a biped, else a
+quadruped; the source's and the target's must agree (``kind=`` overrides).
+
+Landmarks in frame coordinates (x left, y up, z forward), ties within 0.5 % of the extent to the
+lowest vertex index:
+
+- biped (8): ``head_top`` highest; ``face_front`` most forward in the top 12 % of the height;
+  ``l_hand`` / ``r_hand`` farthest left / right; ``l_toe`` / ``r_toe`` and ``l_heel`` /
+  ``r_heel`` most forward / backward within 4 % of the height above the lowest vertex, on each
+  side of the mid-plane;
+- quadruped (9): ``nose`` most forward in the upper half; ``tail_tip`` most backward;
+  ``head_top`` highest mid-strip vertex in the front 35 %; ``l_ear`` / ``r_ear`` highest on each
+  side in the front half; four paws: per quadrant around the area centroid, the vertex nearest
+  the mean of the quadrant's lowest 2 % (the middle of the sole).
+
+Each pair carries a confidence (0–1: how clearly the frame was decided, times how clearly the
+landmark stands out) and its rule as the reason; a suggestion below :data:`CONFIDENT` is
+reported in ``FeaturePairs.warnings``.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from dataclasses import dataclass, replace
+from typing import Literal
+
+import numpy as np
+
+from . import _core
+from .errors import ArgumentError, MeshError
+from .envelope import original_vertices, with_envelopes
+from .features import FORMAT, FeaturePairs, load_features, parse_features
+from .rig import Mesh, Rig, load_any
+
+Kind = Literal["auto", "biped", "quadruped"]
+KINDS: tuple[Kind, ...] = ("auto", "biped", "quadruped")
+#: Forward extent / height below which a character is a biped.
+BIPED_DEPTH = 0.6
+#: Suggestions less confident than this are reported.
+CONFIDENT = 0.5
+#: A character is mirror symmetric about one plane only: the second-best principal plane leaves
+#: at least this residual (× the diagonal; SMPL 1.2 %, the cat 3 %, a sphere 0.08 %).
+MIRROR_UNIQUE = 0.005
+#: A character's extremities reach at least this far from its centre, × its RMS radius.
+MIN_EXTREMITY = 1.35
+SIDE_TOKENS = {"l": 1.0, "left": 1.0, "r": -1.0, "right": -1.0}
+BIPED_NAMES = ["head_top", "face_front", "l_hand", "r_hand", "l_toe", "r_toe", "l_heel", "r_heel"]
+QUADRUPED_NAMES = ["nose", "tail_tip", "head_top", "l_ear", "r_ear", "l_front_paw", "r_front_paw", "l_hind_paw", "r_hind_paw"]
+
+
+@dataclass(frozen=True)
+class Frame:
+    """An orthonormal character frame: ``coords`` gives (left, up, forward) coordinates."""
+
+    center: np.ndarray
+    left: np.ndarray
+    up: np.ndarray
+    forward: np.ndarray
+    #: How clearly it was decided (1 = no doubt), and how.
+    confidence: float
+    how: str
+
+    @property
+    def rotation(self) -> np.ndarray:
+        """Rows left, up, forward."""
+        return np.stack([self.left, self.up, self.forward])
+
+    def coords(self, p: np.ndarray) -> np.ndarray:
+        return (np.asarray(p, dtype=np.float64) - self.center) @ self.rotation.T
+
+
+def _area_weights(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    tri = v[f]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    return tri.mean(axis=1), area
+
+
+def area_centroid(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    c, a = _area_weights(v, f)
+    return (c * a[:, None]).sum(0) / a.sum()
+
+
+def principal_axes(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(area centroid, rows = principal axes by decreasing variance) of the surface."""
+    c, a = _area_weights(v, f)
+    m = (c * a[:, None]).sum(0) / a.sum()
+    d = c - m
+    cov = (d * a[:, None]).T @ d / a.sum()
+    w, vec = np.linalg.eigh(cov)
+    axes = vec[:, np.argsort(-w)].T
+    # A deterministic sign per axis: its largest component positive.
+    for i in range(3):
+        if axes[i][np.argmax(np.abs(axes[i]))] < 0:
+            axes[i] = -axes[i]
+    return m, axes
+
+
+def mirror_residual(v: np.ndarray, f: np.ndarray, center: np.ndarray, normal: np.ndarray) -> float:
+    """Mean distance of the vertices reflected across the plane (center, normal) to the surface."""
+    d = (v - center) @ normal
+    w = v - 2.0 * d[:, None] * normal
+    _, _, dist = _core.closest_points(np.ascontiguousarray(w), np.ascontiguousarray(v), np.ascontiguousarray(f, dtype=np.int64))
+    return float(dist.mean())
+
+
+def _unit_box(p: np.ndarray) -> np.ndarray:
+    lo, hi = p.min(0), p.max(0)
+    return (p - (lo + hi) / 2) / np.where(hi - lo > 0, hi - lo, 1.0)
+
+
+def _chamfer(a: np.ndarray, af: np.ndarray, b: np.ndarray, bf: np.ndarray, sample: int = 600) -> float:
+    """Symmetric mean closest-point distance between two meshes (vertices subsampled evenly)."""
+    sa = a[:: max(1, len(a) // sample)]
+    sb = b[:: max(1, len(b) // sample)]
+    _, _, d1 = _core.closest_points(np.ascontiguousarray(sa), np.ascontiguousarray(b), np.ascontiguousarray(bf, dtype=np.int64))
+    _, _, d2 = _core.closest_points(np.ascontiguousarray(sb), np.ascontiguousarray(a), np.ascontiguousarray(af, dtype=np.int64))
+    return float(d1.mean() + d2.mean())
+
+
+def _tokens(name: str) -> list[str]:
+    return [t.lower() for t in re.findall(r"[A-Z]+(?![a-z])|[A-Z]?[a-z]+|\d+", name)]
+
+
+def source_frame(rig: Rig, v: np.ndarray, f: np.ndarray) -> Frame:
+    """The source's frame (module docs): scene +Y up, left from the joint names."""
+    w2s = np.linalg.inv(rig.skin_to_world)
+    up = w2s[:3, :3] @ np.array([0.0, 1.0, 0.0])
+    up /= np.linalg.norm(up)
+    bind = rig.bind_positions
+    sides = np.array([sum(SIDE_TOKENS.get(t, 0.0) for t in _tokens(n)) for n in rig.joint_names])
+    left = np.zeros(3)
+    how = "scene +Y up; left from the joint names"
+    if (sides > 0).any() and (sides < 0).any():
+        left = bind[sides > 0].mean(0) - bind[sides < 0].mean(0)
+        left -= (left @ up) * up
+    if np.linalg.norm(left) < 1e-9 * max(1.0, float(np.ptp(v))):
+        left = w2s[:3, :3] @ np.array([1.0, 0.0, 0.0])
+        left -= (left @ up) * up
+        how = "scene +Y up, +X left (no left/right joint names)"
+    left /= np.linalg.norm(left)
+    forward = np.cross(left, up)
+    return Frame(area_centroid(v, f), left, up, forward, 1.0, how)
+
+
+def sole_shares(v: np.ndarray, f: np.ndarray, ups: np.ndarray) -> np.ndarray:
+    """Per direction in `ups` (A, 3): the share of the surface area in faces within 2 % of the
+    height of the lowest point along it whose outward normal points down (within 30°): flat
+    soles on the floor."""
+    tri = v[f]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area = np.linalg.norm(n, axis=1)
+    h = tri.mean(axis=1) @ ups.T  # (F, A)
+    pv = v @ ups.T
+    lo, span = pv.min(axis=0), np.ptp(pv, axis=0)
+    low = h <= lo + 0.02 * span
+    down = -(n @ ups.T) > np.cos(np.radians(30.0)) * area[:, None]
+    return (area[:, None] * (low & down)).sum(axis=0) / area.sum()
+
+
+def facing_cue(c: np.ndarray, kind: str) -> float:
+    """A signed front/back asymmetry of frame coordinates (x left, y up, z forward), × the
+    height: for a biped how far its feet reach forward of its ankles (toes forward), for a
+    quadruped how far its top quarter (head, ears) sits forward of its middle."""
+    y = c[:, 1] - c[:, 1].min()
+    h = float(np.ptp(c[:, 1]))
+    if kind == "biped":
+        foot = y <= 0.04 * h
+        ankle = (y >= 0.08 * h) & (y <= 0.16 * h)
+        if not foot.any() or not ankle.any():
+            return 0.0
+        return float((c[foot, 2].mean() - c[ankle, 2].mean()) / h)
+    top = y >= 0.75 * h
+    return float((c[top, 2].mean() - c[:, 2].mean()) / h)
+
+
+def target_frame(
+    v: np.ndarray, f: np.ndarray, reference: np.ndarray, reference_faces: np.ndarray, kind: str | None
+) -> tuple[Frame, str]:
+    """The target's frame and kind (module docs): left–right by mirror symmetry, up by flat soles
+    (else by shape against `reference`, the source in its frame coordinates), facing by the
+    front/back cue the source shows in its own frame."""
+    center, axes = principal_axes(v, f)
+    diag = float(np.linalg.norm(np.ptp(v, axis=0)))
+    resid = [mirror_residual(v, f, center, a) / diag for a in axes]
+    order = np.argsort(resid)
+    lr = int(order[0])
+    line = axes[lr]
+    sym_margin = resid[int(order[1])] / max(resid[lr], 1e-12)
+    if resid[int(order[1])] < MIRROR_UNIQUE:
+        raise MeshError(
+            f"mirror symmetric about {1 + sum(r < MIRROR_UNIQUE for r in resid[1:])} or more planes "
+            f"(residuals {', '.join(f'{r:.2%}' for r in sorted(resid))} of the diagonal): not a character"
+        )
+    e1, e2 = (axes[i] for i in range(3) if i != lr)
+    # Up: the direction in the plane across the left-right line with the most sole area.
+    def best_angle(angles: np.ndarray) -> tuple[float, float]:
+        shares = sole_shares(v, f, np.cos(angles)[:, None] * e1 + np.sin(angles)[:, None] * e2)
+        k = int(np.argmax(shares))
+        return float(angles[k]), float(shares[k])
+
+    t, share = best_angle(np.radians(np.arange(0.0, 360.0, 3.0)))
+    t, share = best_angle(t + np.radians(np.arange(-3.0, 3.01, 0.5)))
+    up = np.cos(t) * e1 + np.sin(t) * e2
+    up_how = f"up by flat soles ({share:.1%} of the area)"
+    if share < 0.002:
+        # No soles: the up of the four principal candidates that best matches the source's shape.
+        ref = _unit_box(reference)
+        best = None
+        for cand in (e1, -e1, e2, -e2):
+            for sgn in (1.0, -1.0):
+                fwd = sgn * np.cross(line, cand)
+                rot = np.stack([np.cross(cand, fwd), cand, fwd])
+                d = _chamfer(_unit_box((v - center) @ rot.T), f, ref, reference_faces)
+                if best is None or d < best[0]:
+                    best = (d, cand)
+        assert best is not None
+        up = best[1]
+        up_how = "up by shape against the source (no flat soles)"
+    left = line - (line @ up) * up
+    left /= np.linalg.norm(left)
+    fwd = np.cross(left, up)
+    coords = (v - center) @ np.stack([left, up, fwd]).T
+    t_kind = kind or character_kind(coords)[0]
+    want = facing_cue(reference, t_kind)
+    got = facing_cue(coords, t_kind)
+    if got * want < 0:
+        left, fwd = -left, -fwd
+    strength = min(abs(got), abs(want))
+    confidence = float(
+        np.clip((sym_margin - 1.0) / 0.3, 0.0, 1.0)
+        * np.clip(strength / 0.02, 0.0, 1.0)
+        * (1.0 if share >= 0.002 else 0.5)
+    )
+    how = (
+        f"left-right by mirror symmetry (residual {resid[lr]:.2%} of the diagonal, next axis "
+        f"{sym_margin:.1f}x worse); {up_how}; facing where the source's "
+        f"{'toes' if t_kind == 'biped' else 'head'} point ({abs(got):.3f} of the height)"
+    )
+    return Frame(center, left, up, fwd, confidence, how), t_kind
+
+
+def frame_from_pairs(src_frame: Frame, s_pts: np.ndarray, t_pts: np.ndarray, center: np.ndarray) -> Frame:
+    """The target frame the given pairs imply: the rotation of their best proper similarity
+    (Kabsch, no reflection) applied to the source's frame."""
+    a, b = s_pts - s_pts.mean(0), t_pts - t_pts.mean(0)
+    u, _, vt = np.linalg.svd(b.T @ a)
+    r = u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
+    left, up = r @ src_frame.left, r @ src_frame.up
+    up /= np.linalg.norm(up)
+    left -= (left @ up) * up
+    left /= np.linalg.norm(left)
+    return Frame(center, left, up, np.cross(left, up), 1.0, f"from the {len(s_pts)} given pairs")
+
+
+def character_kind(coords: np.ndarray) -> tuple[str, float]:
+    """("biped" or "quadruped", forward extent / height) of frame coordinates."""
+    ext = np.ptp(coords, axis=0)
+    ratio = float(ext[2] / max(ext[1], 1e-300))
+    return ("biped" if ratio < BIPED_DEPTH else "quadruped"), ratio
+
+
+def _pick(mask: np.ndarray, score: np.ndarray, tol: float, tie: np.ndarray) -> int:
+    """The vertex in `mask` with the largest `score`; within `tol` of it the smallest `tie`, then
+    the lowest index; -1 for an empty mask."""
+    idx = np.flatnonzero(mask)
+    if not len(idx):
+        return -1
+    s = score[idx]
+    near = idx[s >= s.max() - tol]
+    return int(near[np.lexsort((near, tie[near]))[0]])
+
+
+def place_biped(c: np.ndarray) -> dict[str, tuple[int, str]]:
+    """The 8 biped landmarks (module docs) of frame coordinates `c`: name → (vertex, rule)."""
+    lo, hi = c.min(0), c.max(0)
+    ext = hi - lo
+    tol = 0.005 * float(ext.max())
+    x, y, z = c[:, 0] - (lo[0] + hi[0]) / 2, c[:, 1] - lo[1], c[:, 2]
+    h = float(ext[1])
+    every = np.ones(len(c), bool)
+    idx = np.arange(len(c), dtype=np.float64)
+    rules = {
+        "head_top": (every, y, "the highest vertex"),
+        "face_front": (y >= 0.88 * h, z, "the most forward vertex in the top 12 % of the height"),
+        "l_hand": (every, x, "the vertex farthest to the left"),
+        "r_hand": (every, -x, "the vertex farthest to the right"),
+    }
+    sole = y <= 0.04 * h
+    for side, m in (("l", x > 0), ("r", x < 0)):
+        word = "left" if side == "l" else "right"
+        rules[f"{side}_toe"] = (sole & m, z, f"the most forward vertex of the {word} sole (lowest 4 %)")
+        rules[f"{side}_heel"] = (sole & m, -z, f"the most backward vertex of the {word} sole (lowest 4 %)")
+    out = {}
+    for name, (mask, score, why) in rules.items():
+        v = _pick(mask, score, tol, idx)
+        if v >= 0:
+            out[name] = (v, why)
+    return out
+
+
+def place_quadruped(c: np.ndarray, f: np.ndarray) -> dict[str, tuple[int, str]]:
+    """The 9 quadruped landmarks (module docs) of frame coordinates `c`: name → (vertex, rule)."""
+    lo, hi = c.min(0), c.max(0)
+    mid = (lo + hi) / 2
+    u = c[:, 1] - lo[1]
+    fw = c[:, 2] - mid[2]
+    lf = c[:, 0] - mid[0]
+    big_h, big_l, big_w = float(np.ptp(u)), float(np.ptp(fw)), float(np.ptp(lf))
+    strip = np.abs(lf) <= 0.15 * big_w
+    off_mid = np.abs(lf)
+    tl, th = 0.005 * big_l, 0.005 * big_h
+    out: dict[str, tuple[int, str]] = {}
+
+    def put(name: str, mask: np.ndarray, score: np.ndarray, tol: float, tie: np.ndarray, why: str) -> None:
+        v = _pick(mask, score, tol, tie)
+        if v >= 0:
+            out[name] = (v, why)
+
+    put("nose", u >= big_h / 2, fw, tl, off_mid, "the most forward vertex in the upper half")
+    put("tail_tip", np.ones(len(c), bool), -fw, tl, off_mid, "the most backward vertex")
+    front35 = fw >= fw.max() - 0.35 * big_l
+    put("head_top", strip & front35, u, th, off_mid, "the highest mid-line vertex in the front 35 %")
+    front = fw >= (fw.max() + fw.min()) / 2
+    for side, sign in (("l", 1.0), ("r", -1.0)):
+        m = front & (sign * lf > 0)
+        if m.any():
+            centre = np.abs(sign * lf - (sign * lf[m]).mean())
+            word = "left" if side == "l" else "right"
+            put(f"{side}_ear", m, u, th, centre, f"the highest vertex on the {word} of the front half")
+    cen = area_centroid(c, f)
+    cf, cl = cen[2] - mid[2], cen[0] - mid[0]
+    for end, fs in (("front", 1.0), ("hind", -1.0)):
+        for side, ls in (("l", 1.0), ("r", -1.0)):
+            q = np.flatnonzero((fs * (fw - cf) > 0) & (ls * (lf - cl) > 0))
+            if not len(q):
+                continue
+            sole = q[u[q] <= u[q].min() + 0.02 * big_h]
+            d = ((c[sole] - c[sole].mean(0)) ** 2).sum(1)
+            word = ("left" if side == "l" else "right") + " " + end
+            out[f"{side}_{end}_paw"] = (int(sole[np.lexsort((sole, d))[0]]), f"the middle of the {word} sole")
+    return out
+
+
+def _surface(obj: Rig | Mesh) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(main-surface positions, faces, raw vertex of each main vertex)."""
+    s = obj.surface()
+    return np.asarray(s.main_positions, dtype=np.float64), np.asarray(s.main_faces, dtype=np.int64), s.raw_of_main_vertex
+
+
+def _extremity_ratio(c: np.ndarray) -> float:
+    r = np.linalg.norm(c - c.mean(0), axis=1)
+    return float(r.max() / max(np.sqrt((r * r).mean()), 1e-300))
+
+
+def suggest_features(
+    source: str | os.PathLike[str] | Rig,
+    target: str | os.PathLike[str] | Mesh,
+    *,
+    kind: Kind = "auto",
+    features: str | os.PathLike[str] | FeaturePairs | None = None,
+) -> FeaturePairs:
+    """Feature pairs for a standing biped or quadruped pair, found on both meshes (module docs).
+
+    Given pairs (`features`) are kept as given and decide the target's frame; the suggested
+    landmarks follow, unless one lies within 5 % of the diagonal of a given pair on either mesh.
+    The result's ``confidence`` and ``reasons`` hold each pair's (given pairs: 1.0 and "given"),
+    ``warnings`` what a user must check. Raises :class:`MeshError` for a mesh without clear
+    extremities (a sphere, a blob), :class:`ArgumentError` for kinds that disagree or fewer than
+    4 landmarks found on both.
+    """
+    if kind not in KINDS:
+        raise ArgumentError(f"kind: must be one of {', '.join(KINDS)}, not {kind!r}")
+    src = load_any(source, prefer_rig=True)
+    if not isinstance(src, Rig):
+        raise ArgumentError(f"{src.path}: the source must be a rigged glTF (its skeleton gives its frame)")
+    tgt = load_any(target, prefer_rig=False)
+    assert isinstance(tgt, Mesh)
+    given = None
+    if features is not None:
+        given = features if isinstance(features, FeaturePairs) else load_features(features, src, tgt)
+    # Pieced characters are seen through their envelopes, as the transfer maps them.
+    src0, tgt0 = src, tgt
+    src, tgt, _ = with_envelopes(src, tgt, "auto", lambda _m: None)
+    if given is not None and (src is not src0 or tgt is not tgt0):
+        given = parse_features(
+            {
+                "format": FORMAT,
+                "pairs": [
+                    {"name": n, "source": int(a), "target": int(b)}
+                    for n, a, b in zip(given.names, given.source_vertex, given.target_vertex)
+                ],
+            },
+            src,
+            tgt,
+            given.path,
+        )
+    sv, sf, s_raw = _surface(src)
+    tv, tf, t_raw = _surface(tgt)
+    for obj, v in ((src, sv), (tgt, tv)):
+        ratio = _extremity_ratio(v)
+        if ratio < MIN_EXTREMITY:
+            raise MeshError(
+                f"{obj.path}: no clear extremities (the farthest point is {ratio:.2f}x the RMS "
+                f"radius from the centre, at least {MIN_EXTREMITY} for a character): not a standing "
+                "biped or quadruped"
+            )
+    sframe = source_frame(src, sv, sf)
+    if given is not None and len(given) >= 4:
+        tframe = frame_from_pairs(
+            sframe, src.positions[given.source_vertex], tgt.positions[given.target_vertex], area_centroid(tv, tf)
+        )
+    else:
+        # The facing cue is read as the source's kind (or the one asked for) reads it.
+        cue_kind = character_kind(sframe.coords(sv))[0] if kind == "auto" else kind
+        tframe, _ = target_frame(tv, tf, sframe.coords(sv), sf, cue_kind)
+    sc, tc = sframe.coords(sv), tframe.coords(tv)
+    s_kind, s_ratio = character_kind(sc)
+    t_kind, t_ratio = character_kind(tc)
+    warnings: list[str] = []
+    if kind == "auto":
+        if s_kind != t_kind:
+            raise ArgumentError(
+                f"{tgt.path}: the source is a {s_kind} (forward extent {s_ratio:.2f} of its height) "
+                f"but the target looks like a {t_kind} ({t_ratio:.2f}): pass kind= (--kind) or a few "
+                "pairs (--features)"
+            )
+        kind = s_kind  # type: ignore[assignment]
+    place = (lambda c, f: place_biped(c)) if kind == "biped" else place_quadruped
+    s_pts, t_pts = place(sc, sf), place(tc, tf)
+    if tframe.confidence < CONFIDENT:
+        warnings.append(f"{tgt.path}: the target's frame is not clear (confidence {tframe.confidence:.2f}): {tframe.how}")
+    names: list[str] = []
+    ends: dict[str, list[int | list[float]]] = {"source": [], "target": []}
+    conf: list[float] = []
+    reasons: list[str] = []
+    used_s: set[int] = set()
+    used_t: set[int] = set()
+    s_diag = float(np.linalg.norm(np.ptp(sv, axis=0)))
+    t_diag = float(np.linalg.norm(np.ptp(tv, axis=0)))
+    if given is not None:
+        for i, n in enumerate(given.names):
+            names.append(n)
+            ends["source"].append(int(given.source_vertex[i]))
+            ends["target"].append(int(given.target_vertex[i]))
+            used_s.add(int(given.source_vertex[i]))
+            used_t.add(int(given.target_vertex[i]))
+            conf.append(1.0)
+            reasons.append("given")
+    for n in BIPED_NAMES if kind == "biped" else QUADRUPED_NAMES:
+        if n not in s_pts or n not in t_pts or n in names:
+            continue
+        a, b = s_pts[n][0], t_pts[n][0]
+        ra, rb = int(s_raw[a]), int(t_raw[b])
+        if ra in used_s or rb in used_t:
+            continue
+        if given is not None:
+            ds = np.linalg.norm(src.positions[given.source_vertex] - src.positions[ra], axis=1)
+            dt = np.linalg.norm(tgt.positions[given.target_vertex] - tgt.positions[rb], axis=1)
+            if len(ds) and (ds.min() < 0.05 * s_diag or dt.min() < 0.05 * t_diag):
+                continue
+        used_s.add(ra)
+        used_t.add(rb)
+        names.append(n)
+        ends["source"].append(ra)
+        ends["target"].append(rb)
+        conf.append(round(tframe.confidence, 3))
+        reasons.append(f"{t_pts[n][1]} (target frame: {tframe.how})")
+    if len(names) < 4:
+        raise ArgumentError(
+            f"{tgt.path}: only {len(names)} landmarks were found on both meshes (at least 4): "
+            f"pass a few pairs (--features)"
+        )
+    # The stand-ins' vertices as the originals' (identity without an envelope): parse_features
+    # reads integer endpoints as the files' own vertices.
+    doc_pairs = []
+    for i, n in enumerate(names):
+        _, a = original_vertices(src, np.array([ends["source"][i]]))
+        _, b = original_vertices(tgt, np.array([ends["target"][i]]))
+        doc_pairs.append({"name": n, "source": int(a[0]), "target": int(b[0])})
+    fp = parse_features({"format": FORMAT, "pairs": doc_pairs}, src, tgt, "<suggested>")
+    return replace(fp, confidence=tuple(conf), reasons=tuple(reasons), warnings=tuple(warnings))
