@@ -18,10 +18,11 @@ if TYPE_CHECKING:
     from .envelope import EnvelopeMode, PartsMode
     from .results import MaxInfluences
 
-# cvp_rs.envelope's ENVELOPE_MODES and PARTS_RULES, here so that the parser imports no numpy
-# (tests/test_envelope.py checks they agree).
+# cvp_rs.envelope's ENVELOPE_MODES and PARTS_RULES and cvp_rs.suggest's KINDS, here so that the
+# parser imports no numpy (tests/test_envelope.py and tests/test_suggest.py check they agree).
 ENVELOPE_MODES = ("auto", "always", "never")
 PARTS_RULES = ("auto", "nearest", "rigid")
+SUGGEST_KINDS = ("auto", "biped", "quadruped")
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
@@ -131,6 +132,42 @@ def _cmd_transfer(args: argparse.Namespace) -> int:
         envelope=args.envelope,
         parts=args.parts,
     )
+
+
+def _cmd_features_suggest(args: argparse.Namespace) -> int:
+    from .complete import save_features
+    from .envelope import with_envelopes
+    from .rig import Mesh, Rig, load_any
+    from .suggest import suggest_features
+
+    out = Path(args.output)
+    if out.suffix.lower() != ".json":
+        from .errors import FileFormatError
+
+        raise FileFormatError(f"{out}: the suggested feature file must be a .json file")
+    if args.preview:
+        _check_png(Path(args.preview))
+    log = _progress(args.quiet)
+    src = load_any(args.source, prefer_rig=True)
+    tgt = load_any(args.target, prefer_rig=False)
+    log(f"loaded {os.path.basename(src.path)} and {os.path.basename(tgt.path)}")
+    fp = suggest_features(src, tgt, kind=args.kind, features=args.features)  # type: ignore[arg-type]
+    for note in fp.notes:
+        log(note)
+    for name, c, why in zip(fp.names, fp.confidence, fp.reasons):
+        log(f"  {name}: confidence {c:.2f}: {why}")
+    for w in fp.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    if isinstance(src, Rig) and isinstance(tgt, Mesh):
+        src, tgt, _ = with_envelopes(src, tgt, "auto", lambda _m: None)
+    path = save_features(fp, src, tgt, out)
+    log(f"wrote {path} ({len(fp)} pairs)")
+    if args.preview:
+        from .preview import render_pairs
+
+        render_pairs(src, tgt, fp).save(args.preview)  # type: ignore[arg-type]
+        log(f"wrote preview {args.preview}")
+    return 0
 
 
 def _cmd_features_complete(args: argparse.Namespace) -> int:
@@ -306,6 +343,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--verbose", action="store_true", help="also list the proposals skipped, and why")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(run=_cmd_features_complete)
+    p = fsub.add_parser(
+        "suggest",
+        help="find feature pairs automatically on a standing biped or quadruped pair (head, hands, "
+        "feet; nose, tail, paws, ears)",
+    )
+    p.add_argument("source", help="rigged glTF (.glb/.gltf)")
+    p.add_argument("target", help="static mesh (OBJ, PLY, STL, OFF, glTF), in any axes, scale and facing")
+    p.add_argument("-o", "--output", required=True, help="output .json: the pairs with confidence and reason")
+    p.add_argument("--preview", help="also write this .png: both meshes with the pairs numbered")
+    p.add_argument(
+        "--kind", choices=SUGGEST_KINDS, default="auto", help="biped, quadruped, or auto (from the shapes)"
+    )
+    p.add_argument("--features", help="a few given pairs (kept as given; they decide the target's frame)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.set_defaults(run=_cmd_features_suggest)
     p = sub.add_parser(
         "preview", help="draw a rigged glTF: shaded mesh, bones, weights as colours, posed frames"
     )

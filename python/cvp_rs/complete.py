@@ -130,6 +130,8 @@ def features_json(fp: FeaturePairs, source: Rig | Mesh, target: Rig | Mesh) -> d
         "target: the file's own coordinates",
         "pairs": out,
     }
+    if fp.notes:
+        doc["notes"] = list(fp.notes)
     if fp.warnings:
         doc["warnings"] = list(fp.warnings)
     return doc

@@ -48,6 +48,8 @@ class FeaturePairs:
     reasons: tuple[str, ...] = ()
     #: What a user must check about these pairs, one sentence each.
     warnings: tuple[str, ...] = ()
+    #: How the pairs were found (the frames and kind :func:`cvp_rs.suggest_features` chose).
+    notes: tuple[str, ...] = ()
 
     def __len__(self) -> int:
         return len(self.names)

@@ -49,8 +49,8 @@ from typing import Literal
 import numpy as np
 
 from . import _core
-from .errors import ArgumentError, MeshError
 from .envelope import original_vertices, with_envelopes
+from .errors import ArgumentError, MeshError
 from .features import FORMAT, FeaturePairs, load_features, parse_features
 from .rig import Mesh, Rig, load_any
 
@@ -67,7 +67,17 @@ MIRROR_UNIQUE = 0.005
 MIN_EXTREMITY = 1.35
 SIDE_TOKENS = {"l": 1.0, "left": 1.0, "r": -1.0, "right": -1.0}
 BIPED_NAMES = ["head_top", "face_front", "l_hand", "r_hand", "l_toe", "r_toe", "l_heel", "r_heel"]
-QUADRUPED_NAMES = ["nose", "tail_tip", "head_top", "l_ear", "r_ear", "l_front_paw", "r_front_paw", "l_hind_paw", "r_hind_paw"]
+QUADRUPED_NAMES = [
+    "nose",
+    "tail_tip",
+    "head_top",
+    "l_ear",
+    "r_ear",
+    "l_front_paw",
+    "r_front_paw",
+    "l_hind_paw",
+    "r_hind_paw",
+]
 
 
 @dataclass(frozen=True)
@@ -121,7 +131,9 @@ def mirror_residual(v: np.ndarray, f: np.ndarray, center: np.ndarray, normal: np
     """Mean distance of the vertices reflected across the plane (center, normal) to the surface."""
     d = (v - center) @ normal
     w = v - 2.0 * d[:, None] * normal
-    _, _, dist = _core.closest_points(np.ascontiguousarray(w), np.ascontiguousarray(v), np.ascontiguousarray(f, dtype=np.int64))
+    _, _, dist = _core.closest_points(
+        np.ascontiguousarray(w), np.ascontiguousarray(v), np.ascontiguousarray(f, dtype=np.int64)
+    )
     return float(dist.mean())
 
 
@@ -134,8 +146,12 @@ def _chamfer(a: np.ndarray, af: np.ndarray, b: np.ndarray, bf: np.ndarray, sampl
     """Symmetric mean closest-point distance between two meshes (vertices subsampled evenly)."""
     sa = a[:: max(1, len(a) // sample)]
     sb = b[:: max(1, len(b) // sample)]
-    _, _, d1 = _core.closest_points(np.ascontiguousarray(sa), np.ascontiguousarray(b), np.ascontiguousarray(bf, dtype=np.int64))
-    _, _, d2 = _core.closest_points(np.ascontiguousarray(sb), np.ascontiguousarray(a), np.ascontiguousarray(af, dtype=np.int64))
+    _, _, d1 = _core.closest_points(
+        np.ascontiguousarray(sa), np.ascontiguousarray(b), np.ascontiguousarray(bf, dtype=np.int64)
+    )
+    _, _, d2 = _core.closest_points(
+        np.ascontiguousarray(sb), np.ascontiguousarray(a), np.ascontiguousarray(af, dtype=np.int64)
+    )
     return float(d1.mean() + d2.mean())
 
 
@@ -214,6 +230,7 @@ def target_frame(
             f"(residuals {', '.join(f'{r:.2%}' for r in sorted(resid))} of the diagonal): not a character"
         )
     e1, e2 = (axes[i] for i in range(3) if i != lr)
+
     # Up: the direction in the plane across the left-right line with the most sole area.
     def best_angle(angles: np.ndarray) -> tuple[float, float]:
         shares = sole_shares(v, f, np.cos(angles)[:, None] * e1 + np.sin(angles)[:, None] * e2)
@@ -366,7 +383,11 @@ def place_quadruped(c: np.ndarray, f: np.ndarray) -> dict[str, tuple[int, str]]:
 def _surface(obj: Rig | Mesh) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(main-surface positions, faces, raw vertex of each main vertex)."""
     s = obj.surface()
-    return np.asarray(s.main_positions, dtype=np.float64), np.asarray(s.main_faces, dtype=np.int64), s.raw_of_main_vertex
+    return (
+        np.asarray(s.main_positions, dtype=np.float64),
+        np.asarray(s.main_faces, dtype=np.int64),
+        s.raw_of_main_vertex,
+    )
 
 
 def _extremity_ratio(c: np.ndarray) -> float:
@@ -429,7 +450,10 @@ def suggest_features(
     sframe = source_frame(src, sv, sf)
     if given is not None and len(given) >= 4:
         tframe = frame_from_pairs(
-            sframe, src.positions[given.source_vertex], tgt.positions[given.target_vertex], area_centroid(tv, tf)
+            sframe,
+            src.positions[given.source_vertex],
+            tgt.positions[given.target_vertex],
+            area_centroid(tv, tf),
         )
     else:
         # The facing cue is read as the source's kind (or the one asked for) reads it.
@@ -450,7 +474,9 @@ def suggest_features(
     place = (lambda c, f: place_biped(c)) if kind == "biped" else place_quadruped
     s_pts, t_pts = place(sc, sf), place(tc, tf)
     if tframe.confidence < CONFIDENT:
-        warnings.append(f"{tgt.path}: the target's frame is not clear (confidence {tframe.confidence:.2f}): {tframe.how}")
+        warnings.append(
+            f"{tgt.path}: the target's frame is not clear (confidence {tframe.confidence:.2f}): {tframe.how}"
+        )
     names: list[str] = []
     ends: dict[str, list[int | list[float]]] = {"source": [], "target": []}
     conf: list[float] = []
@@ -486,7 +512,7 @@ def suggest_features(
         ends["source"].append(ra)
         ends["target"].append(rb)
         conf.append(round(tframe.confidence, 3))
-        reasons.append(f"{t_pts[n][1]} (target frame: {tframe.how})")
+        reasons.append(t_pts[n][1])
     if len(names) < 4:
         raise ArgumentError(
             f"{tgt.path}: only {len(names)} landmarks were found on both meshes (at least 4): "
@@ -494,10 +520,13 @@ def suggest_features(
         )
     # The stand-ins' vertices as the originals' (identity without an envelope): parse_features
     # reads integer endpoints as the files' own vertices.
-    doc_pairs = []
-    for i, n in enumerate(names):
-        _, a = original_vertices(src, np.array([ends["source"][i]]))
-        _, b = original_vertices(tgt, np.array([ends["target"][i]]))
-        doc_pairs.append({"name": n, "source": int(a[0]), "target": int(b[0])})
+    _, s_orig = original_vertices(src, np.array(ends["source"], dtype=np.int64))
+    _, t_orig = original_vertices(tgt, np.array(ends["target"], dtype=np.int64))
+    doc_pairs = [{"name": n, "source": int(s_orig[i]), "target": int(t_orig[i])} for i, n in enumerate(names)]
     fp = parse_features({"format": FORMAT, "pairs": doc_pairs}, src, tgt, "<suggested>")
-    return replace(fp, confidence=tuple(conf), reasons=tuple(reasons), warnings=tuple(warnings))
+    notes = (
+        f"{kind}: {len(names) - (len(given) if given is not None else 0)} landmarks suggested on both meshes",
+        f"source frame: {sframe.how}",
+        f"target frame (confidence {tframe.confidence:.2f}): {tframe.how}",
+    )
+    return replace(fp, confidence=tuple(conf), reasons=tuple(reasons), warnings=tuple(warnings), notes=notes)
