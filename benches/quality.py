@@ -404,17 +404,21 @@ def run_case(case: Case, workdir: Path) -> dict:
     )
     diag = float(np.linalg.norm(target_pos.max(0) - target_pos.min(0)))
 
-    picks = geodesic_fps(sw, surf.main_faces, FEATURES["count"])
-    images = apply(sim, phi(sw[picks]))
-    tgt_vertex = [int(np.argmin(((target_pos - p) ** 2).sum(1))) for p in images]
-    data = {
-        "format": "cvp-features/1",
-        "pairs": [
-            {"name": f"fps{i}", "source": int(surf.raw_of_main_vertex[m]), "target": t}
-            for i, (m, t) in enumerate(zip(picks, tgt_vertex))
-        ],
-    }
-    pairs = cvp_rs.parse_features(data, rig, target, path=f"{case.source}:{case.warp}")
+    if FEATURES["count"] == "suggest":
+        # No pair from the ground truth: cvp_rs.suggest_features on the moved, warped target.
+        pairs = cvp_rs.suggest_features(rig, target)
+    else:
+        picks = geodesic_fps(sw, surf.main_faces, int(FEATURES["count"]))
+        images = apply(sim, phi(sw[picks]))
+        tgt_vertex = [int(np.argmin(((target_pos - p) ** 2).sum(1))) for p in images]
+        data = {
+            "format": "cvp-features/1",
+            "pairs": [
+                {"name": f"fps{i}", "source": int(surf.raw_of_main_vertex[m]), "target": t}
+                for i, (m, t) in enumerate(zip(picks, tgt_vertex))
+            ],
+        }
+        pairs = cvp_rs.parse_features(data, rig, target, path=f"{case.source}:{case.warp}")
 
     src_dense = _source_dense(rig)
     gt_dense = np.einsum("nk,nkj->nj", gt_bary, src_dense[rig.faces[gt_face]])
@@ -534,7 +538,7 @@ def markdown(rows: list[dict]) -> str:
 #: Keyword arguments every ``cvp_rs.transfer`` of the run gets (``--transfer-options``).
 TRANSFER_OPTIONS: dict = {}
 #: Feature pairs per case (``--features``; FEATURE_COUNT by default, 8 for the sparse column).
-FEATURES = {"count": FEATURE_COUNT}
+FEATURES: dict[str, int | str] = {"count": FEATURE_COUNT}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -552,10 +556,14 @@ def main(argv: list[str] | None = None) -> int:
         default="{}",
         help="JSON keyword arguments for every cvp_rs.transfer (e.g. '{\"complete\": false}')",
     )
-    ap.add_argument("--features", type=int, default=FEATURE_COUNT, help="feature pairs per case (FPS)")
+    ap.add_argument(
+        "--features",
+        default=str(FEATURE_COUNT),
+        help="feature pairs per case (FPS), or 'suggest' for cvp_rs.suggest_features' pairs",
+    )
     args = ap.parse_args(argv)
     require_data()
-    FEATURES["count"] = args.features
+    FEATURES["count"] = args.features if args.features == "suggest" else int(args.features)
     TRANSFER_OPTIONS.update(json.loads(args.transfer_options))
     options = json.loads(args.cross_options)
     if options:

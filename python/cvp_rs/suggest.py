@@ -214,9 +214,9 @@ def facing_cue(c: np.ndarray, kind: str) -> float:
 def target_frame(
     v: np.ndarray, f: np.ndarray, reference: np.ndarray, reference_faces: np.ndarray, kind: str | None
 ) -> tuple[Frame, str]:
-    """The target's frame and kind (module docs): left–right by mirror symmetry, up by flat soles
-    (else by shape against `reference`, the source in its frame coordinates), facing by the
-    front/back cue the source shows in its own frame."""
+    """The target's frame and kind (module docs): left–right by mirror symmetry, up by shape
+    against `reference` (the source in its frame coordinates) tilted onto flat soles, facing by
+    the front/back cue the source shows in its own frame."""
     center, axes = principal_axes(v, f)
     diag = float(np.linalg.norm(np.ptp(v, axis=0)))
     resid = [mirror_residual(v, f, center, a) / diag for a in axes]
@@ -230,50 +230,70 @@ def target_frame(
             f"(residuals {', '.join(f'{r:.2%}' for r in sorted(resid))} of the diagonal): not a character"
         )
     e1, e2 = (axes[i] for i in range(3) if i != lr)
+    # Up: of the four principal directions across the left-right line, the one whose frame (with
+    # either facing) puts the target's shape closest to the source's.
+    ref = _unit_box(reference)
+    by_up: list[tuple[float, int, np.ndarray]] = []
+    for k, cand in enumerate((e1, -e1, e2, -e2)):
+        d = min(
+            _chamfer(
+                _unit_box((v - center) @ np.stack([np.cross(cand, g), cand, g]).T), f, ref, reference_faces
+            )
+            for g in (np.cross(line, cand), -np.cross(line, cand))
+        )
+        by_up.append((d, k, cand))
+    by_up.sort(key=lambda x: (x[0], x[1]))
+    up_margin = by_up[1][0] / max(by_up[0][0], 1e-12)
+    coarse = by_up[0][2]
+    # Then tilted onto the floor: within 30° of it, the direction with the most flat sole area.
+    base = float(np.arctan2(coarse @ e2, coarse @ e1))
 
-    # Up: the direction in the plane across the left-right line with the most sole area.
     def best_angle(angles: np.ndarray) -> tuple[float, float]:
         shares = sole_shares(v, f, np.cos(angles)[:, None] * e1 + np.sin(angles)[:, None] * e2)
         k = int(np.argmax(shares))
         return float(angles[k]), float(shares[k])
 
-    t, share = best_angle(np.radians(np.arange(0.0, 360.0, 3.0)))
-    t, share = best_angle(t + np.radians(np.arange(-3.0, 3.01, 0.5)))
-    up = np.cos(t) * e1 + np.sin(t) * e2
-    up_how = f"up by flat soles ({share:.1%} of the area)"
-    if share < 0.002:
-        # No soles: the up of the four principal candidates that best matches the source's shape.
-        ref = _unit_box(reference)
-        best = None
-        for cand in (e1, -e1, e2, -e2):
-            for sgn in (1.0, -1.0):
-                fwd = sgn * np.cross(line, cand)
-                rot = np.stack([np.cross(cand, fwd), cand, fwd])
-                d = _chamfer(_unit_box((v - center) @ rot.T), f, ref, reference_faces)
-                if best is None or d < best[0]:
-                    best = (d, cand)
-        assert best is not None
-        up = best[1]
-        up_how = "up by shape against the source (no flat soles)"
+    t, share = best_angle(base + np.radians(np.arange(-30.0, 30.01, 2.0)))
+    t, share = best_angle(t + np.radians(np.arange(-2.0, 2.01, 0.25)))
+    # Tilted only when the principal axis misses the floor (a long body's axes lean, as the
+    # dogs' do by ~20°): a small gain in sole area is no reason to lean an upright character.
+    _, share_here = best_angle(np.array([base]))
+    if share >= 0.002 and share > 2.0 * share_here + 0.001:
+        up = np.cos(t) * e1 + np.sin(t) * e2
+        up_how = (
+            f"up by shape against the source ({up_margin:.2f}x closer than the next axis), tilted "
+            f"{np.degrees(abs(t - base)):.0f} degrees onto flat soles ({share:.1%} of the area)"
+        )
+    else:
+        up = coarse
+        up_how = f"up by shape against the source ({up_margin:.2f}x closer than the next axis)"
     left = line - (line @ up) * up
     left /= np.linalg.norm(left)
     fwd = np.cross(left, up)
     coords = (v - center) @ np.stack([left, up, fwd]).T
     t_kind = kind or character_kind(coords)[0]
+    # Facing: two votes, each in [-1, 1] for the facing as it stands. The shape (chamfer to the
+    # source with either facing: decisive when the two are alike) and the kind's front/back cue
+    # read with the sign the source shows in its own frame (toes ahead of the ankles, head ahead
+    # of the middle: decisive when the two differ in shape but not in anatomy).
+    mirror = coords * np.array([-1.0, 1.0, -1.0])
+    d_as, d_flip = (_chamfer(_unit_box(c), f, ref, reference_faces) for c in (coords, mirror))
+    shape_vote = float(np.clip((d_flip - d_as) / max(d_flip + d_as, 1e-12) / 0.05, -1.0, 1.0))
     want = facing_cue(reference, t_kind)
     got = facing_cue(coords, t_kind)
-    if got * want < 0:
+    cue_vote = float(np.clip(got * np.sign(want) / 0.03, -1.0, 1.0))
+    vote = shape_vote + cue_vote
+    if vote < 0:
         left, fwd = -left, -fwd
-    strength = min(abs(got), abs(want))
     confidence = float(
         np.clip((sym_margin - 1.0) / 0.3, 0.0, 1.0)
-        * np.clip(strength / 0.02, 0.0, 1.0)
-        * (1.0 if share >= 0.002 else 0.5)
+        * np.clip((up_margin - 1.0) / 0.1, 0.0, 1.0)
+        * np.clip(abs(vote), 0.0, 1.0)
     )
     how = (
         f"left-right by mirror symmetry (residual {resid[lr]:.2%} of the diagonal, next axis "
-        f"{sym_margin:.1f}x worse); {up_how}; facing where the source's "
-        f"{'toes' if t_kind == 'biped' else 'head'} point ({abs(got):.3f} of the height)"
+        f"{sym_margin:.1f}x worse); {up_how}; facing by shape (vote {shape_vote:+.2f}) and by where "
+        f"the source's {'toes' if t_kind == 'biped' else 'head'} point (vote {cue_vote:+.2f})"
     )
     return Frame(center, left, up, fwd, confidence, how), t_kind
 
