@@ -195,6 +195,26 @@ def sole_shares(v: np.ndarray, f: np.ndarray, ups: np.ndarray) -> np.ndarray:
     return (area[:, None] * (low & down)).sum(axis=0) / area.sum()
 
 
+def _sole_normal(v: np.ndarray, f: np.ndarray, up: np.ndarray, line: np.ndarray) -> np.ndarray:
+    """`up` refined to the floor the soles stand on: minus the area-weighted mean normal of the
+    sole faces (as :func:`sole_shares` picks them), across `line`, twice. A continuous function
+    of the surface, so a turned copy gets the same frame, not one a grid step away."""
+    tri = v[f]
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area = np.linalg.norm(n, axis=1)
+    centre = tri.mean(axis=1)
+    for _ in range(2):
+        h, pv = centre @ up, v @ up
+        low = h <= pv.min() + 0.02 * float(np.ptp(pv))
+        down = -(n @ up) > np.cos(np.radians(30.0)) * area
+        if not (low & down).any():
+            break
+        new = -n[low & down].sum(axis=0)
+        new -= (new @ line) * line
+        up = new / np.linalg.norm(new)
+    return up
+
+
 def facing_cue(c: np.ndarray, kind: str) -> float:
     """A signed front/back asymmetry of frame coordinates (x left, y up, z forward), × the
     height: for a biped how far its feet reach forward of its ankles (toes forward), for a
@@ -259,7 +279,7 @@ def target_frame(
     # dogs' do by ~20°): a small gain in sole area is no reason to lean an upright character.
     _, share_here = best_angle(np.array([base]))
     if share >= 0.002 and share > 2.0 * share_here + 0.001:
-        up = np.cos(t) * e1 + np.sin(t) * e2
+        up = _sole_normal(v, f, np.cos(t) * e1 + np.sin(t) * e2, line)
         up_how = (
             f"up by shape against the source ({up_margin:.2f}x closer than the next axis), tilted "
             f"{np.degrees(abs(t - base)):.0f} degrees onto flat soles ({share:.1%} of the area)"

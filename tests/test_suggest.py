@@ -1,0 +1,166 @@
+"""Automatic feature pairs (issue 16): frames, landmarks, invariance, bad input, the CLI.
+
+Known frames: SMPL stands +Y up facing +Z (its left at +X); the two static dogs are their rigs'
+bind-pose surfaces, so their frames are their rigs' (:func:`cvp_rs.suggest.source_frame`).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import cvp_rs
+import numpy as np
+import pytest
+from cvp_rs import suggest as S
+from data_paths import FEATURES, SOURCES, TARGETS
+from test_all_pairs import PAIRS
+
+pytestmark = pytest.mark.needs_data
+SMPL = TARGETS / "SMPL_human_man.obj"
+KNOWN = {
+    "SMPL_human_man.obj": None,
+    "Quaternius_Husky_static.obj": "Quaternius_Husky.glb",
+    "Quaternius_ShibaInu_static.obj": "Quaternius_ShibaInu.glb",
+}
+
+
+def _truth(target: str) -> tuple[np.ndarray, np.ndarray]:
+    """(up, forward) of a target with a known frame, in its file's coordinates."""
+    if KNOWN[target] is None:
+        return np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
+    rig = cvp_rs.load_rig(SOURCES / KNOWN[target])
+    v, f, _ = S._surface(rig)
+    fr = S.source_frame(rig, v, f)
+    return fr.up, fr.forward
+
+
+def _rotation(axis: int, degrees: float) -> np.ndarray:
+    a = np.radians(degrees)
+    c, s = np.cos(a), np.sin(a)
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    r = np.eye(3)
+    r[i, i] = r[j, j] = c
+    r[i, j], r[j, i] = -s, s
+    return r
+
+
+def _moved(mesh: cvp_rs.Mesh, rot: np.ndarray, reverse: bool) -> tuple[cvp_rs.Mesh, np.ndarray]:
+    """`mesh` turned by `rot` (and its vertex order reversed): the copy and, per original vertex,
+    its index in the copy."""
+    n = len(mesh.positions)
+    order = np.arange(n)[::-1] if reverse else np.arange(n)
+    new_of_old = np.empty(n, np.int64)
+    new_of_old[order] = np.arange(n)
+    moved = cvp_rs.Mesh(
+        mesh.path, mesh.positions[order] @ rot.T, new_of_old[mesh.faces], np.zeros(n, np.int64), ["moved"]
+    )
+    return moved, new_of_old
+
+
+@pytest.mark.parametrize("source,target", PAIRS, ids=[f"{s[:-4]}->{t[:-4]}" for s, t in PAIRS])
+def test_suggested_pairs_sit_on_the_right_side(source, target):
+    fp = cvp_rs.suggest_features(SOURCES / source, TARGETS / target)
+    assert len(fp) >= 8 and len(fp.confidence) == len(fp) == len(fp.reasons)
+    assert all(0.0 <= c <= 1.0 for c in fp.confidence) and all(fp.reasons)
+    tgt = cvp_rs.load_mesh(TARGETS / target)
+    t_pts = {n: tgt.positions[v] for n, v in zip(fp.names, fp.target_vertex)}
+    lefts = [n for n in fp.names if n.startswith("l_") and "r_" + n[2:] in t_pts]
+    assert lefts
+    if target in KNOWN:
+        up, fwd = _truth(target)
+        left = np.cross(up, fwd)
+        for n in lefts:
+            assert (t_pts[n] - t_pts["r_" + n[2:]]) @ left > 0, n
+        top = "head_top"
+        assert (t_pts[top] - np.mean(list(t_pts.values()), axis=0)) @ up > 0
+        front = "face_front" if "face_front" in t_pts else "nose"
+        assert (t_pts[front] - np.mean(list(t_pts.values()), axis=0)) @ fwd > 0, front
+
+
+@pytest.mark.parametrize(
+    "source,target",
+    [("CesiumMan.glb", "SMPL_human_man.obj"), ("Quaternius_Husky.glb", "Quaternius_ShibaInu_static.obj")],
+)
+def test_turned_and_reordered_targets_give_the_same_pairs(source, target):
+    mesh = cvp_rs.load_mesh(TARGETS / target)
+    rig = cvp_rs.load_rig(SOURCES / source)
+    base = cvp_rs.suggest_features(rig, mesh)
+    diag = float(np.linalg.norm(np.ptp(mesh.positions, axis=0)))
+    for rot, reverse in [
+        (_rotation(0, 90), False),
+        (_rotation(1, 90), False),
+        (_rotation(2, 90), True),
+        (_rotation(1, 137) @ _rotation(0, 33), True),
+    ]:
+        moved, new_of_old = _moved(mesh, rot, reverse)
+        fp = cvp_rs.suggest_features(rig, moved)
+        assert fp.names == base.names
+        assert np.array_equal(fp.source_vertex, base.source_vertex)
+        # Up to the snap: the same vertex, or one within 2 % of the diagonal (ties at a flat
+        # sole or a fingertip).
+        got = moved.positions[fp.target_vertex] @ rot  # back in the original's coordinates
+        want = mesh.positions[base.target_vertex]
+        gap = np.linalg.norm(got - want, axis=1) / diag
+        same = np.mean(fp.target_vertex == new_of_old[base.target_vertex])
+        assert gap.max() < 0.02 and same >= 0.5, (gap.max(), same)
+
+
+def test_given_pairs_are_kept_and_decide_the_frame(tmp_path):
+    doc = json.loads((FEATURES / "CesiumMan__SMPL_human_man.json").read_text())
+    keep = {"l_knee", "r_knee", "l_elbow", "r_elbow"}
+    doc["pairs"] = [p for p in doc["pairs"] if p["name"] in keep]
+    path = tmp_path / "four.json"
+    path.write_text(json.dumps(doc))
+    fp = cvp_rs.suggest_features(SOURCES / "CesiumMan.glb", SMPL, features=path)
+    assert fp.names[:4] == [p["name"] for p in doc["pairs"]] and fp.reasons[:4] == ("given",) * 4
+    assert "head_top" in fp.names and "l_hand" in fp.names
+    assert "from the 4 given pairs" in fp.notes[2]
+
+
+def test_not_a_character_is_refused(tmp_path):
+    import trimesh
+
+    sphere = trimesh.creation.icosphere(3)
+    path = tmp_path / "sphere.obj"
+    sphere.export(path)
+    with pytest.raises(cvp_rs.MeshError, match="sphere.obj: no clear extremities"):
+        cvp_rs.suggest_features(SOURCES / "CesiumMan.glb", path)
+    box = trimesh.creation.box(extents=(1.0, 3.0, 0.3)).subdivide().subdivide()
+    path = tmp_path / "box.obj"
+    box.export(path)
+    with pytest.raises(cvp_rs.MeshError, match="box.obj: |not a character"):
+        cvp_rs.suggest_features(SOURCES / "CesiumMan.glb", path)
+    with pytest.raises(cvp_rs.ArgumentError, match="is a biped .* looks like a quadruped"):
+        cvp_rs.suggest_features(SOURCES / "CesiumMan.glb", TARGETS / "Quaternius_Husky_static.obj")
+    with pytest.raises(cvp_rs.ArgumentError, match="kind: must be one of auto, biped, quadruped"):
+        cvp_rs.suggest_features(SOURCES / "CesiumMan.glb", SMPL, kind="robot")  # type: ignore[arg-type]
+
+
+def test_cli_features_suggest_then_transfer(tmp_path):
+    from cvp_rs import cli
+
+    assert cli.SUGGEST_KINDS == S.KINDS
+    out = tmp_path / "pairs.json"
+    run = subprocess.run(
+        [sys.executable, "-m", "cvp_rs", "features", "suggest", str(SOURCES / "CesiumMan.glb"), str(SMPL)]
+        + ["-o", str(out), "--preview", str(tmp_path / "p.png")],
+        capture_output=True,
+        text=True,
+    )
+    assert run.returncode == 0, run.stderr
+    assert "biped: 8 landmarks suggested" in run.stderr and "target frame (confidence" in run.stderr
+    doc = json.loads(out.read_text())
+    assert all("confidence" in p and p["reason"] for p in doc["pairs"]) and doc["notes"]
+    assert (tmp_path / "p.png").stat().st_size > 10_000
+    tr = cvp_rs.transfer(SOURCES / "CesiumMan.glb", SMPL, out)
+    assert tr.report["warnings"] == [] and tr.joint_inside.all()
+    bad = subprocess.run(
+        [sys.executable, "-m", "cvp_rs", "features", "suggest", str(SOURCES / "CesiumMan.glb")]
+        + [str(TARGETS / "Quaternius_Husky_static.obj"), "-o", str(tmp_path / "x.json")],
+        capture_output=True,
+        text=True,
+    )
+    assert bad.returncode == 2 and "looks like a quadruped" in bad.stderr and "Traceback" not in bad.stderr
+    assert not (tmp_path / "x.json").exists()
