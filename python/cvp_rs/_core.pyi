@@ -36,6 +36,7 @@ __all__ = [
     "transfer",
     "build_envelope",
     "closest_points",
+    "ClosestPointMesh",
     "smooth_over_edges",
     "reproject_map",
     "MvcCage",
@@ -225,6 +226,14 @@ def build_envelope(
 
 def closest_points(points: _F64, positions: _F64, faces: _I64) -> tuple[_I64, _F64, _F64]:
     """(face, bary (N, 3), distance) of the closest point of the mesh to every point."""
+
+@final
+class ClosestPointMesh:
+    """A mesh kept for many closest-point queries (its BVH built once)."""
+
+    def __new__(cls, positions: _F64, faces: _I64) -> ClosestPointMesh: ...
+    def query(self, points: _F64) -> tuple[_I64, _F64, _F64]:
+        """(face, bary (N, 3), distance) of the closest point to every point."""
 
 def load_rig(path: str | PathLike[str]) -> _RigDict:
     """Rig arrays (see ``cvp_rs.Rig``)."""

@@ -127,14 +127,18 @@ def principal_axes(v: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return m, axes
 
 
-def mirror_residual(v: np.ndarray, f: np.ndarray, center: np.ndarray, normal: np.ndarray) -> float:
-    """Mean distance of the vertices reflected across the plane (center, normal) to the surface."""
-    d = (v - center) @ normal
-    w = v - 2.0 * d[:, None] * normal
-    _, _, dist = _core.closest_points(
-        np.ascontiguousarray(w), np.ascontiguousarray(v), np.ascontiguousarray(f, dtype=np.int64)
-    )
-    return float(dist.mean())
+def _c(a: np.ndarray, dtype: type = np.float64) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=dtype)
+
+
+def mirror_residual(
+    mesh: _core.ClosestPointMesh, v: np.ndarray, center: np.ndarray, normal: np.ndarray
+) -> float:
+    """Mean distance of (up to 2000 of) the vertices reflected across the plane (center, normal)
+    to the surface `mesh` (built on `v`)."""
+    w = v[:: max(1, len(v) // 2000)]
+    d = (w - center) @ normal
+    return float(mesh.query(_c(w - 2.0 * d[:, None] * normal))[2].mean())
 
 
 def _unit_box(p: np.ndarray) -> np.ndarray:
@@ -142,17 +146,25 @@ def _unit_box(p: np.ndarray) -> np.ndarray:
     return (p - (lo + hi) / 2) / np.where(hi - lo > 0, hi - lo, 1.0)
 
 
-def _chamfer(a: np.ndarray, af: np.ndarray, b: np.ndarray, bf: np.ndarray, sample: int = 600) -> float:
-    """Symmetric mean closest-point distance between two meshes (vertices subsampled evenly)."""
-    sa = a[:: max(1, len(a) // sample)]
-    sb = b[:: max(1, len(b) // sample)]
-    _, _, d1 = _core.closest_points(
-        np.ascontiguousarray(sa), np.ascontiguousarray(b), np.ascontiguousarray(bf, dtype=np.int64)
-    )
-    _, _, d2 = _core.closest_points(
-        np.ascontiguousarray(sb), np.ascontiguousarray(a), np.ascontiguousarray(af, dtype=np.int64)
-    )
-    return float(d1.mean() + d2.mean())
+class _ShapeMatch:
+    """The symmetric chamfer distance between the target, put in a candidate frame and scaled to
+    the unit box, and the source in its frame and box: point clouds of about `sample` vertices
+    each (every k-th), brute force (about 2 ms a candidate)."""
+
+    def __init__(self, v: np.ndarray, ref: np.ndarray, sample: int = 300):
+        self.v = v
+        self.samples = v[:: max(1, len(v) // sample)]
+        self.ref_samples = _unit_box(ref)[:: max(1, len(ref) // sample)]
+
+    def distance(self, rot: np.ndarray, center: np.ndarray) -> float:
+        coords = (self.v - center) @ rot.T
+        lo, hi = coords.min(0), coords.max(0)
+        mid, ext = (lo + hi) / 2, np.where(hi - lo > 0, hi - lo, 1.0)
+        a = (((self.samples - center) @ rot.T) - mid) / ext
+        b = self.ref_samples
+        d2 = (a * a).sum(1)[:, None] + (b * b).sum(1)[None, :] - 2.0 * a @ b.T
+        near_a, near_b = d2.min(axis=1), d2.min(axis=0)
+        return float(np.sqrt(np.maximum(near_a, 0.0)).mean() + np.sqrt(np.maximum(near_b, 0.0)).mean())
 
 
 def _tokens(name: str) -> list[str]:
@@ -239,7 +251,8 @@ def target_frame(
     the front/back cue the source shows in its own frame."""
     center, axes = principal_axes(v, f)
     diag = float(np.linalg.norm(np.ptp(v, axis=0)))
-    resid = [mirror_residual(v, f, center, a) / diag for a in axes]
+    mesh = _core.ClosestPointMesh(_c(v), _c(f, np.int64))
+    resid = [mirror_residual(mesh, v, center, a) / diag for a in axes]
     order = np.argsort(resid)
     lr = int(order[0])
     line = axes[lr]
@@ -252,13 +265,11 @@ def target_frame(
     e1, e2 = (axes[i] for i in range(3) if i != lr)
     # Up: of the four principal directions across the left-right line, the one whose frame (with
     # either facing) puts the target's shape closest to the source's.
-    ref = _unit_box(reference)
+    match = _ShapeMatch(v, reference)
     by_up: list[tuple[float, int, np.ndarray]] = []
     for k, cand in enumerate((e1, -e1, e2, -e2)):
         d = min(
-            _chamfer(
-                _unit_box((v - center) @ np.stack([np.cross(cand, g), cand, g]).T), f, ref, reference_faces
-            )
+            match.distance(np.stack([np.cross(cand, g), cand, g]), center)
             for g in (np.cross(line, cand), -np.cross(line, cand))
         )
         by_up.append((d, k, cand))
@@ -296,8 +307,8 @@ def target_frame(
     # source with either facing: decisive when the two are alike) and the kind's front/back cue
     # read with the sign the source shows in its own frame (toes ahead of the ankles, head ahead
     # of the middle: decisive when the two differ in shape but not in anatomy).
-    mirror = coords * np.array([-1.0, 1.0, -1.0])
-    d_as, d_flip = (_chamfer(_unit_box(c), f, ref, reference_faces) for c in (coords, mirror))
+    rot = np.stack([left, up, fwd])
+    d_as, d_flip = (match.distance(r, center) for r in (rot, rot * np.array([[-1.0], [1.0], [-1.0]])))
     shape_vote = float(np.clip((d_flip - d_as) / max(d_flip + d_as, 1e-12) / 0.05, -1.0, 1.0))
     want = facing_cue(reference, t_kind)
     got = facing_cue(coords, t_kind)

@@ -2,8 +2,9 @@
 //! the closest-point queries that carry attributes between the envelope and the pieces.
 
 use cvp_core::error::CvpError;
-use cvp_core::mesh::bvh::FaceBvh;
+use cvp_core::mesh::bvh::{ClosestPoint, FaceBvh};
 use cvp_core::mesh::envelope::{build_envelope as core_build_envelope, EnvelopeOptions};
+use glam::DVec3;
 use numpy::PyReadonlyArray2;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -47,6 +48,37 @@ pub fn build_envelope<'py>(
     Ok(d)
 }
 
+type Hits<'py> = (Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>);
+
+fn hits_to_numpy<'py>(py: Python<'py>, hits: &[ClosestPoint]) -> PyResult<Hits<'py>> {
+    Ok((
+        arr1(py, hits.iter().map(|h| h.face as i64).collect()).into_any(),
+        arr2(py, hits.iter().flat_map(|h| h.bary).collect(), 3)?,
+        arr1(py, hits.iter().map(|h| h.distance).collect()).into_any(),
+    ))
+}
+
+fn check_finite(what: &str, points: &[DVec3]) -> Result<(), CvpError> {
+    match points.iter().position(|x| !x.is_finite()) {
+        Some(i) => Err(CvpError::argument(
+            format!("closest_points: {what}"),
+            format!("point {i} is not finite"),
+        )),
+        None => Ok(()),
+    }
+}
+
+fn bvh_of(positions: &[DVec3], faces: &[[u32; 3]]) -> Result<FaceBvh, CvpError> {
+    if faces.is_empty() {
+        return Err(CvpError::argument(
+            "closest_points: faces",
+            "there are none",
+        ));
+    }
+    check_finite("mesh vertices", positions)?;
+    Ok(FaceBvh::new(positions, faces))
+}
+
 /// For every point, the closest point of the mesh `positions`/`faces`: `(face (N,) int64,
 /// bary (N, 3), distance (N,))`, the lowest face index among equals.
 #[pyfunction]
@@ -55,29 +87,50 @@ pub fn closest_points<'py>(
     points: PyReadonlyArray2<'py, f64>,
     positions: PyReadonlyArray2<'py, f64>,
     faces: PyReadonlyArray2<'py, i64>,
-) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+) -> PyResult<Hits<'py>> {
     let q = points_from_numpy("closest_points", "points", &points)?;
     let p = points_from_numpy("closest_points", "positions", &positions)?;
     let f = faces_from_numpy("closest_points", &faces, p.len())?;
     let hits = run(py, "closest_points", || {
-        if f.is_empty() {
-            return Err(CvpError::argument(
-                "closest_points: faces",
-                "there are none",
-            ));
-        }
-        if let Some(i) = q.iter().chain(&p).position(|x| !x.is_finite()) {
-            return Err(CvpError::argument(
-                "closest_points: points",
-                format!("point {i} (queries, then mesh vertices) is not finite"),
-            ));
-        }
-        let bvh = FaceBvh::new(&p, &f);
+        check_finite("points", &q)?;
+        let bvh = bvh_of(&p, &f)?;
         Ok(q.iter().map(|&x| bvh.closest_point(x)).collect::<Vec<_>>())
     })?;
-    Ok((
-        arr1(py, hits.iter().map(|h| h.face as i64).collect()).into_any(),
-        arr2(py, hits.iter().flat_map(|h| h.bary).collect(), 3)?,
-        arr1(py, hits.iter().map(|h| h.distance).collect()).into_any(),
-    ))
+    hits_to_numpy(py, &hits)
+}
+
+/// A mesh kept for many closest-point queries (its BVH built once).
+#[pyclass(name = "ClosestPointMesh", module = "cvp_rs._core", frozen)]
+pub struct ClosestPointMesh(FaceBvh);
+
+#[pymethods]
+impl ClosestPointMesh {
+    #[new]
+    fn new(
+        py: Python<'_>,
+        positions: PyReadonlyArray2<'_, f64>,
+        faces: PyReadonlyArray2<'_, i64>,
+    ) -> PyResult<Self> {
+        let p = points_from_numpy("ClosestPointMesh", "positions", &positions)?;
+        let f = faces_from_numpy("ClosestPointMesh", &faces, p.len())?;
+        Ok(ClosestPointMesh(run(py, "ClosestPointMesh", || {
+            bvh_of(&p, &f)
+        })?))
+    }
+
+    /// `(face, bary, distance)` of the closest point to every point, as `closest_points`.
+    fn query<'py>(
+        &self,
+        py: Python<'py>,
+        points: PyReadonlyArray2<'py, f64>,
+    ) -> PyResult<Hits<'py>> {
+        let q = points_from_numpy("ClosestPointMesh.query", "points", &points)?;
+        let hits = run(py, "ClosestPointMesh.query", || {
+            check_finite("points", &q)?;
+            Ok(q.iter()
+                .map(|&x| self.0.closest_point(x))
+                .collect::<Vec<_>>())
+        })?;
+        hits_to_numpy(py, &hits)
+    }
 }
