@@ -58,6 +58,8 @@ Kind = Literal["auto", "biped", "quadruped"]
 KINDS: tuple[Kind, ...] = ("auto", "biped", "quadruped")
 #: Forward extent / height below which a character is a biped.
 BIPED_DEPTH = 0.6
+#: A target within this factor (in log) of BIPED_DEPTH takes the source's kind, with a warning.
+KIND_MARGIN = float(np.log(1.6))
 #: Suggestions less confident than this are reported.
 CONFIDENT = 0.5
 #: A character is mirror symmetric about one plane only: the second-best principal plane leaves
@@ -289,7 +291,8 @@ def target_frame(
     # Tilted only when the principal axis misses the floor (a long body's axes lean, as the
     # dogs' do by ~20°): a small gain in sole area is no reason to lean an upright character.
     _, share_here = best_angle(np.array([base]))
-    if share >= 0.002 and share > 2.0 * share_here + 0.001:
+    tilted = share >= 0.002 and share > 2.0 * share_here + 0.001
+    if tilted:
         up = _sole_normal(v, f, np.cos(t) * e1 + np.sin(t) * e2, line)
         up_how = (
             f"up by shape against the source ({up_margin:.2f}x closer than the next axis), tilted "
@@ -316,6 +319,22 @@ def target_frame(
     vote = shape_vote + cue_vote
     if vote < 0:
         left, fwd = -left, -fwd
+    if not tilted:
+        # No floor to stand it on: lean it (about the left axis, within 24°) to where its shape
+        # best matches the source's (a long body's principal axes lean, as the Fox's do by 15°).
+        def leaned(a: float) -> np.ndarray:
+            u = np.cos(a) * up + np.sin(a) * fwd
+            return np.stack([left, u, np.cross(left, u)])
+
+        def best_lean(angles: np.ndarray) -> float:
+            d = [match.distance(leaned(a), center) for a in angles]
+            return float(angles[int(np.argmin(d))])
+
+        a = best_lean(np.radians(np.arange(-24.0, 24.01, 3.0)))
+        a = best_lean(a + np.radians(np.arange(-1.5, 1.51, 0.5)))
+        if a != 0.0:
+            _, up, fwd = leaned(a)
+            up_how += f", leaned {np.degrees(a):+.1f} degrees to match the source's shape"
     confidence = float(
         np.clip((sym_margin - 1.0) / 0.3, 0.0, 1.0)
         * np.clip((up_margin - 1.0) / 0.1, 0.0, 1.0)
@@ -515,7 +534,13 @@ def suggest_features(
     t_kind, t_ratio = character_kind(tc)
     warnings: list[str] = []
     if kind == "auto":
-        if s_kind != t_kind:
+        if s_kind != t_kind and abs(np.log(t_ratio / BIPED_DEPTH)) < KIND_MARGIN:
+            # Near the line (a warped or crouching character): the source's kind, and say so.
+            warnings.append(
+                f"{tgt.path}: the target's shape is between a biped's and a quadruped's (forward "
+                f"extent {t_ratio:.2f} of its height): taken as a {s_kind} like the source"
+            )
+        elif s_kind != t_kind:
             raise ArgumentError(
                 f"{tgt.path}: the source is a {s_kind} (forward extent {s_ratio:.2f} of its height) "
                 f"but the target looks like a {t_kind} ({t_ratio:.2f}): pass kind= (--kind) or a few "
