@@ -132,7 +132,7 @@ def test_not_a_character_is_refused(tmp_path):
     box.export(path)
     with pytest.raises(cvp_rs.MeshError, match="box.obj: |not a character"):
         cvp_rs.suggest_features(SOURCES / "CesiumMan.glb", path)
-    with pytest.raises(cvp_rs.ArgumentError, match="is a biped .* looks like a quadruped"):
+    with pytest.raises(cvp_rs.ArgumentError, match="source is a biped .* target looks like a quadruped"):
         cvp_rs.suggest_features(SOURCES / "CesiumMan.glb", TARGETS / "Quaternius_Husky_static.obj")
     with pytest.raises(cvp_rs.ArgumentError, match="kind: must be one of auto, biped, quadruped"):
         cvp_rs.suggest_features(SOURCES / "CesiumMan.glb", SMPL, kind="robot")  # type: ignore[arg-type]

@@ -19,8 +19,8 @@ Frames, no file axis assumed:
   the source has them*). Given pairs (``features=``, at least 4) decide the frame instead: the
   rotation of their similarity fit applied to the source's frame.
 
-Kind: a mesh whose forward extent is under :data:`BIPED_DEPTH` of its height is a biped, else a
-quadruped; the source's and the target's must agree (``kind=`` overrides).
+Kind (:func:`shape_kind`): a standing biped spans more across than front to back, a quadruped is
+narrowest across; the source's and the target's must agree (``kind=`` overrides).
 
 Landmarks in frame coordinates (x left, y up, z forward), ties within 0.5 % of the extent to the
 lowest vertex index:
@@ -56,10 +56,10 @@ from .rig import Mesh, Rig, load_any
 
 Kind = Literal["auto", "biped", "quadruped"]
 KINDS: tuple[Kind, ...] = ("auto", "biped", "quadruped")
-#: Forward extent / height below which a character is a biped.
-BIPED_DEPTH = 0.6
-#: A target within this factor (in log) of BIPED_DEPTH takes the source's kind, with a warning.
-KIND_MARGIN = float(np.log(1.6))
+#: Left-right extent / the smaller other principal extent above which a character is a biped...
+BIPED_ACROSS = 1.5
+#: ... and under this one a quadruped; between, "unclear" (the other mesh's kind, with a warning).
+QUADRUPED_ACROSS = 1.0
 #: Suggestions less confident than this are reported.
 CONFIDENT = 0.5
 #: A character is mirror symmetric about one plane only: the second-best principal plane leaves
@@ -305,7 +305,7 @@ def target_frame(
     left /= np.linalg.norm(left)
     fwd = np.cross(left, up)
     coords = (v - center) @ np.stack([left, up, fwd]).T
-    t_kind = kind or character_kind(coords)[0]
+    t_kind = kind or "biped"
     # Facing: two votes, each in [-1, 1] for the facing as it stands. The shape (chamfer to the
     # source with either facing: decisive when the two are alike) and the kind's front/back cue
     # read with the sign the source shows in its own frame (toes ahead of the ankles, head ahead
@@ -361,11 +361,18 @@ def frame_from_pairs(src_frame: Frame, s_pts: np.ndarray, t_pts: np.ndarray, cen
     return Frame(center, left, up, np.cross(left, up), 1.0, f"from the {len(s_pts)} given pairs")
 
 
-def character_kind(coords: np.ndarray) -> tuple[str, float]:
-    """("biped" or "quadruped", forward extent / height) of frame coordinates."""
-    ext = np.ptp(coords, axis=0)
-    ratio = float(ext[2] / max(ext[1], 1e-300))
-    return ("biped" if ratio < BIPED_DEPTH else "quadruped"), ratio
+def shape_kind(v: np.ndarray, f: np.ndarray) -> tuple[str, float]:
+    """("biped", "quadruped" or "unclear", its left-right extent / the smaller of its two other
+    principal extents). A standing biped spans more across (arms, shoulders) than front to back;
+    a quadruped is narrowest across. Measured: bipeds 3.8–6.1, quadrupeds 0.26–0.75."""
+    center, axes = principal_axes(v, f)
+    mesh = _core.ClosestPointMesh(_c(v), _c(f, np.int64))
+    diag = float(np.linalg.norm(np.ptp(v, axis=0)))
+    lr = int(np.argmin([mirror_residual(mesh, v, center, a) / diag for a in axes]))
+    ext = np.ptp((v - center) @ axes.T, axis=0)
+    ratio = float(ext[lr] / max(min(ext[i] for i in range(3) if i != lr), 1e-300))
+    kind = "biped" if ratio > BIPED_ACROSS else "quadruped" if ratio < QUADRUPED_ACROSS else "unclear"
+    return kind, ratio
 
 
 def _pick(mask: np.ndarray, score: np.ndarray, tol: float, tie: np.ndarray) -> int:
@@ -518,6 +525,30 @@ def suggest_features(
                 "biped or quadruped"
             )
     sframe = source_frame(src, sv, sf)
+    warnings: list[str] = []
+    s_kind, s_ratio = shape_kind(sv, sf)
+    t_kind, t_ratio = shape_kind(tv, tf)
+    if kind == "auto":
+        if t_kind == "unclear" or s_kind == "unclear":
+            chosen = s_kind if s_kind != "unclear" else t_kind
+            if chosen == "unclear":
+                raise ArgumentError(
+                    f"{tgt.path}: neither mesh is clearly a biped or a quadruped (left-right extent "
+                    f"{s_ratio:.2f} and {t_ratio:.2f} of the smaller other one): pass kind= (--kind)"
+                )
+            warnings.append(
+                f"{tgt.path}: the kind is not clear from one of the shapes (left-right extent "
+                f"{s_ratio:.2f} / {t_ratio:.2f} of the smaller other one): taken as a {chosen}"
+            )
+            kind = chosen  # type: ignore[assignment]
+        elif s_kind != t_kind:
+            raise ArgumentError(
+                f"{tgt.path}: the source is a {s_kind} (left-right extent {s_ratio:.2f} of its smaller "
+                f"other extent) but the target looks like a {t_kind} ({t_ratio:.2f}): pass kind= "
+                "(--kind) or a few pairs (--features)"
+            )
+        else:
+            kind = s_kind  # type: ignore[assignment]
     if given is not None and len(given) >= 4:
         tframe = frame_from_pairs(
             sframe,
@@ -526,27 +557,8 @@ def suggest_features(
             area_centroid(tv, tf),
         )
     else:
-        # The facing cue is read as the source's kind (or the one asked for) reads it.
-        cue_kind = character_kind(sframe.coords(sv))[0] if kind == "auto" else kind
-        tframe, _ = target_frame(tv, tf, sframe.coords(sv), sf, cue_kind)
+        tframe, _ = target_frame(tv, tf, sframe.coords(sv), sf, kind)
     sc, tc = sframe.coords(sv), tframe.coords(tv)
-    s_kind, s_ratio = character_kind(sc)
-    t_kind, t_ratio = character_kind(tc)
-    warnings: list[str] = []
-    if kind == "auto":
-        if s_kind != t_kind and abs(np.log(t_ratio / BIPED_DEPTH)) < KIND_MARGIN:
-            # Near the line (a warped or crouching character): the source's kind, and say so.
-            warnings.append(
-                f"{tgt.path}: the target's shape is between a biped's and a quadruped's (forward "
-                f"extent {t_ratio:.2f} of its height): taken as a {s_kind} like the source"
-            )
-        elif s_kind != t_kind:
-            raise ArgumentError(
-                f"{tgt.path}: the source is a {s_kind} (forward extent {s_ratio:.2f} of its height) "
-                f"but the target looks like a {t_kind} ({t_ratio:.2f}): pass kind= (--kind) or a few "
-                "pairs (--features)"
-            )
-        kind = s_kind  # type: ignore[assignment]
     place = (lambda c, f: place_biped(c)) if kind == "biped" else place_quadruped
     s_pts, t_pts = place(sc, sf), place(tc, tf)
     if tframe.confidence < CONFIDENT:
