@@ -246,15 +246,18 @@ def facing_cue(c: np.ndarray, kind: str) -> float:
 
 
 def target_frame(
-    v: np.ndarray, f: np.ndarray, reference: np.ndarray, reference_faces: np.ndarray, kind: str | None
+    v: np.ndarray,
+    f: np.ndarray,
+    reference: np.ndarray,
+    reference_faces: np.ndarray,
+    kind: str | None,
+    sym: Symmetry | None = None,
 ) -> tuple[Frame, str]:
     """The target's frame and kind (module docs): left–right by mirror symmetry, up by shape
     against `reference` (the source in its frame coordinates) tilted onto flat soles, facing by
     the front/back cue the source shows in its own frame."""
-    center, axes = principal_axes(v, f)
-    diag = float(np.linalg.norm(np.ptp(v, axis=0)))
-    mesh = _core.ClosestPointMesh(_c(v), _c(f, np.int64))
-    resid = [mirror_residual(mesh, v, center, a) / diag for a in axes]
+    sym = sym or symmetry(v, f)
+    center, axes, resid = sym.center, sym.axes, sym.residuals
     order = np.argsort(resid)
     lr = int(order[0])
     line = axes[lr]
@@ -361,15 +364,34 @@ def frame_from_pairs(src_frame: Frame, s_pts: np.ndarray, t_pts: np.ndarray, cen
     return Frame(center, left, up, np.cross(left, up), 1.0, f"from the {len(s_pts)} given pairs")
 
 
-def shape_kind(v: np.ndarray, f: np.ndarray) -> tuple[str, float]:
-    """("biped", "quadruped" or "unclear", its left-right extent / the smaller of its two other
-    principal extents). A standing biped spans more across (arms, shoulders) than front to back;
-    a quadruped is narrowest across. Measured: bipeds 3.8–6.1, quadrupeds 0.26–0.75."""
+@dataclass(frozen=True)
+class Symmetry:
+    """A surface's principal axes (rows), area centroid and mirror residual across each
+    principal plane (× the diagonal)."""
+
+    center: np.ndarray
+    axes: np.ndarray
+    residuals: list[float]
+
+    @property
+    def left_right(self) -> int:
+        return int(np.argmin(self.residuals))
+
+
+def symmetry(v: np.ndarray, f: np.ndarray) -> Symmetry:
     center, axes = principal_axes(v, f)
     mesh = _core.ClosestPointMesh(_c(v), _c(f, np.int64))
     diag = float(np.linalg.norm(np.ptp(v, axis=0)))
-    lr = int(np.argmin([mirror_residual(mesh, v, center, a) / diag for a in axes]))
-    ext = np.ptp((v - center) @ axes.T, axis=0)
+    return Symmetry(center, axes, [mirror_residual(mesh, v, center, a) / diag for a in axes])
+
+
+def shape_kind(v: np.ndarray, f: np.ndarray, sym: Symmetry | None = None) -> tuple[str, float]:
+    """("biped", "quadruped" or "unclear", its left-right extent / the smaller of its two other
+    principal extents). A standing biped spans more across (arms, shoulders) than front to back;
+    a quadruped is narrowest across. Measured: bipeds 3.8–6.1, quadrupeds 0.26–0.75."""
+    sym = sym or symmetry(v, f)
+    lr = sym.left_right
+    ext = np.ptp((v - sym.center) @ sym.axes.T, axis=0)
     ratio = float(ext[lr] / max(min(ext[i] for i in range(3) if i != lr), 1e-300))
     kind = "biped" if ratio > BIPED_ACROSS else "quadruped" if ratio < QUADRUPED_ACROSS else "unclear"
     return kind, ratio
@@ -526,8 +548,9 @@ def suggest_features(
             )
     sframe = source_frame(src, sv, sf)
     warnings: list[str] = []
+    t_sym = symmetry(tv, tf)
     s_kind, s_ratio = shape_kind(sv, sf)
-    t_kind, t_ratio = shape_kind(tv, tf)
+    t_kind, t_ratio = shape_kind(tv, tf, t_sym)
     if kind == "auto":
         if t_kind == "unclear" or s_kind == "unclear":
             chosen = s_kind if s_kind != "unclear" else t_kind
@@ -557,7 +580,7 @@ def suggest_features(
             area_centroid(tv, tf),
         )
     else:
-        tframe, _ = target_frame(tv, tf, sframe.coords(sv), sf, kind)
+        tframe, _ = target_frame(tv, tf, sframe.coords(sv), sf, kind, t_sym)
     sc, tc = sframe.coords(sv), tframe.coords(tv)
     place = (lambda c, f: place_biped(c)) if kind == "biped" else place_quadruped
     s_pts, t_pts = place(sc, sf), place(tc, tf)
