@@ -9,7 +9,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from . import __version__
 from .errors import CvpError
@@ -134,62 +134,61 @@ def _cmd_transfer(args: argparse.Namespace) -> int:
     )
 
 
-def _cmd_features_suggest(args: argparse.Namespace) -> int:
-    from .complete import save_features
+def _features_inputs(args: argparse.Namespace, what: str) -> tuple[Path, Callable[[str], None], Any, Any]:
+    """The output path (checked: .json, and the --preview .png), the progress log, and the two
+    characters loaded, pieced ones as their envelope stand-ins (as transfer maps them)."""
     from .envelope import with_envelopes
+    from .errors import FileFormatError
     from .rig import Mesh, Rig, load_any
-    from .suggest import suggest_features
 
     out = Path(args.output)
     if out.suffix.lower() != ".json":
-        from .errors import FileFormatError
-
-        raise FileFormatError(f"{out}: the suggested feature file must be a .json file")
+        raise FileFormatError(f"{out}: the {what} feature file must be a .json file")
     if args.preview:
         _check_png(Path(args.preview))
     log = _progress(args.quiet)
     src = load_any(args.source, prefer_rig=True)
     tgt = load_any(args.target, prefer_rig=False)
     log(f"loaded {os.path.basename(src.path)} and {os.path.basename(tgt.path)}")
-    fp = suggest_features(src, tgt, kind=args.kind, features=args.features)  # type: ignore[arg-type]
+    if isinstance(src, Rig) and isinstance(tgt, Mesh):
+        src, tgt, _ = with_envelopes(src, tgt, "auto", log)
+    return out, log, src, tgt
+
+
+def _features_outputs(
+    args: argparse.Namespace, fp: Any, src: Any, tgt: Any, out: Path, log: Callable[[str], None]
+) -> int:
+    from .complete import save_features
+
+    path = save_features(fp, src, tgt, out)
+    log(f"wrote {path} ({len(fp)} pairs)")
+    if args.preview:
+        from .preview import render_pairs
+
+        render_pairs(src, tgt, fp).save(args.preview)
+        log(f"wrote preview {args.preview}")
+    return 0
+
+
+def _cmd_features_suggest(args: argparse.Namespace) -> int:
+    from .suggest import suggest_features
+
+    out, log, src, tgt = _features_inputs(args, "suggested")
+    fp = suggest_features(src, tgt, kind=args.kind, features=args.features)
     for note in fp.notes:
         log(note)
     for name, c, why in zip(fp.names, fp.confidence, fp.reasons):
         log(f"  {name}: confidence {c:.2f}: {why}")
     for w in fp.warnings:
         print(f"warning: {w}", file=sys.stderr)
-    if isinstance(src, Rig) and isinstance(tgt, Mesh):
-        src, tgt, _ = with_envelopes(src, tgt, "auto", lambda _m: None)
-    path = save_features(fp, src, tgt, out)
-    log(f"wrote {path} ({len(fp)} pairs)")
-    if args.preview:
-        from .preview import render_pairs
-
-        render_pairs(src, tgt, fp).save(args.preview)  # type: ignore[arg-type]
-        log(f"wrote preview {args.preview}")
-    return 0
+    return _features_outputs(args, fp, src, tgt, out, log)
 
 
 def _cmd_features_complete(args: argparse.Namespace) -> int:
-    from .complete import complete_features, save_features
-    from .envelope import with_envelopes
-    from .rig import Mesh, Rig, load_any
+    from .complete import complete_features
 
-    out = Path(args.output)
-    if out.suffix.lower() != ".json":
-        from .errors import FileFormatError
-
-        raise FileFormatError(f"{out}: the completed feature file must be a .json file")
-    if args.preview:
-        _check_png(Path(args.preview))
-    log = _progress(args.quiet)
-    src = load_any(args.source, prefer_rig=True)
-    tgt = load_any(args.target, prefer_rig=False)
-    log(f"loaded {os.path.basename(src.path)} and {os.path.basename(tgt.path)}")
-    if isinstance(src, Rig) and isinstance(tgt, Mesh):
-        # Pieced characters are completed (and previewed) on their envelopes, as transfer maps them.
-        src, tgt, _ = with_envelopes(src, tgt, "auto", log)
-    fp = complete_features(src, tgt, args.features, spacing=args.spacing)  # type: ignore[arg-type]
+    out, log, src, tgt = _features_inputs(args, "completed")
+    fp = complete_features(src, tgt, args.features, spacing=args.spacing)
     given = sum(1 for a in fp.added if not a)
     log(f"registered and completed: {len(fp) - given} pairs added to the {given} given")
     for name, why in zip(fp.names, fp.added):
@@ -198,14 +197,7 @@ def _cmd_features_complete(args: argparse.Namespace) -> int:
     if args.verbose:
         for sk in fp.skipped:
             log(f"  - {sk['name']} skipped: {sk['reason']}")
-    path = save_features(fp, src, tgt, out)
-    log(f"wrote {path} ({len(fp)} pairs)")
-    if args.preview:
-        from .preview import render_pairs
-
-        render_pairs(src, tgt, fp).save(args.preview)  # type: ignore[arg-type]
-        log(f"wrote preview {args.preview}")
-    return 0
+    return _features_outputs(args, fp, src, tgt, out, log)
 
 
 def _check_png(path: Path) -> None:

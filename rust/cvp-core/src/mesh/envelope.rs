@@ -676,29 +676,10 @@ mod tests {
     use super::*;
 
     fn octahedron(center: DVec3, r: f64, out: &mut (Vec<DVec3>, Vec<[u32; 3]>)) {
+        let (p, f) = crate::test_meshes::octahedron();
         let o = out.0.len() as u32;
-        for p in [
-            DVec3::X,
-            -DVec3::X,
-            DVec3::Y,
-            -DVec3::Y,
-            DVec3::Z,
-            -DVec3::Z,
-        ] {
-            out.0.push(center + p * r);
-        }
-        for f in [
-            [0, 2, 4],
-            [2, 1, 4],
-            [1, 3, 4],
-            [3, 0, 4],
-            [2, 0, 5],
-            [1, 2, 5],
-            [3, 1, 5],
-            [0, 3, 5],
-        ] {
-            out.1.push([f[0] + o, f[1] + o, f[2] + o]);
-        }
+        out.0.extend(p.iter().map(|&q| center + q * r));
+        out.1.extend(f.iter().map(|t| t.map(|v| v + o)));
     }
 
     fn check_sphere(env: &Envelope) {
