@@ -5,6 +5,13 @@
 //! every box farther than the best distance found so far, so it returns exactly what a scan of
 //! all faces returns (the same face on ties: the lowest index), in O(log F) for points near the
 //! surface instead of O(F).
+//!
+//! Every box (a node's and, for a cheap test before the exact one, each face's) is its corners'
+//! box grown by a few ulps of its coordinates, so it contains every point
+//! [`closest_point_on_triangle`] can return for its faces, rounding included. A box's computed
+//! distance is then never larger than the computed distance of a face inside it, pruning never
+//! drops the closest face, and the answer is the scan's whatever the tree: [`FaceBvh::refit`]
+//! moves the vertices of a built tree without rebuilding it.
 
 use glam::DVec3;
 
@@ -40,7 +47,13 @@ pub struct FaceBvh {
     order: Vec<u32>,
     /// Triangle corners in leaf order.
     corners: Vec<[DVec3; 3]>,
+    /// Each face's (grown) box, in leaf order.
+    face_boxes: Vec<[DVec3; 2]>,
 }
+
+/// Depth bound of the traversal stack: median splits give depth ⌈log₂(F / LEAF_SIZE)⌉ + 1, and
+/// the stack holds at most one entry per level plus one.
+const STACK: usize = 64;
 
 impl FaceBvh {
     /// Builds the tree. Contract: at least one face, indices in range, finite positions (checked
@@ -61,9 +74,6 @@ impl FaceBvh {
         // (node, range of `order`) still to build; children are allocated in pairs.
         let mut todo = vec![(0usize, 0usize, faces.len())];
         while let Some((n, a, b)) = todo.pop() {
-            let (lo, hi) = bounds(order[a..b].iter().flat_map(|&f| tri[f as usize]));
-            nodes[n].lo = lo;
-            nodes[n].hi = hi;
             if b - a <= LEAF_SIZE {
                 nodes[n].start = a as u32;
                 nodes[n].count = (b - a) as u32;
@@ -87,10 +97,47 @@ impl FaceBvh {
             todo.push((left + 1, mid, b));
         }
         let corners = order.iter().map(|&f| tri[f as usize]).collect();
-        FaceBvh {
+        let mut bvh = FaceBvh {
             nodes,
             order,
             corners,
+            face_boxes: Vec::new(),
+        };
+        bvh.fit_boxes();
+        bvh
+    }
+
+    /// The tree of `self` over the same faces with the vertices moved to `vertices` (same count
+    /// and faces as at [`Self::new`]): only the boxes are recomputed. Queries answer exactly as
+    /// on a tree built anew (module docs), only possibly slower if the vertices moved far.
+    pub fn refit(&mut self, vertices: &[DVec3], faces: &[[u32; 3]]) {
+        for (c, &f) in self.corners.iter_mut().zip(&self.order) {
+            *c = faces[f as usize].map(|v| vertices[v as usize]);
+        }
+        self.fit_boxes();
+    }
+
+    /// Face and node boxes from `corners`: children come after their parent in `nodes`, so one
+    /// pass from the back fits every child before its parent.
+    fn fit_boxes(&mut self) {
+        self.face_boxes = self.corners.iter().map(grown_bounds).collect();
+        for n in (0..self.nodes.len()).rev() {
+            let node = self.nodes[n];
+            let (lo, hi) = if node.count > 0 {
+                let range = node.start as usize..(node.start + node.count) as usize;
+                self.face_boxes[range].iter().fold(
+                    (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
+                    |(lo, hi), b| (lo.min(b[0]), hi.max(b[1])),
+                )
+            } else {
+                let (l, r) = (
+                    self.nodes[node.start as usize],
+                    self.nodes[node.start as usize + 1],
+                );
+                (l.lo.min(r.lo), l.hi.max(r.hi))
+            };
+            self.nodes[n].lo = lo;
+            self.nodes[n].hi = hi;
         }
     }
 
@@ -116,15 +163,21 @@ impl FaceBvh {
             distance: f64::INFINITY,
         };
         let mut best2 = bound2;
-        let mut stack = vec![0usize];
-        while let Some(n) = stack.pop() {
-            let node = self.nodes[n];
+        let mut stack = [0u32; STACK];
+        let mut top = 1;
+        while top > 0 {
+            top -= 1;
+            let node = self.nodes[stack[top] as usize];
             if box_distance2(node.lo, node.hi, x) > best2 {
                 continue;
             }
             if node.count > 0 {
                 let range = node.start as usize..(node.start + node.count) as usize;
                 for i in range {
+                    let [lo, hi] = self.face_boxes[i];
+                    if box_distance2(lo, hi, x) > best2 {
+                        continue;
+                    }
                     let [a, b, c] = self.corners[i];
                     let (bary, q) = closest_point_on_triangle(x, a, b, c);
                     let d2 = (q - x).length_squared();
@@ -140,17 +193,14 @@ impl FaceBvh {
                 }
                 continue;
             }
-            let (l, r) = (node.start as usize, node.start as usize + 1);
-            let dl = box_distance2(self.nodes[l].lo, self.nodes[l].hi, x);
-            let dr = box_distance2(self.nodes[r].lo, self.nodes[r].hi, x);
+            let (l, r) = (node.start, node.start + 1);
+            let dl = box_distance2(self.nodes[l as usize].lo, self.nodes[l as usize].hi, x);
+            let dr = box_distance2(self.nodes[r as usize].lo, self.nodes[r as usize].hi, x);
             // Nearer child last, so it is popped first.
-            if dl <= dr {
-                stack.push(r);
-                stack.push(l);
-            } else {
-                stack.push(l);
-                stack.push(r);
-            }
+            let (first, second) = if dl <= dr { (l, r) } else { (r, l) };
+            stack[top] = second;
+            stack[top + 1] = first;
+            top += 2;
         }
         best.distance = best2.sqrt();
         best
@@ -162,6 +212,16 @@ fn bounds(points: impl Iterator<Item = DVec3>) -> (DVec3, DVec3) {
         (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY)),
         |(lo, hi), p| (lo.min(p), hi.max(p)),
     )
+}
+
+/// A triangle's box grown by 2⁻⁴⁰ of its largest coordinate magnitude per axis (and the
+/// smallest normal number): [`closest_point_on_triangle`]'s result, a + v·(b − a) + w·(c − a)
+/// with v, w ≥ 0 and v + w ≤ 1 up to rounding, is off the exact box by a few ulps of those
+/// coordinates at most, far less than that margin.
+fn grown_bounds(t: &[DVec3; 3]) -> [DVec3; 2] {
+    let (lo, hi) = bounds(t.iter().copied());
+    let grow = lo.abs().max(hi.abs()) * (2.0f64).powi(-40) + DVec3::splat(f64::MIN_POSITIVE);
+    [lo - grow, hi + grow]
 }
 
 /// Squared distance from x to the box [lo, hi] (0 inside).
@@ -185,7 +245,20 @@ mod tests {
     #[test]
     fn closest_points_equal_a_scan_of_all_faces() {
         let (p, f) = bumpy_sphere(24);
-        let bvh = FaceBvh::new(&p, &f);
+        // A tree built on other positions (a twisted, stretched copy) and refitted answers as
+        // one built on `p`.
+        let other: Vec<DVec3> = p
+            .iter()
+            .map(|q| DVec3::new(q.x * 3.0 + q.y * q.z, q.y - 2.0 * q.x, q.z * 0.5))
+            .collect();
+        let mut refitted = FaceBvh::new(&other, &f);
+        refitted.refit(&p, &f);
+        for bvh in [FaceBvh::new(&p, &f), refitted] {
+            scan_check(&bvh, &p, &f);
+        }
+    }
+
+    fn scan_check(bvh: &FaceBvh, p: &[DVec3], f: &[[u32; 3]]) {
         let mut seed = 3;
         for k in 0..500 {
             let x = DVec3::new(lcg(&mut seed), lcg(&mut seed), lcg(&mut seed)) * 3.0 - 1.5;

@@ -37,8 +37,18 @@ pub(crate) struct Match {
 
 impl<'a> MatchSurface<'a> {
     pub fn new(positions: &'a [DVec3], faces: &'a [[u32; 3]], boundary: Vec<bool>) -> Self {
+        Self::with_bvh(FaceBvh::new(positions, faces), positions, faces, boundary)
+    }
+
+    /// [`Self::new`] with a tree already over `faces` of `positions` (built or refitted there).
+    pub fn with_bvh(
+        bvh: FaceBvh,
+        positions: &'a [DVec3],
+        faces: &'a [[u32; 3]],
+        boundary: Vec<bool>,
+    ) -> Self {
         MatchSurface {
-            bvh: FaceBvh::new(positions, faces),
+            bvh,
             positions,
             faces,
             normals: vertex_normals(positions, faces),

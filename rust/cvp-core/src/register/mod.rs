@@ -35,6 +35,7 @@ pub mod tps;
 use glam::DVec3;
 
 use crate::error::{CvpError, Result};
+use crate::mesh::bvh::FaceBvh;
 use crate::mesh::PreparedSurface;
 use matching::{vertex_areas, vertex_normals, Acceptance, MatchSurface};
 use nicp::{NicpSystem, StepTerms};
@@ -211,7 +212,7 @@ pub fn register(
     let template: Vec<DVec3> = src.iter().map(|&p| tps.apply(p)).collect();
 
     let sfaces = &source.main_faces;
-    let system = NicpSystem::new(template.len(), sfaces, &source.name)?;
+    let mut system = NicpSystem::new(template.len(), sfaces, &source.name)?;
     let target_surface = MatchSurface::new(&tgt, &target.main_faces, boundary_flags(target));
     let source_boundary = boundary_flags(source);
     let stride = tgt.len().div_ceil(opts.backward_samples);
@@ -231,6 +232,8 @@ pub fn register(
     let mut x = template.clone();
     let mut steps = 0;
     let (mut acc_f, mut acc_b) = (0.0, 0.0);
+    // The deformed source's tree: built once, refitted to each step's positions.
+    let mut deformed_bvh: Option<FaceBvh> = None;
     for (s, &alpha) in opts.stiffness.iter().enumerate() {
         let t = if stages > 1 {
             s as f64 / (stages - 1) as f64
@@ -253,8 +256,16 @@ pub fn register(
             acc_f = fwd.iter().filter(|m| m.is_some()).count() as f64 / x.len() as f64;
             let mut backward = Vec::new();
             if opts.backward_weight > 0.0 {
-                let deformed = MatchSurface::new(&x, sfaces, source_boundary.clone());
+                let bvh = match deformed_bvh.take() {
+                    Some(mut bvh) => {
+                        bvh.refit(&x, sfaces);
+                        bvh
+                    }
+                    None => FaceBvh::new(&x, sfaces),
+                };
+                let deformed = MatchSurface::with_bvh(bvh, &x, sfaces, source_boundary.clone());
                 let bwd = deformed.match_points(&sample_points, &sample_normals, rule);
+                deformed_bvh = Some(deformed.bvh);
                 acc_b = bwd.iter().filter(|m| m.is_some()).count() as f64 / samples.len() as f64;
                 for (k, m) in bwd.iter().enumerate() {
                     if let Some(m) = m {

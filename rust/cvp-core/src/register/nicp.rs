@@ -50,6 +50,11 @@ pub(crate) struct NicpSystem {
     symbolic: SymbolicSparseColMat<usize>,
     argsort: Argsort<usize>,
     cholesky: SymbolicCholesky<usize>,
+    /// The factor's values and the factorization's scratch, kept from step to step (the
+    /// factorization overwrites both; at 200k vertices they are ~1 GB, allocated and paged in
+    /// once instead of once per step).
+    l_values: Vec<f64>,
+    mem: MemBuffer,
 }
 
 /// The terms of one step besides the stiffness (see the module docs), in the template frame.
@@ -112,20 +117,28 @@ impl NicpSystem {
             },
         )
         .map_err(|e| fail("symbolic Cholesky", format!("{e:?}")))?;
+        let par = Par::Seq;
+        let mem = MemBuffer::new(
+            cholesky
+                .factorize_numeric_llt_scratch::<f64>(par, Default::default())
+                .or(cholesky.solve_in_place_scratch::<f64>(3, par)),
+        );
         Ok(NicpSystem {
             n,
             edges,
             edge_of,
             symbolic,
             argsort,
+            l_values: vec![0.0; cholesky.len_val()],
             cholesky,
+            mem,
         })
     }
 
     /// Solves one step for template positions `v` and returns the deformed positions.
     /// Errors (`CvpError::Mesh` on `mesh`) when the system is not positive definite (a
     /// template in pieces with a piece holding no landmark and no match).
-    pub fn step(&self, v: &[DVec3], t: &StepTerms<'_>, mesh: &str) -> Result<Vec<DVec3>> {
+    pub fn step(&mut self, v: &[DVec3], t: &StepTerms<'_>, mesh: &str) -> Result<Vec<DVec3>> {
         let n = self.n;
         let ne = self.edges.len();
         let mut val = vec![0.0; n * TRI + ne * 16];
@@ -190,22 +203,16 @@ impl NicpSystem {
         }
         let a = SparseColMat::new_from_argsort(self.symbolic.clone(), &self.argsort, &val)
             .map_err(|e| CvpError::mesh(mesh, "registration", format!("sparse matrix: {e:?}")))?;
-        let mut l_values = vec![0.0; self.cholesky.len_val()];
         let par = Par::Seq;
-        let mut mem = MemBuffer::new(
-            self.cholesky
-                .factorize_numeric_llt_scratch::<f64>(par, Default::default())
-                .or(self.cholesky.solve_in_place_scratch::<f64>(3, par)),
-        );
         let llt = self
             .cholesky
             .factorize_numeric_llt(
-                &mut l_values,
+                &mut self.l_values,
                 a.as_ref(),
                 Side::Lower,
                 Default::default(),
                 par,
-                MemStack::new(&mut mem),
+                MemStack::new(&mut self.mem),
                 Default::default(),
             )
             .map_err(|e| {
@@ -215,7 +222,7 @@ impl NicpSystem {
                     format!("the step's system is not positive definite ({e:?}): a part of the surface is held by no landmark and no match"),
                 )
             })?;
-        llt.solve_in_place_with_conj(Conj::No, rhs.as_mut(), par, MemStack::new(&mut mem));
+        llt.solve_in_place_with_conj(Conj::No, rhs.as_mut(), par, MemStack::new(&mut self.mem));
         let out: Vec<DVec3> = (0..n)
             .map(|i| {
                 let p = hom(i);
