@@ -67,6 +67,7 @@ STAGES = (
     ("load", "load"),
     ("prepare_surfaces", "weld/repair"),
     ("features", "features"),
+    ("tr_complete", "complete (registration)"),
     ("cp_prepare", "cp: prepare"),
     ("cp_path_network", "cp: path network"),
     ("cp_patch_maps", "cp: patch maps"),
@@ -75,6 +76,7 @@ STAGES = (
     ("cp_other", "cp: other"),
     ("volume_map", "MVC volume map"),
     ("weights_uv", "weights+UV"),
+    ("tr_transfer", "transfer (joints, weights, UVs)"),
     ("write", "write"),
 )
 CP_STAGES = {
@@ -435,8 +437,10 @@ def best_of(runs: list[dict]) -> dict:
 def stage_columns(rows: list[dict]) -> list[tuple[str, str]]:
     """STAGES, plus any stage a row reports that STAGES does not know (cp: before cp: other)."""
     known = {k for k, _ in STAGES}
-    extra = sorted({k for r in rows if "stages" in r for k in r["stages"]} - known)
-    cols = list(STAGES)
+    present = {k for r in rows if "stages" in r for k in r["stages"]}
+    extra = sorted(present - known)
+    # A stage no row reports (an older report's key) gets no column; "cp_other" and "write" stay.
+    cols = [(k, lab) for k, lab in STAGES if k in present or k in ("cp_other", "write")]
     at = [k for k, _ in cols].index("cp_other")
     cols[at:at] = [(k, "cp: " + k[3:].replace("_", " ")) for k in extra if k.startswith("cp_")]
     at = [k for k, _ in cols].index("write")
@@ -596,10 +600,12 @@ def render(meta: dict, series: dict, pairs: dict, smoothing_iterations: int) -> 
         if "error" in r or "mvc" not in r:
             continue
         m = r["mvc"]
-        stage_eps = m["points"] * m["cage_faces"] / r["stages"]["volume_map"]
+        # The volume map is timed on its own only by reports that have it (now inside "transfer").
+        stage_s = r["stages"].get("volume_map", float("nan"))
+        stage_eps = m["points"] * m["cage_faces"] / stage_s
         kept_eps = m["points"] * m["cage_faces"] / m["kept_s"]
         L.append(
-            f"| {name} | {n} | {m['cage_faces']} | {m['points']} | {fmt_s(r['stages']['volume_map'])} | "
+            f"| {name} | {n} | {m['cage_faces']} | {m['points']} | {fmt_s(stage_s)} | "
             f"{stage_eps / 1e6:.1f} M | {fmt_s(m['rust_s'])} | {m['rust_evals_per_s'] / 1e6:.1f} M | "
             f"{fmt_s(m['cage_build_s'])} | {fmt_s(m['kept_s'])} | {kept_eps / 1e6:.1f} M | "
             f"{fmt_s(m['numpy_s'])} ({m['numpy_points']}) | {m['numpy_evals_per_s'] / 1e6:.2f} M | "
