@@ -65,6 +65,8 @@ CONFIDENT = 0.5
 #: A character is mirror symmetric about one plane only: the second-best principal plane leaves
 #: at least this residual (× the diagonal; SMPL 1.2 %, the cat 3 %, a sphere 0.08 %).
 MIRROR_UNIQUE = 0.005
+#: Mirror residuals within this factor of the best one are a tie (see Symmetry.left_right).
+MIRROR_TIE = 1.5
 #: A character's extremities reach at least this far from its centre, × its RMS radius.
 MIN_EXTREMITY = 1.35
 SIDE_TOKENS = {"l": 1.0, "left": 1.0, "r": -1.0, "right": -1.0}
@@ -259,9 +261,9 @@ def target_frame(
     sym = sym or symmetry(v, f)
     center, axes, resid = sym.center, sym.axes, sym.residuals
     order = np.argsort(resid)
-    lr = int(order[0])
+    lr = sym.left_right
     line = axes[lr]
-    sym_margin = resid[int(order[1])] / max(resid[lr], 1e-12)
+    sym_margin = min(r for i, r in enumerate(resid) if i != lr) / max(resid[lr], 1e-12)
     if resid[int(order[1])] < MIRROR_UNIQUE:
         raise MeshError(
             f"mirror symmetric about {1 + sum(r < MIRROR_UNIQUE for r in resid[1:])} or more planes "
@@ -372,17 +374,32 @@ class Symmetry:
     center: np.ndarray
     axes: np.ndarray
     residuals: list[float]
+    #: The extent along each axis.
+    extents: np.ndarray
+    #: The kind expected ("biped", "quadruped") to break a near tie, else None.
+    prefer: str | None = None
 
     @property
     def left_right(self) -> int:
-        return int(np.argmin(self.residuals))
+        """The axis across which the surface is most nearly mirror symmetric. Planes within
+        :data:`MIRROR_TIE` of the best are a tie (a knight nearly as symmetric front to back as
+        left to right, remeshed): a biped's left-right is then the widest of them, a
+        quadruped's the narrowest."""
+        best = min(self.residuals)
+        tied = [i for i, r in enumerate(self.residuals) if r <= MIRROR_TIE * best + 1e-12]
+        if len(tied) == 1 or self.prefer is None:
+            return int(np.argmin(self.residuals))
+        key = (lambda i: -self.extents[i]) if self.prefer == "biped" else (lambda i: self.extents[i])
+        return min(tied, key=lambda i: (key(i), i))
 
 
-def symmetry(v: np.ndarray, f: np.ndarray) -> Symmetry:
+def symmetry(v: np.ndarray, f: np.ndarray, prefer: str | None = None) -> Symmetry:
     center, axes = principal_axes(v, f)
     mesh = _core.ClosestPointMesh(_c(v), _c(f, np.int64))
     diag = float(np.linalg.norm(np.ptp(v, axis=0)))
-    return Symmetry(center, axes, [mirror_residual(mesh, v, center, a) / diag for a in axes])
+    residuals = [mirror_residual(mesh, v, center, a) / diag for a in axes]
+    extents = np.ptp((v - center) @ axes.T, axis=0)
+    return Symmetry(center, axes, residuals, extents, prefer)
 
 
 def shape_kind(v: np.ndarray, f: np.ndarray, sym: Symmetry | None = None) -> tuple[str, float]:
@@ -391,7 +408,7 @@ def shape_kind(v: np.ndarray, f: np.ndarray, sym: Symmetry | None = None) -> tup
     a quadruped is narrowest across. Measured: bipeds 3.8–6.1, quadrupeds 0.26–0.75."""
     sym = sym or symmetry(v, f)
     lr = sym.left_right
-    ext = np.ptp((v - sym.center) @ sym.axes.T, axis=0)
+    ext = sym.extents
     ratio = float(ext[lr] / max(min(ext[i] for i in range(3) if i != lr), 1e-300))
     kind = "biped" if ratio > BIPED_ACROSS else "quadruped" if ratio < QUADRUPED_ACROSS else "unclear"
     return kind, ratio
@@ -548,8 +565,10 @@ def suggest_features(
             )
     sframe = source_frame(src, sv, sf)
     warnings: list[str] = []
-    t_sym = symmetry(tv, tf)
     s_kind, s_ratio = shape_kind(sv, sf)
+    t_sym = symmetry(
+        tv, tf, prefer=s_kind if kind == "auto" and s_kind != "unclear" else kind if kind != "auto" else None
+    )
     t_kind, t_ratio = shape_kind(tv, tf, t_sym)
     if kind == "auto":
         if t_kind == "unclear" or s_kind == "unclear":
