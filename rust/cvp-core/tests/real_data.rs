@@ -67,3 +67,32 @@ fn sources_match_the_data_readme() {
         }
     }
 }
+
+/// The from-bytes entry points (what the fuzz targets call) read the same as the path ones.
+#[test]
+fn from_slice_loaders_match_the_path_loaders() {
+    use cvp_core::io::text_mesh::{load_obj, load_obj_from_slice};
+    use cvp_core::io::{load_gltf_mesh, load_gltf_mesh_from_slice, load_rig_from_slice};
+    let dir = data_dir();
+    for file in ["Fox.glb", "RobotExpressive.glb"] {
+        let path = dir.join("sources").join(file);
+        let bytes = std::fs::read(&path).unwrap();
+        let shown = path.display().to_string();
+        assert_eq!(
+            load_rig_from_slice(&bytes, &shown, None).unwrap(),
+            load_rig(&path).unwrap(),
+            "{file}"
+        );
+        assert_eq!(
+            load_gltf_mesh_from_slice(&bytes, &shown, None).unwrap(),
+            load_gltf_mesh(&path).unwrap(),
+            "{file}"
+        );
+    }
+    let path = dir.join("targets").join("spot_low_resolution.obj");
+    let bytes = std::fs::read(&path).unwrap();
+    assert_eq!(
+        load_obj_from_slice(&bytes, &path.display().to_string()).unwrap(),
+        load_obj(&path).unwrap()
+    );
+}

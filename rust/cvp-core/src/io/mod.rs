@@ -5,4 +5,6 @@ pub mod features;
 pub mod gltf;
 pub mod text_mesh;
 
-pub use gltf::{load_gltf_mesh, load_rig, Binding, Rig};
+pub use gltf::{
+    load_gltf_mesh, load_gltf_mesh_from_slice, load_rig, load_rig_from_slice, Binding, Rig,
+};

@@ -17,23 +17,26 @@ pub struct TextMesh {
     pub faces: Vec<[u32; 3]>,
 }
 
-fn read_text(path: &Path) -> Result<(String, String)> {
+fn read_bytes(path: &Path) -> Result<(String, Vec<u8>)> {
     let shown = path.display().to_string();
     let bytes = std::fs::read(path).map_err(|e| CvpError::Io {
         path: shown.clone(),
         message: e.to_string(),
     })?;
-    let text = String::from_utf8(bytes).map_err(|e| {
+    Ok((shown, bytes))
+}
+
+fn as_text<'a>(shown: &str, bytes: &'a [u8]) -> Result<&'a str> {
+    std::str::from_utf8(bytes).map_err(|e| {
         CvpError::format(
-            &shown,
+            shown,
             "file",
             format!(
                 "not a text file (invalid UTF-8 at byte {})",
-                e.utf8_error().valid_up_to()
+                e.valid_up_to()
             ),
         )
-    })?;
-    Ok((shown, text))
+    })
 }
 
 fn parse_f64(shown: &str, line: usize, tok: Option<&str>, what: &str) -> Result<f64> {
@@ -59,7 +62,15 @@ fn parse_f64(shown: &str, line: usize, tok: Option<&str>, what: &str) -> Result<
 
 /// Reads a Wavefront OBJ file: `v` and `f` records (other records are ignored).
 pub fn load_obj(path: &Path) -> Result<TextMesh> {
-    let (shown, text) = read_text(path)?;
+    let (shown, bytes) = read_bytes(path)?;
+    load_obj_from_slice(&bytes, &shown)
+}
+
+/// [`load_obj`] of a file's bytes held in memory; `name` is what error messages call the file.
+/// Any input gives `Ok` or a [`CvpError::Format`], never a panic (this is the fuzzed entry
+/// point).
+pub fn load_obj_from_slice(bytes: &[u8], name: &str) -> Result<TextMesh> {
+    let (shown, text) = (name, as_text(name, bytes)?);
     let mut positions = Vec::new();
     let mut faces = Vec::new();
     let mut corners: Vec<u32> = Vec::new();
@@ -69,9 +80,9 @@ pub fn load_obj(path: &Path) -> Result<TextMesh> {
         let mut toks = content.split_whitespace();
         match toks.next() {
             Some("v") => {
-                let x = parse_f64(&shown, line, toks.next(), "x")?;
-                let y = parse_f64(&shown, line, toks.next(), "y")?;
-                let z = parse_f64(&shown, line, toks.next(), "z")?;
+                let x = parse_f64(shown, line, toks.next(), "x")?;
+                let y = parse_f64(shown, line, toks.next(), "y")?;
+                let z = parse_f64(shown, line, toks.next(), "z")?;
                 positions.push(DVec3::new(x, y, z));
             }
             Some("f") => {
@@ -80,7 +91,7 @@ pub fn load_obj(path: &Path) -> Result<TextMesh> {
                     let first = tok.split('/').next().unwrap_or("");
                     let idx: i64 = first.parse().map_err(|_| {
                         CvpError::format(
-                            &shown,
+                            shown,
                             format!("line {line}"),
                             format!("face corner '{tok}' is not a vertex index"),
                         )
@@ -89,7 +100,7 @@ pub fn load_obj(path: &Path) -> Result<TextMesh> {
                     let resolved = if idx > 0 { idx - 1 } else { n + idx };
                     if idx == 0 || resolved < 0 || resolved >= n {
                         return Err(CvpError::format(
-                            &shown,
+                            shown,
                             format!("line {line}"),
                             format!(
                                 "face index {idx} is out of range ({n} vertices defined so far)"
@@ -100,7 +111,7 @@ pub fn load_obj(path: &Path) -> Result<TextMesh> {
                 }
                 if corners.len() < 3 {
                     return Err(CvpError::format(
-                        &shown,
+                        shown,
                         format!("line {line}"),
                         format!("a face needs at least 3 corners, found {}", corners.len()),
                     ));
@@ -117,7 +128,15 @@ pub fn load_obj(path: &Path) -> Result<TextMesh> {
 
 /// Reads an OFF file (`OFF`, `COFF`, `NOFF` headers; colours and normals are ignored).
 pub fn load_off(path: &Path) -> Result<TextMesh> {
-    let (shown, text) = read_text(path)?;
+    let (shown, bytes) = read_bytes(path)?;
+    load_off_from_slice(&bytes, &shown)
+}
+
+/// [`load_off`] of a file's bytes held in memory; `name` is what error messages call the file.
+/// Any input gives `Ok` or a [`CvpError::Format`], never a panic (this is the fuzzed entry
+/// point).
+pub fn load_off_from_slice(bytes: &[u8], name: &str) -> Result<TextMesh> {
+    let (shown, text) = (name, as_text(name, bytes)?);
     let mut lines = text
         .lines()
         .enumerate()
@@ -125,12 +144,12 @@ pub fn load_off(path: &Path) -> Result<TextMesh> {
         .filter(|(_, l)| !l.is_empty());
     let (hl, header) = lines
         .next()
-        .ok_or_else(|| CvpError::format(&shown, "header", "the file is empty"))?;
+        .ok_or_else(|| CvpError::format(shown, "header", "the file is empty"))?;
     let mut head_toks: Vec<&str> = header.split_whitespace().collect();
     let keyword = head_toks.remove(0);
     if !keyword.ends_with("OFF") {
         return Err(CvpError::format(
-            &shown,
+            shown,
             format!("line {hl}"),
             format!("expected an OFF header, found '{keyword}'"),
         ));
@@ -138,7 +157,7 @@ pub fn load_off(path: &Path) -> Result<TextMesh> {
     let counts_toks: Vec<String> = if head_toks.is_empty() {
         let (_, l) = lines
             .next()
-            .ok_or_else(|| CvpError::format(&shown, "header", "missing vertex/face counts"))?;
+            .ok_or_else(|| CvpError::format(shown, "header", "missing vertex/face counts"))?;
         l.split_whitespace().map(str::to_owned).collect()
     } else {
         head_toks.iter().map(|s| s.to_string()).collect()
@@ -148,13 +167,13 @@ pub fn load_off(path: &Path) -> Result<TextMesh> {
             .get(k)
             .and_then(|t| t.parse().ok())
             .ok_or_else(|| {
-                CvpError::format(&shown, "header", format!("missing or bad {what} count"))
+                CvpError::format(shown, "header", format!("missing or bad {what} count"))
             })
     };
     let (nv, nf) = (count(0, "vertex")?, count(1, "face")?);
     if nv > 1 << 28 || nf > 1 << 28 {
         return Err(CvpError::format(
-            &shown,
+            shown,
             "header",
             "implausibly large counts",
         ));
@@ -163,28 +182,28 @@ pub fn load_off(path: &Path) -> Result<TextMesh> {
     for k in 0..nv {
         let (line, l) = lines.next().ok_or_else(|| {
             CvpError::format(
-                &shown,
+                shown,
                 format!("vertex {k}"),
                 format!("file ends after {k} of {nv} vertices"),
             )
         })?;
         let mut t = l.split_whitespace();
-        let x = parse_f64(&shown, line, t.next(), "x")?;
-        let y = parse_f64(&shown, line, t.next(), "y")?;
-        let z = parse_f64(&shown, line, t.next(), "z")?;
+        let x = parse_f64(shown, line, t.next(), "x")?;
+        let y = parse_f64(shown, line, t.next(), "y")?;
+        let z = parse_f64(shown, line, t.next(), "z")?;
         positions.push(DVec3::new(x, y, z));
     }
     let mut faces = Vec::with_capacity(nf);
     for k in 0..nf {
         let (line, l) = lines.next().ok_or_else(|| {
             CvpError::format(
-                &shown,
+                shown,
                 format!("face {k}"),
                 format!("file ends after {k} of {nf} faces"),
             )
         })?;
         let toks: Vec<&str> = l.split_whitespace().collect();
-        let bad = || CvpError::format(&shown, format!("line {line}"), "malformed face record");
+        let bad = || CvpError::format(shown, format!("line {line}"), "malformed face record");
         let n: usize = toks.first().and_then(|t| t.parse().ok()).ok_or_else(bad)?;
         if n < 3 || toks.len() < n + 1 {
             return Err(bad());
@@ -194,7 +213,7 @@ pub fn load_off(path: &Path) -> Result<TextMesh> {
             let v: usize = t.parse().map_err(|_| bad())?;
             if v >= nv {
                 return Err(CvpError::format(
-                    &shown,
+                    shown,
                     format!("line {line}"),
                     format!("vertex index {v} is out of range ({nv} vertices)"),
                 ));

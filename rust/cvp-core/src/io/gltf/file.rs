@@ -51,14 +51,31 @@ pub(super) fn node_trs(node: &gltf::Node) -> Trs {
 
 impl GltfFile {
     /// Reads and validates a `.glb` or `.gltf` file and resolves its buffers (GLB chunk, data
-    /// URIs, or files relative to the document).
+    /// URIs, or files relative to the document): [`GltfFile::from_slice`] on the file's bytes,
+    /// with the file's directory as `base`.
     pub fn open(path: &Path) -> Result<GltfFile> {
         let shown = path.display().to_string();
         let bytes = std::fs::read(path).map_err(|e| CvpError::Io {
             path: shown.clone(),
             message: e.to_string(),
         })?;
-        let gltf = gltf::Gltf::from_slice_without_validation(&bytes).map_err(|e| {
+        GltfFile::from_slice(
+            &bytes,
+            &shown,
+            Some(path.parent().unwrap_or(Path::new("."))),
+        )
+    }
+
+    /// Parses and validates a glTF document (`.glb` or `.gltf` bytes) held in memory.
+    ///
+    /// `name` is what error messages call the document (a path, or e.g. `"<memory>"`). Buffers
+    /// come from the GLB binary chunk, `data:` URIs, or, when `base` is given, files relative to
+    /// `base`; with `base = None` a buffer that refers to a file is a
+    /// [`CvpError::Format`] error (nothing outside `bytes` is read). Any input gives `Ok` or a
+    /// `CvpError`, never a panic.
+    pub fn from_slice(bytes: &[u8], name: &str, base: Option<&Path>) -> Result<GltfFile> {
+        let shown = name.to_owned();
+        let gltf = gltf::Gltf::from_slice_without_validation(bytes).map_err(|e| {
             CvpError::format(&shown, "glTF", format!("not a valid glTF 2.0 file: {e}"))
         })?;
         let gltf::Gltf {
@@ -66,7 +83,6 @@ impl GltfFile {
             blob,
         } = gltf;
         validate_document(&shown, &doc)?;
-        let base = path.parent().unwrap_or(Path::new("."));
         let mut buffers = Vec::new();
         for buffer in doc.buffers() {
             let item = format!("buffer {}", buffer.index());
@@ -431,7 +447,7 @@ impl GltfFile {
     }
 }
 
-fn read_uri(shown: &str, item: &str, base: &Path, uri: &str) -> Result<Vec<u8>> {
+fn read_uri(shown: &str, item: &str, base: Option<&Path>, uri: &str) -> Result<Vec<u8>> {
     if let Some(rest) = uri.strip_prefix("data:") {
         let (_, payload) = rest
             .split_once(";base64,")
@@ -447,6 +463,13 @@ fn read_uri(shown: &str, item: &str, base: &Path, uri: &str) -> Result<Vec<u8>> 
             format!("remote URI '{uri}' is not supported (nothing is downloaded)"),
         ));
     }
+    let Some(base) = base else {
+        return Err(CvpError::format(
+            shown,
+            item,
+            format!("refers to the file '{uri}', but the document was read from memory"),
+        ));
+    };
     let decoded = percent_decode(uri);
     let file = base.join(&decoded);
     std::fs::read(&file).map_err(|e| {
@@ -480,7 +503,28 @@ fn percent_decode(s: &str) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::percent_decode;
+    use super::{percent_decode, GltfFile};
+    use crate::CvpError;
+
+    #[test]
+    fn documents_read_from_memory_never_read_files() {
+        let doc =
+            br#"{"asset": {"version": "2.0"}, "buffers": [{"uri": "a.bin", "byteLength": 4}]}"#;
+        let e = GltfFile::from_slice(doc, "<memory>", None).err().unwrap();
+        assert!(
+            matches!(&e, CvpError::Format { path, item, message }
+                if path == "<memory>" && item == "buffer 0" && message.contains("read from memory")),
+            "{e}"
+        );
+        // With a base folder the same document looks for the file there.
+        let e = GltfFile::from_slice(doc, "<memory>", Some(std::path::Path::new("/nonexistent")))
+            .err()
+            .unwrap();
+        assert!(
+            e.to_string().contains("cannot read '/nonexistent/a.bin'"),
+            "{e}"
+        );
+    }
 
     #[test]
     fn percent_decoding_never_splits_characters() {

@@ -16,5 +16,5 @@ mod validate;
 
 pub use clips::{Channel, ChannelPath, Clip, KeyInterpolation};
 pub use file::GltfFile;
-pub use rig::{load_rig, Binding, Joint, Part, Rig, Trs};
-pub use static_mesh::{load_gltf_mesh, GltfMesh};
+pub use rig::{load_rig, load_rig_from_slice, Binding, Joint, Part, Rig, Trs};
+pub use static_mesh::{load_gltf_mesh, load_gltf_mesh_from_slice, GltfMesh};

@@ -114,7 +114,20 @@ pub struct Rig {
 /// [`CvpError::Io`]: crate::error::CvpError::Io
 /// [`CvpError::Format`]: crate::error::CvpError::Format
 pub fn load_rig(path: &Path) -> Result<Rig> {
-    let file = GltfFile::open(path)?;
+    rig_of(&GltfFile::open(path)?)
+}
+
+/// [`load_rig`] of a glTF document held in memory (`.glb` or `.gltf` bytes).
+///
+/// `name` is what error messages and [`Rig::path`] call the document; external buffers are read
+/// relative to `base`, or refused when it is `None` (see [`GltfFile::from_slice`]). Any input
+/// gives `Ok` or a [`CvpError`](crate::CvpError), never a panic (this is the fuzzed entry point).
+pub fn load_rig_from_slice(bytes: &[u8], name: &str, base: Option<&Path>) -> Result<Rig> {
+    rig_of(&GltfFile::from_slice(bytes, name, base)?)
+}
+
+/// The rig of an opened file (shared by [`load_rig`] and the static-mesh loader).
+pub(super) fn rig_of(file: &GltfFile) -> Result<Rig> {
     let skins: Vec<gltf::Skin> = file.doc.skins().collect();
     if skins.is_empty() {
         return Err(file.err(
@@ -122,11 +135,11 @@ pub fn load_rig(path: &Path) -> Result<Rig> {
             "the file has no skin: it is not a rigged character",
         ));
     }
-    let joints = SkinJoints::unify(&file, &skins)?;
-    let frames = BindFrames::merge(&file, &skins, &joints)?;
-    let mut rig = empty_rig(&file, build_skeleton(&file, &joints, &frames)?);
+    let joints = SkinJoints::unify(file, &skins)?;
+    let frames = BindFrames::merge(file, &skins, &joints)?;
+    let mut rig = empty_rig(file, build_skeleton(file, &joints, &frames)?);
     for node in file.doc.nodes() {
-        append_node_parts(&mut rig, &file, &skins, &joints, &frames, &node)?;
+        append_node_parts(&mut rig, file, &skins, &joints, &frames, &node)?;
     }
     if rig.parts.is_empty() {
         return Err(file.err("meshes", "no skinned mesh in the default scene"));
@@ -134,8 +147,8 @@ pub fn load_rig(path: &Path) -> Result<Rig> {
     if rig.faces.is_empty() {
         return Err(file.err("meshes", "the skinned meshes have no faces"));
     }
-    settle_skin_frame(&mut rig, &file);
-    rig.clips = read_clips(&file, &joints.joint_of_node)?;
+    settle_skin_frame(&mut rig, file);
+    rig.clips = read_clips(file, &joints.joint_of_node)?;
     Ok(rig)
 }
 

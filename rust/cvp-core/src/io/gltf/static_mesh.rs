@@ -5,7 +5,7 @@ use std::path::Path;
 use glam::DVec3;
 
 use super::file::GltfFile;
-use super::rig::load_rig;
+use super::rig::rig_of;
 use crate::error::Result;
 
 /// A static glTF mesh in scene world coordinates (or a rigged one's bind-pose surface).
@@ -19,13 +19,26 @@ pub struct GltfMesh {
 
 /// Loads every triangle mesh of a glTF file as one static mesh.
 ///
-/// A rigged file gives its bind-pose surface in skin space (the same frame as [`load_rig`]); a
+/// A rigged file gives its bind-pose surface in skin space (the same frame as [`load_rig`](super::load_rig)); a
 /// static file gives its mesh nodes in the default scene's world coordinates.
 pub fn load_gltf_mesh(path: &Path) -> Result<GltfMesh> {
-    let file = GltfFile::open(path)?;
+    mesh_of(&GltfFile::open(path)?)
+}
+
+/// [`load_gltf_mesh`] of a glTF document held in memory; `name` and `base` as in
+/// [`GltfFile::from_slice`]. Any input gives `Ok` or a [`CvpError`](crate::CvpError), never a
+/// panic (this is the fuzzed entry point).
+pub fn load_gltf_mesh_from_slice(
+    bytes: &[u8],
+    name: &str,
+    base: Option<&Path>,
+) -> Result<GltfMesh> {
+    mesh_of(&GltfFile::from_slice(bytes, name, base)?)
+}
+
+fn mesh_of(file: &GltfFile) -> Result<GltfMesh> {
     if file.doc.skins().next().is_some() {
-        drop(file);
-        let rig = load_rig(path)?;
+        let rig = rig_of(file)?;
         return Ok(GltfMesh {
             positions: rig.positions,
             faces: rig.faces,
