@@ -178,7 +178,10 @@ pub fn load_off_from_slice(bytes: &[u8], name: &str) -> Result<TextMesh> {
             "implausibly large counts",
         ));
     }
-    let mut positions = Vec::with_capacity(nv);
+    // The counts are the file's claim: reserve only what the rest of the text could hold (a
+    // vertex record is at least 6 bytes, "0 0 0\n"), so that a header claiming 2^28 vertices
+    // gives "file ends after k of n vertices", not a multi-gigabyte allocation.
+    let mut positions = Vec::with_capacity(nv.min(text.len() / 6 + 1));
     for k in 0..nv {
         let (line, l) = lines.next().ok_or_else(|| {
             CvpError::format(
@@ -193,7 +196,7 @@ pub fn load_off_from_slice(bytes: &[u8], name: &str) -> Result<TextMesh> {
         let z = parse_f64(shown, line, t.next(), "z")?;
         positions.push(DVec3::new(x, y, z));
     }
-    let mut faces = Vec::with_capacity(nf);
+    let mut faces = Vec::with_capacity(nf.min(text.len() / 8 + 1));
     for k in 0..nf {
         let (line, l) = lines.next().ok_or_else(|| {
             CvpError::format(
@@ -205,7 +208,8 @@ pub fn load_off_from_slice(bytes: &[u8], name: &str) -> Result<TextMesh> {
         let toks: Vec<&str> = l.split_whitespace().collect();
         let bad = || CvpError::format(shown, format!("line {line}"), "malformed face record");
         let n: usize = toks.first().and_then(|t| t.parse().ok()).ok_or_else(bad)?;
-        if n < 3 || toks.len() < n + 1 {
+        // `toks.len() <= n`, not `toks.len() < n + 1`: n may be usize::MAX.
+        if n < 3 || toks.len() <= n {
             return Err(bad());
         }
         let mut idx = Vec::with_capacity(n);
@@ -268,5 +272,24 @@ mod tests {
         assert_eq!(m.faces, vec![[0, 1, 2], [0, 2, 3]]);
         let p = write("e.off", "OFF\n4 1 0\n0 0 0\n");
         assert!(load_off(&p).unwrap_err().to_string().contains("vertex 1"));
+    }
+
+    /// Fuzz regression (tests/fuzz/regressions/): a header's counts are not trusted with an allocation.
+    #[test]
+    fn off_header_counts_do_not_allocate() {
+        let e = load_off_from_slice(b"OFF\n268435455 268435455 0\n", "big.off").unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("file ends after 0 of 268435455 vertices"),
+            "{e}"
+        );
+    }
+
+    /// Fuzz regression (tests/fuzz/regressions/): a face record claiming usize::MAX corners overflowed `n + 1`.
+    #[test]
+    fn off_face_corner_count_cannot_overflow() {
+        let off = b"OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n18446744073709551615 0 1 2\n";
+        let e = load_off_from_slice(off, "n.off").unwrap_err();
+        assert_eq!(e.to_string(), "n.off: line 6: malformed face record");
     }
 }

@@ -264,8 +264,23 @@ impl GltfFile {
         if total > 1 << 31 {
             return Err(self.err(&item, format!("count {count} is implausibly large")));
         }
-        let mut out = vec![0.0f64; total];
-        if let Some(view) = accessor.view() {
+        // The count is the file's claim: nothing is allocated before it is backed by data (a
+        // view's bytes, checked below) or, for an accessor without a view (zeros, plus sparse
+        // values), bounded by the file's buffer bytes: such an accessor mirrors one that has
+        // data, of at least a byte per element.
+        let view = accessor.view();
+        let buffer_bytes: usize = self.buffers.iter().map(Vec::len).sum();
+        if view.is_none() && count > buffer_bytes {
+            return Err(self.err(
+                &item,
+                format!(
+                    "has no bufferView and {count} elements, more than the file's {buffer_bytes} \
+                     buffer bytes back"
+                ),
+            ));
+        }
+        let mut out = vec![];
+        if let Some(view) = view {
             let data = self.view_bytes(&view, &item)?;
             let stride = view.stride().unwrap_or(elem);
             if stride < elem {
@@ -295,12 +310,15 @@ impl GltfFile {
                     ));
                 }
             }
+            out.reserve_exact(total);
             for i in 0..count {
                 let base = start + i * stride;
                 for k in 0..width {
-                    out[i * width + k] = decode(&data[base + k * csize..base + (k + 1) * csize]);
+                    out.push(decode(&data[base + k * csize..base + (k + 1) * csize]));
                 }
             }
+        } else {
+            out = vec![0.0f64; total];
         }
         if let Some(sparse) = accessor.sparse() {
             let n = sparse.count();
@@ -320,7 +338,13 @@ impl GltfFile {
             let vals = sparse.values();
             let val_bytes = self.view_bytes(&vals.view(), &item)?;
             let (io, vo) = (ind.offset(), vals.offset());
-            if io + n * isize > ind_bytes.len() || vo + n * elem > val_bytes.len() {
+            // Checked: the offsets are the file's (any u64).
+            let fits = |off: usize, size: usize, len: usize| {
+                n.checked_mul(size)
+                    .and_then(|b| b.checked_add(off))
+                    .is_some_and(|end| end <= len)
+            };
+            if !fits(io, isize, ind_bytes.len()) || !fits(vo, elem, val_bytes.len()) {
                 return Err(self.err(&item, "sparse indices or values run past their buffer view"));
             }
             for s in 0..n {
@@ -505,6 +529,86 @@ fn percent_decode(s: &str) -> String {
 mod tests {
     use super::{percent_decode, GltfFile};
     use crate::CvpError;
+
+    /// A GLB of `json` and a binary chunk of `bin` (padded).
+    fn glb(json: &str, bin: &[u8]) -> Vec<u8> {
+        let mut js = json.as_bytes().to_vec();
+        js.resize(js.len().next_multiple_of(4), b' ');
+        let mut bin = bin.to_vec();
+        bin.resize(bin.len().next_multiple_of(4), 0);
+        let total = 12 + 8 + js.len() + 8 + bin.len();
+        let mut out = Vec::new();
+        for word in [0x4654_6c67, 2, total as u32, js.len() as u32, 0x4e4f_534a] {
+            out.extend_from_slice(&u32::to_le_bytes(word));
+        }
+        out.extend_from_slice(&js);
+        for word in [bin.len() as u32, 0x004e_4942] {
+            out.extend_from_slice(&u32::to_le_bytes(word));
+        }
+        out.extend_from_slice(&bin);
+        out
+    }
+
+    /// One 48-byte buffer view and `accessor` (JSON) as accessor 0.
+    fn read_one(accessor: &str) -> crate::Result<Vec<f64>> {
+        let json = format!(
+            r#"{{"asset": {{"version": "2.0"}}, "buffers": [{{"byteLength": 48}}],
+            "bufferViews": [{{"buffer": 0, "byteLength": 48}}], "accessors": [{accessor}]}}"#
+        );
+        let file = GltfFile::from_slice(&glb(&json, &[0; 48]), "t.glb", None)?;
+        let acc = file.document().accessors().next().unwrap();
+        file.read_accessor(&acc, "a").map(|(v, _)| v)
+    }
+
+    #[test]
+    fn accessors_read_within_their_view() {
+        let v = read_one(r#"{"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3"}"#);
+        assert_eq!(v.unwrap(), vec![0.0; 12]);
+    }
+
+    /// Fuzz regression (tests/fuzz/regressions/): a count of 2^27 VEC3 was allocated (3 GB) before the bounds check.
+    #[test]
+    fn an_accessor_count_is_checked_before_allocating() {
+        let e = read_one(
+            r#"{"bufferView": 0, "componentType": 5126, "count": 134217728, "type": "VEC3"}"#,
+        )
+        .unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("reads bytes up to 1610612736 of buffer view 0"),
+            "{e}"
+        );
+        // Without a view (zeros plus sparse values) the count is bounded by the buffer bytes.
+        let sparse = r#""sparse": {"count": 1, "indices": {"bufferView": 0, "componentType": 5121},
+            "values": {"bufferView": 0}}"#;
+        let e = read_one(&format!(
+            r#"{{"componentType": 5126, "count": 134217728, "type": "VEC3", {sparse}}}"#
+        ))
+        .unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("has no bufferView and 134217728 elements, more than the file's 48"),
+            "{e}"
+        );
+        let v = read_one(&format!(
+            r#"{{"componentType": 5126, "count": 16, "type": "VEC3", {sparse}}}"#
+        ));
+        assert_eq!(v.unwrap(), vec![0.0; 48]);
+    }
+
+    /// Fuzz regression (tests/fuzz/regressions/): sparse byteOffsets near u64::MAX overflowed the bounds check.
+    #[test]
+    fn sparse_offsets_cannot_overflow() {
+        for (io, vo) in [(u64::MAX, 0), (0, u64::MAX), (u64::MAX - 3, 0)] {
+            let e = read_one(&format!(
+                r#"{{"componentType": 5126, "count": 4, "type": "VEC3", "sparse": {{"count": 1,
+                "indices": {{"bufferView": 0, "componentType": 5121, "byteOffset": {io}}},
+                "values": {{"bufferView": 0, "byteOffset": {vo}}}}}}}"#
+            ))
+            .unwrap_err();
+            assert!(e.to_string().contains("run past their buffer view"), "{e}");
+        }
+    }
 
     #[test]
     fn documents_read_from_memory_never_read_files() {
