@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import copy
 import functools
+import importlib.util
 import os
 import random
+from pathlib import Path
 
 import cvp_rs
 import numpy as np
@@ -150,3 +152,30 @@ def test_fuzz_fox_glb(tmp_path):
 def test_fuzz_fox_glb_long(tmp_path):
     out = _run(tmp_path, int(os.environ.get("CVP_FUZZ_LONG_ITERATIONS", "50000")))
     assert out["rejected"] > 0
+
+
+def _fuzz_inputs(target: str) -> list[Path]:
+    root = Path(__file__).parent / "fuzz"
+    files = sorted(
+        p
+        for kind in ("corpus", "regressions")
+        for p in (root / kind / target).glob("*")
+        if p.name != "README.md"
+    )
+    assert len(files) >= 10, f"only {len(files)} fuzz inputs for {target} under {root}"
+    return files
+
+
+def test_feature_fuzz_inputs_load_or_raise_a_cvp_error():
+    """The corpus and every crash of the feature-reader fuzz (tests/fuzz/fuzz_features.py) replayed:
+    each input loads or raises a CvpError that names the file (the Rust readers' inputs are
+    replayed by rust/cvp-core/tests/fuzz_inputs.rs)."""
+    spec = importlib.util.spec_from_file_location(
+        "fuzz_features", Path(__file__).parent / "fuzz" / "fuzz_features.py"
+    )
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    check = mod.Checker()
+    loaded = sum(check(p.read_bytes()) for p in _fuzz_inputs("features"))
+    assert loaded > 0, "no fuzz input loads: the corpus exercises only the error paths"
