@@ -130,6 +130,39 @@ def test_not_json_and_missing_file(tmp_path, fox_pair):
         cvp_rs.load_features(tmp_path / "missing.json", src, tgt)
 
 
+# Fuzz regressions (tests/fuzz/regressions/features/): each escaped the reader as a bare Python
+# exception (UnicodeEncodeError from the core call, RecursionError, ValueError from json.loads).
+FUZZED = {
+    "lone_surrogate_name": (
+        lambda d: d["pairs"][0].update(name="p\ud800"),
+        r"pair 0: 'name' \"p\\ud800\" has a lone surrogate",
+    ),
+    "lone_surrogate_reason": (
+        lambda d: d["pairs"][0].update(added="\udfff"),
+        r"'added' must be a string",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(FUZZED))
+def test_fuzzed_feature_files(tmp_path, fox_pair, case):
+    src, tgt, data = fox_pair
+    fn, pattern = FUZZED[case]
+    path = tmp_path / "pairs.json"
+    path.write_text(json.dumps(_mutated(data, fn)))  # ensure_ascii: the surrogate as an escape
+    with pytest.raises(cvp_rs.FeatureError, match=pattern):
+        cvp_rs.load_features(path, src, tgt)
+
+
+@pytest.mark.parametrize(
+    "text", ["[" * 100_000 + "]" * 100_000, "[" + "9" * 5000 + "]"], ids=["deep", "long_int"]
+)
+def test_json_the_parser_refuses_is_not_valid_json(tmp_path, fox_pair, text):
+    src, tgt, _ = fox_pair
+    with pytest.raises(cvp_rs.FeatureError, match=r"pairs\.json: not valid JSON"):
+        cvp_rs.load_features(_write(tmp_path, text), src, tgt)
+
+
 def test_feature_off_the_main_surface(tmp_path):
     """An index on a secondary component (the mannequin has 59) is refused, naming the vertex."""
     rig = cvp_rs.load_rig(SOURCES / "GDQuest_mannequiny-0.3.0.glb")

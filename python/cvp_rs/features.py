@@ -64,6 +64,15 @@ def _endpoint(path: str, name: str, side: str, e: object) -> int | list[float]:
     return [float(c) for c in e]
 
 
+def _is_unicode(s: str) -> bool:
+    """False for a string with a lone surrogate (which UTF-8, and the core, cannot take)."""
+    try:
+        s.encode("utf-8")
+    except UnicodeEncodeError:
+        return False
+    return True
+
+
 def parse_features(
     data: object, source: Rig | Mesh, target: Rig | Mesh, path: str = "<features>"
 ) -> FeaturePairs:
@@ -84,11 +93,13 @@ def parse_features(
         name = pr.get("name", f"pair{i}")
         if not isinstance(name, str):
             raise FeatureError(f"{path}: pair {i}: 'name' must be a string")
+        if not _is_unicode(name):  # JSON's "\ud800" escapes decode to text no file can hold
+            raise FeatureError(f"{path}: pair {i}: 'name' {json.dumps(name)} has a lone surrogate")
         if name in names:
             raise FeatureError(f"{path}: pair {i}: name '{name}' is used twice")
         names.append(name)
         why = pr.get("added", "")
-        if not isinstance(why, str):
+        if not isinstance(why, str) or not _is_unicode(why):
             raise FeatureError(f"{path}: pair '{name}': 'added' must be a string (the reason)")
         added.append(why)
     ends = {
@@ -145,7 +156,9 @@ def load_features(
         raise FileFormatError(f"{p}: cannot read: {e}") from None
     try:
         data = json.loads(text)
-    except json.JSONDecodeError as e:
+    except (ValueError, RecursionError) as e:
+        # ValueError: a JSONDecodeError, or an integer of more than sys.get_int_max_str_digits()
+        # digits; RecursionError: arrays or objects nested deeper than the recursion limit.
         raise FeatureError(f"{p}: not valid JSON: {e}") from None
     src = load_any(source, prefer_rig=True)
     tgt = load_any(target, prefer_rig=False)
