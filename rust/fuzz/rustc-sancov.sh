@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # RUSTC_WRAPPER for a stable-toolchain libFuzzer build without cargo-fuzz (what `.ci/run` does):
 # adds the sanitizer-coverage flags that `cargo fuzz build --sanitizer none` adds, but only to the
-# crates whose code the readers run (the core, the glTF and JSON parsers, the fuzz targets), so
+# crates whose code the readers run (the core, the glTF and JSON parsers, the fuzz targets; not
+# proc-macros, which load into rustc without the coverage runtime), so
 # that the rest (faer, rayon, ...) builds as plain release code, faster.
 rustc=$1
 shift
@@ -12,7 +13,7 @@ for a in "$@"; do
   prev=$a
 done
 case "$crate" in
-  cvp_core | cvp_fuzz | gltf | text_mesh | gltf_json | gltf_derive | serde_json | base64)
+  cvp_core | cvp_fuzz | gltf | text_mesh | gltf_json | serde_json | base64)
     exec "$rustc" "$@" -Cpasses=sancov-module -Cllvm-args=-sanitizer-coverage-level=4 \
       -Cllvm-args=-sanitizer-coverage-inline-8bit-counters -Cllvm-args=-sanitizer-coverage-pc-table \
       -Cllvm-args=-sanitizer-coverage-trace-compares --cfg fuzzing -Cdebug-assertions -Coverflow-checks
