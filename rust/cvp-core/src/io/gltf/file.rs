@@ -75,6 +75,18 @@ impl GltfFile {
     /// `CvpError`, never a panic.
     pub fn from_slice(bytes: &[u8], name: &str, base: Option<&Path>) -> Result<GltfFile> {
         let shown = name.to_owned();
+        // A GLB header whose total length is shorter than the header itself: `gltf` subtracts
+        // the header size from it unchecked (an overflow panic with overflow checks on).
+        if let Some(h) = bytes.strip_prefix(b"glTF").filter(|h| h.len() >= 8) {
+            let length = u32::from_le_bytes([h[4], h[5], h[6], h[7]]);
+            if length < 12 {
+                return Err(CvpError::format(
+                    &shown,
+                    "GLB header",
+                    format!("total length {length} is shorter than the 12-byte header"),
+                ));
+            }
+        }
         let gltf = gltf::Gltf::from_slice_without_validation(bytes).map_err(|e| {
             CvpError::format(&shown, "glTF", format!("not a valid glTF 2.0 file: {e}"))
         })?;
@@ -608,6 +620,19 @@ mod tests {
             .unwrap_err();
             assert!(e.to_string().contains("run past their buffer view"), "{e}");
         }
+    }
+
+    /// Fuzz regression (tests/fuzz/regressions/gltf/overflow-glb-header-length.glb, found by the
+    /// `.ci/run` fuzz build, which has overflow checks): a GLB length under 12.
+    #[test]
+    fn a_glb_length_shorter_than_its_header_is_an_error() {
+        let mut data = glb(r#"{"asset": {"version": "2.0"}}"#, &[]);
+        data[8..12].copy_from_slice(&2u32.to_le_bytes());
+        let e = GltfFile::from_slice(&data, "h.glb", None).err().unwrap();
+        assert_eq!(
+            e.to_string(),
+            "h.glb: GLB header: total length 2 is shorter than the 12-byte header"
+        );
     }
 
     #[test]
