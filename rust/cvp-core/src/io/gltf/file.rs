@@ -51,14 +51,43 @@ pub(super) fn node_trs(node: &gltf::Node) -> Trs {
 
 impl GltfFile {
     /// Reads and validates a `.glb` or `.gltf` file and resolves its buffers (GLB chunk, data
-    /// URIs, or files relative to the document).
+    /// URIs, or files relative to the document): [`GltfFile::from_slice`] on the file's bytes,
+    /// with the file's directory as `base`.
     pub fn open(path: &Path) -> Result<GltfFile> {
         let shown = path.display().to_string();
         let bytes = std::fs::read(path).map_err(|e| CvpError::Io {
             path: shown.clone(),
             message: e.to_string(),
         })?;
-        let gltf = gltf::Gltf::from_slice_without_validation(&bytes).map_err(|e| {
+        GltfFile::from_slice(
+            &bytes,
+            &shown,
+            Some(path.parent().unwrap_or(Path::new("."))),
+        )
+    }
+
+    /// Parses and validates a glTF document (`.glb` or `.gltf` bytes) held in memory.
+    ///
+    /// `name` is what error messages call the document (a path, or e.g. `"<memory>"`). Buffers
+    /// come from the GLB binary chunk, `data:` URIs, or, when `base` is given, files relative to
+    /// `base`; with `base = None` a buffer that refers to a file is a
+    /// [`CvpError::Format`] error (nothing outside `bytes` is read). Any input gives `Ok` or a
+    /// `CvpError`, never a panic.
+    pub fn from_slice(bytes: &[u8], name: &str, base: Option<&Path>) -> Result<GltfFile> {
+        let shown = name.to_owned();
+        // A GLB header whose total length is shorter than the header itself: `gltf` subtracts
+        // the header size from it unchecked (an overflow panic with overflow checks on).
+        if let Some(h) = bytes.strip_prefix(b"glTF").filter(|h| h.len() >= 8) {
+            let length = u32::from_le_bytes([h[4], h[5], h[6], h[7]]);
+            if length < 12 {
+                return Err(CvpError::format(
+                    &shown,
+                    "GLB header",
+                    format!("total length {length} is shorter than the 12-byte header"),
+                ));
+            }
+        }
+        let gltf = gltf::Gltf::from_slice_without_validation(bytes).map_err(|e| {
             CvpError::format(&shown, "glTF", format!("not a valid glTF 2.0 file: {e}"))
         })?;
         let gltf::Gltf {
@@ -66,7 +95,6 @@ impl GltfFile {
             blob,
         } = gltf;
         validate_document(&shown, &doc)?;
-        let base = path.parent().unwrap_or(Path::new("."));
         let mut buffers = Vec::new();
         for buffer in doc.buffers() {
             let item = format!("buffer {}", buffer.index());
@@ -248,8 +276,23 @@ impl GltfFile {
         if total > 1 << 31 {
             return Err(self.err(&item, format!("count {count} is implausibly large")));
         }
-        let mut out = vec![0.0f64; total];
-        if let Some(view) = accessor.view() {
+        // The count is the file's claim: nothing is allocated before it is backed by data (a
+        // view's bytes, checked below) or, for an accessor without a view (zeros, plus sparse
+        // values), bounded by the file's buffer bytes: such an accessor mirrors one that has
+        // data, of at least a byte per element.
+        let view = accessor.view();
+        let buffer_bytes: usize = self.buffers.iter().map(Vec::len).sum();
+        if view.is_none() && count > buffer_bytes {
+            return Err(self.err(
+                &item,
+                format!(
+                    "has no bufferView and {count} elements, more than the file's {buffer_bytes} \
+                     buffer bytes back"
+                ),
+            ));
+        }
+        let mut out = vec![];
+        if let Some(view) = view {
             let data = self.view_bytes(&view, &item)?;
             let stride = view.stride().unwrap_or(elem);
             if stride < elem {
@@ -279,12 +322,15 @@ impl GltfFile {
                     ));
                 }
             }
+            out.reserve_exact(total);
             for i in 0..count {
                 let base = start + i * stride;
                 for k in 0..width {
-                    out[i * width + k] = decode(&data[base + k * csize..base + (k + 1) * csize]);
+                    out.push(decode(&data[base + k * csize..base + (k + 1) * csize]));
                 }
             }
+        } else {
+            out = vec![0.0f64; total];
         }
         if let Some(sparse) = accessor.sparse() {
             let n = sparse.count();
@@ -304,7 +350,13 @@ impl GltfFile {
             let vals = sparse.values();
             let val_bytes = self.view_bytes(&vals.view(), &item)?;
             let (io, vo) = (ind.offset(), vals.offset());
-            if io + n * isize > ind_bytes.len() || vo + n * elem > val_bytes.len() {
+            // Checked: the offsets are the file's (any u64).
+            let fits = |off: usize, size: usize, len: usize| {
+                n.checked_mul(size)
+                    .and_then(|b| b.checked_add(off))
+                    .is_some_and(|end| end <= len)
+            };
+            if !fits(io, isize, ind_bytes.len()) || !fits(vo, elem, val_bytes.len()) {
                 return Err(self.err(&item, "sparse indices or values run past their buffer view"));
             }
             for s in 0..n {
@@ -431,7 +483,7 @@ impl GltfFile {
     }
 }
 
-fn read_uri(shown: &str, item: &str, base: &Path, uri: &str) -> Result<Vec<u8>> {
+fn read_uri(shown: &str, item: &str, base: Option<&Path>, uri: &str) -> Result<Vec<u8>> {
     if let Some(rest) = uri.strip_prefix("data:") {
         let (_, payload) = rest
             .split_once(";base64,")
@@ -447,6 +499,13 @@ fn read_uri(shown: &str, item: &str, base: &Path, uri: &str) -> Result<Vec<u8>> 
             format!("remote URI '{uri}' is not supported (nothing is downloaded)"),
         ));
     }
+    let Some(base) = base else {
+        return Err(CvpError::format(
+            shown,
+            item,
+            format!("refers to the file '{uri}', but the document was read from memory"),
+        ));
+    };
     let decoded = percent_decode(uri);
     let file = base.join(&decoded);
     std::fs::read(&file).map_err(|e| {
@@ -480,7 +539,121 @@ fn percent_decode(s: &str) -> String {
 
 #[cfg(test)]
 mod tests {
-    use super::percent_decode;
+    use super::{percent_decode, GltfFile};
+    use crate::CvpError;
+
+    /// A GLB of `json` and a binary chunk of `bin` (padded).
+    fn glb(json: &str, bin: &[u8]) -> Vec<u8> {
+        let mut js = json.as_bytes().to_vec();
+        js.resize(js.len().next_multiple_of(4), b' ');
+        let mut bin = bin.to_vec();
+        bin.resize(bin.len().next_multiple_of(4), 0);
+        let total = 12 + 8 + js.len() + 8 + bin.len();
+        let mut out = Vec::new();
+        for word in [0x4654_6c67, 2, total as u32, js.len() as u32, 0x4e4f_534a] {
+            out.extend_from_slice(&u32::to_le_bytes(word));
+        }
+        out.extend_from_slice(&js);
+        for word in [bin.len() as u32, 0x004e_4942] {
+            out.extend_from_slice(&u32::to_le_bytes(word));
+        }
+        out.extend_from_slice(&bin);
+        out
+    }
+
+    /// One 48-byte buffer view and `accessor` (JSON) as accessor 0.
+    fn read_one(accessor: &str) -> crate::Result<Vec<f64>> {
+        let json = format!(
+            r#"{{"asset": {{"version": "2.0"}}, "buffers": [{{"byteLength": 48}}],
+            "bufferViews": [{{"buffer": 0, "byteLength": 48}}], "accessors": [{accessor}]}}"#
+        );
+        let file = GltfFile::from_slice(&glb(&json, &[0; 48]), "t.glb", None)?;
+        let acc = file.document().accessors().next().unwrap();
+        file.read_accessor(&acc, "a").map(|(v, _)| v)
+    }
+
+    #[test]
+    fn accessors_read_within_their_view() {
+        let v = read_one(r#"{"bufferView": 0, "componentType": 5126, "count": 4, "type": "VEC3"}"#);
+        assert_eq!(v.unwrap(), vec![0.0; 12]);
+    }
+
+    /// Fuzz regression (tests/fuzz/regressions/): a count of 2^27 VEC3 was allocated (3 GB) before the bounds check.
+    #[test]
+    fn an_accessor_count_is_checked_before_allocating() {
+        let e = read_one(
+            r#"{"bufferView": 0, "componentType": 5126, "count": 134217728, "type": "VEC3"}"#,
+        )
+        .unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("reads bytes up to 1610612736 of buffer view 0"),
+            "{e}"
+        );
+        // Without a view (zeros plus sparse values) the count is bounded by the buffer bytes.
+        let sparse = r#""sparse": {"count": 1, "indices": {"bufferView": 0, "componentType": 5121},
+            "values": {"bufferView": 0}}"#;
+        let e = read_one(&format!(
+            r#"{{"componentType": 5126, "count": 134217728, "type": "VEC3", {sparse}}}"#
+        ))
+        .unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("has no bufferView and 134217728 elements, more than the file's 48"),
+            "{e}"
+        );
+        let v = read_one(&format!(
+            r#"{{"componentType": 5126, "count": 16, "type": "VEC3", {sparse}}}"#
+        ));
+        assert_eq!(v.unwrap(), vec![0.0; 48]);
+    }
+
+    /// Fuzz regression (tests/fuzz/regressions/): sparse byteOffsets near u64::MAX overflowed the bounds check.
+    #[test]
+    fn sparse_offsets_cannot_overflow() {
+        for (io, vo) in [(u64::MAX, 0), (0, u64::MAX), (u64::MAX - 3, 0)] {
+            let e = read_one(&format!(
+                r#"{{"componentType": 5126, "count": 4, "type": "VEC3", "sparse": {{"count": 1,
+                "indices": {{"bufferView": 0, "componentType": 5121, "byteOffset": {io}}},
+                "values": {{"bufferView": 0, "byteOffset": {vo}}}}}}}"#
+            ))
+            .unwrap_err();
+            assert!(e.to_string().contains("run past their buffer view"), "{e}");
+        }
+    }
+
+    /// Fuzz regression (tests/fuzz/regressions/gltf/overflow-glb-header-length.glb, found by the
+    /// `.ci/run` fuzz build, which has overflow checks): a GLB length under 12.
+    #[test]
+    fn a_glb_length_shorter_than_its_header_is_an_error() {
+        let mut data = glb(r#"{"asset": {"version": "2.0"}}"#, &[]);
+        data[8..12].copy_from_slice(&2u32.to_le_bytes());
+        let e = GltfFile::from_slice(&data, "h.glb", None).err().unwrap();
+        assert_eq!(
+            e.to_string(),
+            "h.glb: GLB header: total length 2 is shorter than the 12-byte header"
+        );
+    }
+
+    #[test]
+    fn documents_read_from_memory_never_read_files() {
+        let doc =
+            br#"{"asset": {"version": "2.0"}, "buffers": [{"uri": "a.bin", "byteLength": 4}]}"#;
+        let e = GltfFile::from_slice(doc, "<memory>", None).err().unwrap();
+        assert!(
+            matches!(&e, CvpError::Format { path, item, message }
+                if path == "<memory>" && item == "buffer 0" && message.contains("read from memory")),
+            "{e}"
+        );
+        // With a base folder the same document looks for the file there.
+        let e = GltfFile::from_slice(doc, "<memory>", Some(std::path::Path::new("/nonexistent")))
+            .err()
+            .unwrap();
+        assert!(
+            e.to_string().contains("cannot read '/nonexistent/a.bin'"),
+            "{e}"
+        );
+    }
 
     #[test]
     fn percent_decoding_never_splits_characters() {
