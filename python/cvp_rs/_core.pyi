@@ -224,6 +224,11 @@ def build_envelope(
 ) -> _EnvelopeDict:
     """One closed, manifold genus-0 envelope around every face (cvp_core::mesh::envelope)."""
 
+def decimate(
+    positions: _F64, faces: _I64, target_vertices: int, locked: _I64, mesh: str
+) -> tuple[_I64, _I64]:
+    """(kept input vertices, faces over them): half-edge-collapse decimation (cvp_core::mesh::decimate)."""
+
 def closest_points(points: _F64, positions: _F64, faces: _I64) -> tuple[_I64, _F64, _F64]:
     """(face, bary (N, 3), distance) of the closest point of the mesh to every point."""
 

@@ -3,6 +3,7 @@
 
 use cvp_core::error::CvpError;
 use cvp_core::mesh::bvh::{ClosestPoint, FaceBvh};
+use cvp_core::mesh::decimate::decimate as core_decimate;
 use cvp_core::mesh::envelope::{build_envelope as core_build_envelope, EnvelopeOptions};
 use glam::DVec3;
 use numpy::PyReadonlyArray2;
@@ -46,6 +47,31 @@ pub fn build_envelope<'py>(
     d.set_item("voxels_inside", env.voxels_inside)?;
     d.set_item("voxels_left_out", env.voxels_left_out)?;
     Ok(d)
+}
+
+/// The mesh `positions`/`faces` decimated to at most `target_vertices` by half-edge collapses
+/// (`cvp_core::mesh::decimate::decimate`), keeping the `locked` vertices and every boundary
+/// vertex: `(kept (K,) int64: input vertex of each kept vertex, ascending; faces (M, 3) int64
+/// over the kept vertices)`. `mesh` names the mesh in errors.
+#[pyfunction]
+pub fn decimate<'py>(
+    py: Python<'py>,
+    positions: PyReadonlyArray2<'py, f64>,
+    faces: PyReadonlyArray2<'py, i64>,
+    target_vertices: usize,
+    locked: numpy::PyReadonlyArray1<'py, i64>,
+    mesh: &str,
+) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+    let p = points_from_numpy("decimate", "positions", &positions)?;
+    let f = faces_from_numpy("decimate", &faces, p.len())?;
+    let lock = crate::convert::indices_from_numpy(&locked);
+    let d = run(py, "decimate", || {
+        core_decimate(mesh, &p, &f, target_vertices, &lock)
+    })?;
+    Ok((
+        arr1(py, d.kept.iter().map(|&v| v as i64).collect()).into_any(),
+        faces_to_numpy(py, &d.faces)?,
+    ))
 }
 
 type Hits<'py> = (Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>);
@@ -94,7 +120,7 @@ pub fn closest_points<'py>(
     let hits = run(py, "closest_points", || {
         check_finite("points", &q)?;
         let bvh = bvh_of(&p, &f)?;
-        Ok(q.iter().map(|&x| bvh.closest_point(x)).collect::<Vec<_>>())
+        Ok(bvh.closest_points(&q))
     })?;
     hits_to_numpy(py, &hits)
 }
@@ -127,9 +153,7 @@ impl ClosestPointMesh {
         let q = points_from_numpy("ClosestPointMesh.query", "points", &points)?;
         let hits = run(py, "ClosestPointMesh.query", || {
             check_finite("points", &q)?;
-            Ok(q.iter()
-                .map(|&x| self.0.closest_point(x))
-                .collect::<Vec<_>>())
+            Ok(self.0.closest_points(&q))
         })?;
         hits_to_numpy(py, &hits)
     }

@@ -147,6 +147,13 @@ impl FaceBvh {
         self.search(x, f64::INFINITY)
     }
 
+    /// [`Self::closest_point`] of every point, in parallel (the result does not depend on the
+    /// thread count: each query is independent).
+    pub fn closest_points(&self, points: &[DVec3]) -> Vec<ClosestPoint> {
+        use rayon::prelude::*;
+        points.par_iter().map(|&x| self.closest_point(x)).collect()
+    }
+
     /// [`Self::closest_point`] when it is at most `radius` from `x`, else `None`; boxes
     /// farther than `radius` are never opened, so far queries cost little (non-rigid ICP
     /// rejects matches beyond a bound anyway).

@@ -2,6 +2,7 @@
 //! topology, and the geometry every later stage builds on.
 
 pub mod bvh;
+pub mod decimate;
 pub mod envelope;
 pub mod fit;
 pub mod surface;
