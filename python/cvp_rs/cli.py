@@ -23,6 +23,19 @@ if TYPE_CHECKING:
 ENVELOPE_MODES = ("auto", "always", "never")
 PARTS_RULES = ("auto", "nearest", "rigid")
 SUGGEST_KINDS = ("auto", "biped", "quadruped")
+# cvp_rs.proxy's PROXY_ABOVE and PROXY_VERTICES (tests/test_proxy.py checks they agree).
+PROXY_ABOVE = 30_000
+PROXY_VERTICES = 8_000
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {v}")
+    return v
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
@@ -65,6 +78,8 @@ def _run_transfer(
     complete: bool = True,
     envelope: EnvelopeMode = "auto",
     parts: PartsMode = "auto",
+    proxy_above: int | None = PROXY_ABOVE,
+    proxy_vertices: int = PROXY_VERTICES,
 ) -> int:
     from .transfer import report_json, transfer
 
@@ -81,6 +96,8 @@ def _run_transfer(
         complete=complete,
         envelope=envelope,
         parts=parts,
+        proxy_above=proxy_above,
+        proxy_vertices=proxy_vertices,
     )
     path = tr.save(out)
     log(f"wrote {path} ({path.stat().st_size} bytes)")
@@ -131,6 +148,8 @@ def _cmd_transfer(args: argparse.Namespace) -> int:
         complete=not args.no_complete,
         envelope=args.envelope,
         parts=args.parts,
+        proxy_above=None if args.full_resolution else args.proxy_above,
+        proxy_vertices=args.proxy_vertices,
     )
 
 
@@ -315,6 +334,24 @@ def build_parser() -> argparse.ArgumentParser:
         default="auto",
         help="weights of target parts off the mapped surface: nearest (closest surface point), rigid "
         "(one joint per part), auto (rigid for small or enclosed parts)",
+    )
+    p.add_argument(
+        "--proxy-above",
+        type=_positive_int,
+        default=PROXY_ABOVE,
+        metavar="N",
+        help=f"map a character with more than N main-surface vertices through a decimated proxy "
+        f"(default {PROXY_ABOVE}); weights, UVs and joints are still computed on the full mesh",
+    )
+    p.add_argument(
+        "--proxy-vertices",
+        type=_positive_int,
+        default=PROXY_VERTICES,
+        metavar="N",
+        help=f"vertices of such a proxy (default {PROXY_VERTICES}; at least 100)",
+    )
+    p.add_argument(
+        "--full-resolution", action="store_true", help="never use a proxy (slow above ~50k vertices)"
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(run=_cmd_transfer)

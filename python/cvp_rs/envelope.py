@@ -137,40 +137,59 @@ def envelope_of(obj: Rig | Mesh, *, resolution: int = 96, closing_voxels: float 
         corners = f[keep][face]
         joints, weights = _interpolate_influences(obj.joints, obj.weights, corners, bary, 8)
         uv0 = np.einsum("nk,nkc->nc", bary, obj.uv0[corners].astype(np.float64)).astype(np.float32)
-        n, nf = len(ep), len(ef)
-        uv_sets = max((q.uv_sets for q in obj.parts), default=0)
-        # The material and node of the part with the most faces.
-        big = obj.parts[int(np.argmax([q.face_count for q in obj.parts]))]
-        part = Part(
-            name="envelope", node=big.node, mesh=big.mesh, primitive=0,
-            material=big.material, binding="skinned", skin=big.skin,
-            rigid_joint=-1, vertex_start=0, vertex_count=n, face_start=0, face_count=nf,
-            has_normals=False, uv_sets=min(uv_sets, 1), morph_targets=0,
-        )  # fmt: skip
-        out = dataclasses.replace(
-            obj,
-            positions=ep,
-            normals=np.zeros((n, 3), np.float32),
-            uv0=uv0,
-            uv1=np.zeros((n, 2), np.float32),
-            faces=ef,
-            vertex_part=np.zeros(n, np.int64),
-            face_part=np.zeros(nf, np.int64),
-            parts=[part],
-            joints=joints,
-            weights=weights,
-            influence_sets=2,
-        )
+        out = stand_in_rig(obj, ep, ef, joints, weights, uv0, np.zeros((len(ep), 3), np.float32), "envelope")
     else:
-        out = dataclasses.replace(
-            obj,
-            positions=ep,
-            faces=ef,
-            vertex_part=np.zeros(len(ep), np.int64),
-            part_names=["envelope"],
-        )
+        out = stand_in_mesh(obj, ep, ef, np.zeros(len(ep), np.int64), "envelope")
     out.__dict__["envelope"] = meta  # frozen dataclass: no setattr
     return out
+
+
+def stand_in_rig(
+    obj: Rig,
+    positions: np.ndarray,
+    faces: np.ndarray,
+    joints: np.ndarray,
+    weights: np.ndarray,
+    uv0: np.ndarray,
+    normals: np.ndarray,
+    name: str,
+) -> Rig:
+    """`obj` with its mesh replaced by one skinned part `name` (the maps' stand-in: an envelope
+    or a proxy): the given per-vertex arrays, the material and node of the part with the most
+    faces, and the rig's skeleton and clips."""
+    n, nf = len(positions), len(faces)
+    uv_sets = max((q.uv_sets for q in obj.parts), default=0)
+    big = obj.parts[int(np.argmax([q.face_count for q in obj.parts]))]
+    part = Part(
+        name=name, node=big.node, mesh=big.mesh, primitive=0,
+        material=big.material, binding="skinned", skin=big.skin,
+        rigid_joint=-1, vertex_start=0, vertex_count=n, face_start=0, face_count=nf,
+        has_normals=False, uv_sets=min(uv_sets, 1), morph_targets=0,
+    )  # fmt: skip
+    return dataclasses.replace(
+        obj,
+        positions=positions,
+        normals=normals,
+        uv0=uv0,
+        uv1=np.zeros((n, 2), np.float32),
+        faces=faces,
+        vertex_part=np.zeros(n, np.int64),
+        face_part=np.zeros(nf, np.int64),
+        parts=[part],
+        joints=joints,
+        weights=weights,
+        influence_sets=2,
+    )
+
+
+def stand_in_mesh(
+    obj: Mesh, positions: np.ndarray, faces: np.ndarray, vertex_part: np.ndarray, name: str
+) -> Mesh:
+    """`obj` with its mesh replaced by `positions`/`faces` (an envelope or a proxy)."""
+    names = obj.part_names if vertex_part.any() else [name]
+    return dataclasses.replace(
+        obj, positions=positions, faces=faces, vertex_part=vertex_part, part_names=names
+    )
 
 
 def with_envelopes(

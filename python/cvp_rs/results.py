@@ -64,6 +64,21 @@ class EnvelopeSummary(TypedDict):
     closing_voxels: float
 
 
+class ProxySummary(TypedDict):
+    """How the decimated proxy a large character is mapped through stands for it
+    (``report["proxy"]``); distances × the character's bbox diagonal."""
+
+    vertices: int
+    faces: int
+    #: Vertices of the character's main surface.
+    main_vertices: int
+    #: Main-surface vertex → proxy: largest and mean.
+    max_distance: float
+    mean_distance: float
+    #: Decimation time.
+    seconds: float
+
+
 class _FileFacts(SurfaceSummary):
     file: str
     bbox_diagonal: float
@@ -215,6 +230,8 @@ class TransferTimes(TypedDict):
     """Seconds per stage of :func:`cvp_rs.transfer`."""
 
     load: float
+    #: Decimating the characters above ``proxy_above`` vertices (0 when none is).
+    proxy: float
     #: Registration + completion of the feature pairs (0 with ``complete=False``).
     complete: float
     cross_parameterize: float
@@ -275,6 +292,9 @@ class _TransferReportAlways(TypedDict):
     warnings: list[str]
     #: The envelopes the maps ran on, per side, when the character is made of pieces.
     envelope: dict[str, EnvelopeSummary]
+    #: The decimated proxies the completion and the maps ran on, per side, for characters with
+    #: more main-surface vertices than ``proxy_above``.
+    proxy: dict[str, ProxySummary]
     #: Every target part off the mapped surface and the rule that gave it weights.
     parts: list[PartRule]
 
@@ -310,6 +330,7 @@ __all__ = [
     "ClipInfo",
     "CrossStats",
     "EnvelopeSummary",
+    "ProxySummary",
     "CrossTimes",
     "Distortion",
     "FileInfo",

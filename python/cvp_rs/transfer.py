@@ -38,6 +38,7 @@ from .envelope import (
 from .errors import ArgumentError, FileFormatError
 from .features import FORMAT, FeaturePairs, load_features, parse_features
 from .gltf_writer import write_transfer
+from .proxy import PROXY_ABOVE, PROXY_VERTICES, lift_cross_map, lift_pairs, with_proxies
 from .results import FeatureEntry, MaxInfluences, PartRule, TransferReport, TransferTimes
 from .rig import Mesh, Rig, load_mesh, load_rig
 
@@ -91,6 +92,8 @@ def transfer(
     complete: bool = True,
     envelope: EnvelopeMode = "auto",
     parts: PartsMode = "auto",
+    proxy_above: int | None = PROXY_ABOVE,
+    proxy_vertices: int = PROXY_VERTICES,
 ) -> Transfer:
     """Gives `target` the skeleton, weights, UVs and clips of `source` (see the module docs).
 
@@ -105,6 +108,11 @@ def transfer(
     ``"always"`` / ``"never"`` force it); target parts off the mapped surface get weights by
     `parts` (``"auto"``, ``"nearest"``, ``"rigid"``: :mod:`cvp_rs.envelope`), and the report
     lists each part's rule.
+
+    A character whose main surface has more than `proxy_above` vertices (None: never) is
+    completed and cross-parameterized through a decimated proxy of `proxy_vertices` vertices
+    (:mod:`cvp_rs.proxy`); the maps are lifted to its full mesh, and the volume map, weights and
+    UVs are computed there. The report's ``proxy`` says which side used one.
     """
     if max_influences not in (4, 8):
         raise ArgumentError(f"max_influences: must be 4 or 8, not {max_influences}")
@@ -136,17 +144,26 @@ def transfer(
     mirrored = mirrored_pairs(src, tgt, pairs)[0]
     if complete and mirrored:
         log("not completing the features: they describe a mirror image (see the warning)")
-    if complete and not mirrored and pairs.registered is None:
+    t = time.perf_counter()
+    map_src, map_tgt, map_pairs, proxies = with_proxies(src, tgt, pairs, proxy_above, proxy_vertices, log)
+    times["proxy"] = time.perf_counter() - t
+    if complete and not mirrored and map_pairs.registered is None:
         t = time.perf_counter()
-        given = len(pairs)
-        pairs = complete_features(src, tgt, pairs)
+        given = len(map_pairs)
+        map_pairs = complete_features(map_src, map_tgt, map_pairs)
         times["complete"] = time.perf_counter() - t
         log(
-            f"completed the features: {len(pairs) - given} pairs added to the {given} given "
-            f"({len(pairs.skipped)} proposals skipped)"
+            f"completed the features: {len(map_pairs) - given} pairs added to the {given} given "
+            f"({len(map_pairs.skipped)} proposals skipped)"
         )
     t = time.perf_counter()
-    cm = cross_parameterize(src, tgt, pairs, guide=pairs.registered if complete and not mirrored else None)
+    guide = map_pairs.registered if complete and not mirrored else None
+    cm = cross_parameterize(map_src, map_tgt, map_pairs, guide=guide)
+    if proxies:
+        pairs = lift_pairs(map_pairs, map_src, map_tgt)
+        cm = lift_cross_map(cm, pairs)
+    else:
+        pairs = map_pairs
     times["cross_parameterize"] = time.perf_counter() - t
     log(f"surface map: {cm.stats['paths_traced']} paths, {len(cm.base_triangles)} patches")
 
@@ -209,12 +226,14 @@ def transfer(
         "cross_parameterization": cm.stats,
         "times": TransferTimes(
             load=times["load"],
+            proxy=times["proxy"],
             complete=times.get("complete", 0.0),
             cross_parameterize=times["cross_parameterize"],
             transfer=times["transfer"],
         ),
         "warnings": feature_warnings(src, tgt, given_pairs, r["armature"]),
         "envelope": envelopes,
+        "proxy": proxies,
         "parts": part_list,
     }
     for w in report["warnings"]:

@@ -375,6 +375,151 @@ pub fn decimate(
     locked: &[u32],
 ) -> Result<Decimation> {
     let n = positions.len();
+    if let Some(fi) = faces
+        .iter()
+        .position(|t| t.iter().any(|&v| v as usize >= n))
+    {
+        return Err(CvpError::mesh(
+            mesh,
+            format!("face {fi}"),
+            "vertex index out of range",
+        ));
+    }
+    if let Some(&v) = locked.iter().find(|&&v| v as usize >= n) {
+        return Err(CvpError::Argument {
+            item: format!("decimate {mesh}: locked vertex {v}"),
+            message: format!("out of range ({n} vertices)"),
+        });
+    }
+    // The collapses touch a vertex's neighbours' quadrics and faces at random: in a mesh whose
+    // vertices and faces are stored in no spatial order (refinements append their midpoints,
+    // exporters their parts) that is a cache miss each. Renumber both along a Morton curve.
+    let vertex_order = morton_order(positions.iter().copied());
+    let mut new_of_old = vec![0u32; n];
+    for (new, &old) in vertex_order.iter().enumerate() {
+        new_of_old[old as usize] = new as u32;
+    }
+    let face_order = morton_order(faces.iter().map(|t| {
+        (positions[t[0] as usize] + positions[t[1] as usize] + positions[t[2] as usize]) / 3.0
+    }));
+    let p: Vec<DVec3> = vertex_order
+        .iter()
+        .map(|&v| positions[v as usize])
+        .collect();
+    let f: Vec<[u32; 3]> = face_order
+        .iter()
+        .map(|&fi| faces[fi as usize].map(|v| new_of_old[v as usize]))
+        .collect();
+    let l: Vec<u32> = locked.iter().map(|&v| new_of_old[v as usize]).collect();
+    let inner = decimate_in_order(mesh, &p, &f, target_vertices, &l)
+        .map_err(|e| renumber_error(e, &vertex_order, &face_order))?;
+    // Back to the input's numbering and order.
+    let mut kept: Vec<u32> = inner
+        .kept
+        .iter()
+        .map(|&v| vertex_order[v as usize])
+        .collect();
+    kept.sort_unstable();
+    let mut out_of_old = vec![u32::MAX; n];
+    for (i, &v) in kept.iter().enumerate() {
+        out_of_old[v as usize] = i as u32;
+    }
+    let mut faces_out: Vec<(u32, [u32; 3])> = inner
+        .faces
+        .iter()
+        .zip(&inner.face_of)
+        .map(|(t, &fi)| {
+            (
+                face_order[fi as usize],
+                t.map(|v| out_of_old[vertex_order[inner.kept[v as usize] as usize] as usize]),
+            )
+        })
+        .collect();
+    faces_out.sort_unstable_by_key(|&(fi, _)| fi);
+    Ok(Decimation {
+        kept,
+        faces: faces_out.into_iter().map(|(_, t)| t).collect(),
+    })
+}
+
+/// Indices of `points` sorted along a Morton (Z-order) curve over their bounding box.
+fn morton_order(points: impl Iterator<Item = DVec3> + Clone) -> Vec<u32> {
+    let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
+    for x in points.clone() {
+        lo = lo.min(x);
+        hi = hi.max(x);
+    }
+    let scale = ((1u64 << 21) - 1) as f64 / (hi - lo).max_element().max(f64::MIN_POSITIVE);
+    let spread = |v: u64| {
+        // Bits of a 21-bit value moved to every third place.
+        let mut x = v & 0x1f_ffff;
+        x = (x | x << 32) & 0x1f_0000_0000_ffff;
+        x = (x | x << 16) & 0x1f_0000_ff00_00ff;
+        x = (x | x << 8) & 0x100f_00f0_0f00_f00f;
+        x = (x | x << 4) & 0x10c3_0c30_c30c_30c3;
+        x = (x | x << 2) & 0x1249_2492_4924_9249;
+        x
+    };
+    let mut keyed: Vec<(u64, u32)> = points
+        .enumerate()
+        .map(|(i, x)| {
+            let q = ((x - lo) * scale).max(DVec3::ZERO);
+            let c = spread(q.x as u64) | spread(q.y as u64) << 1 | spread(q.z as u64) << 2;
+            (c, i as u32)
+        })
+        .collect();
+    keyed.sort_unstable();
+    keyed.into_iter().map(|(_, i)| i).collect()
+}
+
+/// An error from the renumbered mesh, naming the input's vertex or face.
+fn renumber_error(e: CvpError, vertex_order: &[u32], face_order: &[u32]) -> CvpError {
+    let CvpError::Mesh {
+        mesh,
+        item,
+        message,
+    } = e
+    else {
+        return e;
+    };
+    let renamed = |prefix: &str, order: &[u32]| {
+        item.strip_prefix(prefix)
+            .and_then(|k| k.parse::<usize>().ok())
+            .and_then(|k| order.get(k))
+            .map(|&old| format!("{prefix}{old}"))
+    };
+    let item = renamed("vertex ", vertex_order)
+        .or_else(|| renamed("face ", face_order))
+        .or_else(|| {
+            let (a, b) = item.strip_prefix("edge ")?.split_once('-')?;
+            let (a, b) = (a.parse::<usize>().ok()?, b.parse::<usize>().ok()?);
+            let (a, b) = (*vertex_order.get(a)?, *vertex_order.get(b)?);
+            Some(format!("edge {}-{}", a.min(b), a.max(b)))
+        })
+        .unwrap_or(item);
+    CvpError::Mesh {
+        mesh,
+        item,
+        message,
+    }
+}
+
+/// What [`decimate_in_order`] keeps; `face_of` gives each output face's index in its input.
+struct InOrder {
+    kept: Vec<u32>,
+    faces: Vec<[u32; 3]>,
+    face_of: Vec<u32>,
+}
+
+/// [`decimate`] on a mesh already in a cache-friendly order.
+fn decimate_in_order(
+    mesh: &str,
+    positions: &[DVec3],
+    faces: &[[u32; 3]],
+    target_vertices: usize,
+    locked: &[u32],
+) -> Result<InOrder> {
+    let n = positions.len();
     if let Some((i, _)) = positions.iter().enumerate().find(|(_, p)| !p.is_finite()) {
         return Err(CvpError::mesh(
             mesh,
@@ -489,14 +634,18 @@ pub fn decimate(
             kept.push(v as u32);
         }
     }
-    let faces = d
-        .faces
-        .iter()
-        .zip(&d.face_alive)
-        .filter(|(_, &a)| a)
-        .map(|(t, _)| t.map(|v| index[v as usize]))
-        .collect();
-    Ok(Decimation { kept, faces })
+    let (mut faces, mut face_of) = (Vec::new(), Vec::new());
+    for (fi, (t, &a)) in d.faces.iter().zip(&d.face_alive).enumerate() {
+        if a {
+            faces.push(t.map(|v| index[v as usize]));
+            face_of.push(fi as u32);
+        }
+    }
+    Ok(InOrder {
+        kept,
+        faces,
+        face_of,
+    })
 }
 
 #[cfg(test)]
