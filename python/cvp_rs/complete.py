@@ -23,6 +23,7 @@ from .atomic import write_atomic
 from .envelope import EnvelopeMode, check_modes, original_vertices, with_envelopes
 from .errors import ArgumentError
 from .features import FORMAT, FeaturePairs, load_features
+from .proxy import PROXY_ABOVE, PROXY_VERTICES, lift_pairs, with_proxies
 from .results import ProposedPair
 from .rig import Mesh, Rig, load_any
 
@@ -37,6 +38,8 @@ def complete_features(
     min_bone: float = 0.03,
     envelope: EnvelopeMode = "auto",
     progress: Callable[[str], None] | None = None,
+    proxy_above: int | None = PROXY_ABOVE,
+    proxy_vertices: int = PROXY_VERTICES,
 ) -> FeaturePairs:
     """The given `pairs` followed by the pairs the completion adds (module docs; the rules in
     ``cvp_core::complete``). The result's ``added`` holds each pair's reason ("" for given
@@ -51,6 +54,10 @@ def complete_features(
     (`envelope`: ``auto``, ``always``, ``never``); the result's vertices are then the
     envelope's, and :func:`save_features` writes the pieces' vertices nearest to them.
 
+    A character with more than `proxy_above` main-surface vertices is registered through a
+    decimated proxy of `proxy_vertices` (:mod:`cvp_rs.proxy`); the pairs it adds are vertices of
+    the full mesh, and ``registered`` is lifted to the full source.
+
     Raises :class:`ArgumentError` for fewer than 4 pairs, coplanar source pairs or a source
     without a skinned skeleton, :class:`FeatureError` for a bad feature file.
     """
@@ -64,6 +71,12 @@ def complete_features(
     fp = pairs if isinstance(pairs, FeaturePairs) else load_features(pairs, src, tgt)
     if len(fp) < 4:
         raise ArgumentError(f"{fp.path}: {len(fp)} pairs; completion needs at least 4 (not coplanar)")
+    ps, pt, pp, used = with_proxies(src, tgt, fp, proxy_above, proxy_vertices, progress or (lambda _m: None))
+    if used:
+        done = complete_features(
+            ps, pt, pp, spacing=spacing, max_distance=max_distance, min_bone=min_bone, proxy_above=None
+        )
+        return lift_pairs(done, ps, pt)
     ss, ts = src.surface(), tgt.surface()
     d = _core.complete_features(
         ss.handle(),

@@ -18,7 +18,7 @@ import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
-from typing import Callable
+from typing import Callable, TypeVar, cast
 
 import numpy as np
 
@@ -29,6 +29,8 @@ from .errors import ArgumentError
 from .features import FeaturePairs
 from .results import ProxySummary
 from .rig import Mesh, Rig
+
+_T = TypeVar("_T", bound="Rig | Mesh")
 
 #: A main surface with more vertices than this is mapped through a proxy.
 PROXY_ABOVE = 30_000
@@ -99,7 +101,7 @@ def proxy_of(
 
 
 def _needs_proxy(obj: Rig | Mesh, above: int | None) -> bool:
-    if above is None or enveloped(obj) is not None:
+    if above is None or enveloped(obj) is not None or proxied(obj) is not None:
         return False
     s = obj.surface()
     # A main surface the maps refuse anyway (not a manifold) keeps its own error message.
@@ -108,12 +110,12 @@ def _needs_proxy(obj: Rig | Mesh, above: int | None) -> bool:
 
 def with_proxies(
     source: Rig,
-    target: Mesh,
+    target: _T,
     pairs: FeaturePairs,
     above: int | None,
     vertices: int,
     log: Callable[[str], None],
-) -> tuple[Rig, Mesh, FeaturePairs, dict[str, ProxySummary]]:
+) -> tuple[Rig, _T, FeaturePairs, dict[str, ProxySummary]]:
     """The source, target and pairs as the completion and the maps take them: each side with
     more than `above` main-surface vertices replaced by its proxy (feature vertices kept), the
     pairs on the proxies; with the summaries of the proxies used, by side."""
@@ -147,7 +149,9 @@ def with_proxies(
         )
         out.append(stand_in)
     src, tgt = out
-    assert isinstance(src, Rig) and isinstance(tgt, Mesh)
+    # proxy_of keeps the type of what it stands for.
+    assert isinstance(src, Rig) and isinstance(tgt, type(target))
+    tgt = cast(_T, tgt)
     if not summaries:
         return source, target, pairs, summaries
     sv, ss = _onto_proxy(src, pairs.source_vertex)
