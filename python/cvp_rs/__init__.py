@@ -11,8 +11,10 @@ Volume Parameterization*, with a Rust core. Loading and surface preparation::
 """
 
 from ._core import __version__
+from .batch import BatchResult, batch
 from .complete import complete_features, save_features
 from .cross import CrossMap, SurfaceMap, cross_parameterize
+from .crowd import CrowdResult, crowd
 from .errors import ArgumentError, CvpError, FeatureError, FileFormatError, InternalError, MeshError
 from .features import FeaturePairs, load_features, parse_features
 from .mvc import MvcCage, VolumeMapResult, mvc_interpolate, mvc_weights, volume_map
@@ -24,6 +26,10 @@ from .surface import DEFAULT_WELD_TOLERANCE, Component, Surface
 from .transfer import Transfer, transfer
 
 __all__ = [
+    "BatchResult",
+    "CrowdResult",
+    "batch",
+    "crowd",
     "CrossMap",
     "CrossStats",
     "PatchMismatch",

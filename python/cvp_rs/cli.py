@@ -230,6 +230,64 @@ def _cmd_preview(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_batch(args: argparse.Namespace) -> int:
+    from .batch import batch
+
+    log = _progress(args.quiet)
+    res = batch(
+        args.source,
+        args.targets,
+        args.output,
+        jobs=args.jobs,
+        engine=args.engine,
+        scheduler=args.scheduler,
+        resume=args.resume,
+        preview=args.preview,
+        progress=log,
+        progress_bar=not args.quiet,
+    )
+    counts = {s: sum(r["status"] == s for r in res.items) for s in ("ok", "resumed", "failed")}
+    rate = len(res.items) / res.time_s * 60 if res.time_s > 0 else 0.0
+    log(
+        f"done: {counts['ok']} ok, {counts['resumed']} up to date, {counts['failed']} failed "
+        f"of {len(res.items)} in {res.time_s:.1f} s ({rate:.1f} targets/min)"
+    )
+    for r in res.failed:
+        print(f"failed: {r['name']}: {r['error']}", file=sys.stderr)
+    log(f"wrote {res.summary_json} and {res.summary_csv}")
+    return 1 if res.failed else 0
+
+
+def _cmd_crowd(args: argparse.Namespace) -> int:
+    from .crowd import crowd
+
+    log = _progress(args.quiet)
+    if args.preview:
+        _check_png(Path(args.output).with_suffix(".png"))
+    res = crowd(
+        args.rigs,
+        args.output,
+        layout=args.layout,
+        spacing=args.spacing,
+        clip=args.clip,
+        time_offset=args.time_offset,
+        seed=args.seed,
+        progress=log,
+    )
+    log(
+        f"wrote {res.path} ({res.path.stat().st_size} bytes): {len(res.clones)} clones, "
+        f"animations {', '.join(res.animations) or 'none'}"
+    )
+    if args.preview:
+        from .crowd import render_crowd
+
+        png = Path(args.output).with_suffix(".png")
+        pv = render_crowd(res, time=args.preview_time)
+        pv.save(png)
+        log(f"wrote preview {png} ({pv.image.shape[1]}x{pv.image.shape[0]})")
+    return 0
+
+
 #: What the demo writes into its folder (``cvp-rs demo -o DIR``).
 DEMO_NAME = "knight_on_smpl"
 DEMO_FILES = tuple(DEMO_NAME + ext for ext in (".glb", ".png", ".report.json"))
@@ -374,6 +432,44 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(run=_cmd_preview)
+    p = sub.add_parser(
+        "batch", help="transfer SOURCE onto every target of a manifest, locally or on a Dask cluster"
+    )
+    p.add_argument("source", help="rigged, animated glTF (.glb/.gltf)")
+    p.add_argument(
+        "--targets",
+        required=True,
+        metavar="MANIFEST",
+        help='CSV or JSON list of targets with their feature file (or "suggest") and options, or a '
+        "folder of meshes with NAME.json beside each",
+    )
+    p.add_argument("-o", "--output", required=True, metavar="OUTDIR", help="folder for NAME.glb per target")
+    p.add_argument("--jobs", type=int, help="worker processes (default: the core count)")
+    p.add_argument("--engine", choices=("local", "dask"), default="local", help="process pool or Dask")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler (default: a LocalCluster)")
+    p.add_argument("--resume", action="store_true", help="skip targets whose output is up to date")
+    p.add_argument("--preview", action="store_true", help="also write OUTDIR/contact_sheet.png")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(run=_cmd_batch)
+    p = sub.add_parser(
+        "crowd", help="put cloned rigs into one glTF scene in formation, each with its own time offset"
+    )
+    p.add_argument("rigs", nargs="+", help="rigged glTF files (e.g. the outputs of `cvp-rs batch`)")
+    p.add_argument("-o", "--output", required=True, help="output .glb")
+    p.add_argument("--layout", choices=("grid", "circle", "random"), default="grid", help="formation")
+    p.add_argument("--spacing", type=float, help="distance between neighbours (default: 1.5x the widest)")
+    p.add_argument("--clip", help="the clip every clone plays (default: every clip they all have)")
+    p.add_argument(
+        "--time-offset",
+        choices=("random", "stagger", "none"),
+        default="random",
+        help="each clone's clip start: random, stagger (evenly spread), none",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the random layout and offsets")
+    p.add_argument("--preview", action="store_true", help="also write OUT.png: one frame of the crowd")
+    p.add_argument("--preview-time", type=float, default=0.0, help="the frame's time in seconds")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.set_defaults(run=_cmd_crowd)
     p = sub.add_parser("demo", help="transfer the bundled knight onto the bundled SMPL body")
     p.add_argument(
         "-o",
