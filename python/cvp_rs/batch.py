@@ -627,6 +627,16 @@ def _run_dask(
             cluster.close()
 
 
+def _remove_stale_temporaries(out: Path, items: Sequence[WorkItem]) -> None:
+    """Temporary files a killed run left beside our outputs (write_atomic's ``.NAME.*.tmp``)."""
+    names = {Path(it.output).name for it in items} | {sidecar_path(it.output).name for it in items}
+    names |= {"summary.json", "summary.csv", "contact_sheet.png"}
+    for q in out.glob(".*.tmp"):
+        if any(q.name.startswith(f".{n}.") for n in names):
+            with contextlib.suppress(OSError):
+                q.unlink()
+
+
 # --- the batch ----------------------------------------------------------------------------------
 
 
@@ -692,6 +702,7 @@ def batch(
             key = ""  # the worker reports the missing or unreadable file
         items.append(WorkItem(i, name, src_path, tgt, feats, opts, str(out / f"{name}.glb"), key))
     log(f"{manifest}: {len(items)} targets, source {os.path.basename(src_path)} ({rig.joint_count} joints)")
+    _remove_stale_temporaries(out, items)
 
     results: dict[int, ItemResult] = {}
     todo = []
@@ -722,9 +733,7 @@ def batch(
             index = {it.name: it.index for it in todo}
             for r in stream:
                 results[index[r["name"]]] = r
-                if r["status"] == "failed":
-                    failed += 1
-                    log(f"failed: {r['name']}: {r['error']}")
+                failed += r["status"] == "failed"  # listed at the end (lines would break the bar)
                 if bar is not None:
                     bar.set_postfix_str(f"done {len(results) - failed}, failed {failed}", refresh=False)
                     bar.update(1)

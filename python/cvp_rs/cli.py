@@ -282,7 +282,7 @@ def _cmd_crowd(args: argparse.Namespace) -> int:
         from .crowd import render_crowd
 
         png = Path(args.output).with_suffix(".png")
-        pv = render_crowd(res, time=args.preview_time)
+        pv = render_crowd(res, time=args.preview_time, clip=args.clip)
         pv.save(png)
         log(f"wrote preview {png} ({pv.image.shape[1]}x{pv.image.shape[0]})")
     return 0

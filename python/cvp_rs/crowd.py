@@ -612,13 +612,20 @@ def _placed_panel(
     return panel, np.concatenate(cols)
 
 
-def render_crowd(res: CrowdResult, time: float = 0.0, panel_width: int = 1200) -> Preview:
-    """One frame of the crowd at `time` (seconds): every clone posed by its shifted clip (the
-    first animation; none: the bind pose), from above the front-right."""
+def render_crowd(
+    res: CrowdResult, time: float = 0.0, clip: str | None = None, panel_width: int = 1200
+) -> Preview:
+    """One frame of the crowd at `time` (seconds) of `clip` (default: a walk, else a run, else
+    the first animation; none at all: the bind pose), every clone posed by its shifted clip, seen
+    from above the front right."""
     from .pose import posed_positions
     from .preview import _compose, vertex_colours
 
-    clip = res.animations[0] if res.animations else None
+    if clip is None and res.animations:
+        walks = [a for w in ("walk", "run") for a in res.animations if w in a.lower()]
+        clip = (walks or res.animations)[0]
+    elif clip is not None and clip not in res.animations:
+        raise ArgumentError(f"{res.path}: no animation {clip!r} (has {', '.join(res.animations) or 'none'})")
     parts = []
     for c in res.clones:
         if clip is not None and clip in c.clips:
@@ -634,9 +641,7 @@ def render_crowd(res: CrowdResult, time: float = 0.0, panel_width: int = 1200) -
     return _compose([[(panel, cols)]], panel_width)
 
 
-def contact_sheet(
-    items: Sequence[Any], path: str | os.PathLike[str], panel_width: int = 200
-) -> Path:
+def contact_sheet(items: Sequence[Any], path: str | os.PathLike[str], panel_width: int = 200) -> Path:
     """Every batch result (``BatchResult.items``) in one grid: each output's bind pose from the
     front (upright, weights as colours), a failed target as an empty tile titled FAILED."""
     from .preview import Panel, _bind_state, _bones, _compose, character_frame, vertex_colours
