@@ -45,6 +45,8 @@ TimeOffset = Literal["random", "stagger", "none"]
 TIME_OFFSETS: tuple[TimeOffset, ...] = ("random", "stagger", "none")
 #: Default spacing: this many times the widest clone's footprint.
 SPACING_FACTOR = 1.5
+#: Where a loop that is not seamless jumps, the two keys are this share of the clip apart.
+JUMP = 1e-4
 _COMPONENTS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 _FLOAT = 5126
 
@@ -58,6 +60,8 @@ class Clone:
     rig: Rig
     placement: np.ndarray  # (4, 4) crowd world ← the rig's world
     offset: float  # share of each clip the clone starts into (0–1)
+    spot: tuple[float, float] = (0.0, 0.0)  # (x, z) of its place in the formation
+    heading: float = 0.0  # its yaw about +Y from facing +Z, radians
     clips: dict[str, Clip] = field(default_factory=dict)  # the shifted clips written
 
 
@@ -113,49 +117,60 @@ def shift_keys(
     vals = np.asarray(values, dtype=np.float64)
     cubic = interpolation == "CUBICSPLINE"
     width = vals.shape[1]
-    if cubic:
-        k = vals.reshape(len(times), 3, width).copy()  # (in, value, out)
-        k[0, 0] = 0.0  # unused tangents: zero, so the clamped extensions below stay constant
-        k[-1, 2] = 0.0
-    else:
-        k = vals.reshape(len(times), 1, width).copy()
+    k = vals.reshape(len(times), 3 if cubic else 1, width).copy()  # cubic: (in, value, out)
     span = t1 - t0
     d = delta % span if span > 0 else 0.0
     if len(times) < 2 or span <= 0 or d <= 1e-9 * span or span - d <= 1e-9 * span:
         return times.astype(np.float32), vals.astype(np.float32)
-    # Keys over the whole window (glTF clamps outside a channel's keys).
+    # Keys over the whole window (glTF clamps outside a channel's keys): a constant segment
+    # (zero tangents) to each added end key.
     if times[0] > t0:
         first = k[:1].copy()
         if cubic:
-            first[0, 0] = first[0, 2] = 0.0
+            first[0, 0] = first[0, 2] = k[0, 0] = 0.0
         times, k = np.concatenate([[t0], times]), np.concatenate([first, k])
     if times[-1] < t1:
         last = k[-1:].copy()
         if cubic:
-            last[0, 0] = last[0, 2] = 0.0
+            last[0, 0] = last[0, 2] = k[-1, 2] = 0.0
         times, k = np.concatenate([times, [t1]]), np.concatenate([k, last])
+    if cubic:
+        # The key at t0 follows the key at t1 after the shift: it comes in as that one did.
+        k[0, 0] = k[-1, 0]
     c = t0 + d  # the cut, in the input's time
     i = int(np.searchsorted(times, c, side="right") - 1)
     dt = float(times[i + 1] - times[i])
     u = (c - times[i]) / dt if dt > 0 else 0.0
     if interpolation == "STEP":
         at = k[i].copy()
+    elif cubic and u == 0.0:
+        at = k[i].copy()  # a cut on a key: its own tangents
     elif cubic:
         v, dv = _hermite(k[i, 1], k[i, 2], k[i + 1, 1], k[i + 1, 0], dt, u)
-        if path == "rotation":
-            v = v / np.linalg.norm(v)
         at = np.stack([dv, v, dv])
     elif path == "rotation":
         at = _slerp(k[i, 0], k[i + 1, 0], u)[None]
     else:
         at = (k[i, 0] + u * (k[i + 1, 0] - k[i, 0]))[None]
-    after = (times > c) & (times < t1)  # → [t0, t1 − d); the key at t1 is the one at t0
+    after = (times > c) & (times < t1)  # → [t0, t1 − d)
     before = times < c  # → [t1 − d, t1)
-    new_t = np.concatenate([[t0], times[after] - d, times[before] + (span - d), [t1]])
-    new_k = np.concatenate([at[None], k[after], k[before], at[None]])
-    keep = np.concatenate([[True], np.diff(new_t) > 0])  # a key landing on the cut merges into it
-    new_t, new_k = new_t[keep], new_k[keep]
-    return new_t.astype(np.float32), new_k.reshape(-1, width).astype(np.float32)
+    # The keys at t1 and t0 meet at t1 − d. A seamless loop has the same value there: one key.
+    # Else the loop jumps there, as the clip played in a loop does: the t1 key just before the
+    # t0 one (JUMP of the window later, at most half the next key gap).
+    wrap = np.empty((0, *k.shape[1:]))
+    wrap_t = np.empty(0)
+    vi = 1 if cubic else 0
+    if not np.allclose(k[-1, vi], k[0, vi], rtol=1e-6, atol=1e-7):
+        nxt = times[1] - times[0] if len(times) > 1 else span
+        eps = min(JUMP * span, 0.5 * nxt, 0.5 * (span - d), 0.5 * d)
+        wrap, wrap_t = k[-1:], np.array([t1 - d - eps])
+    new_t = np.concatenate([[t0], times[after] - d, wrap_t, times[before] + (span - d), [t1]])
+    new_k = np.concatenate([at[None], k[after], wrap, k[before], at[None]])
+    t32 = new_t.astype(np.float32)
+    keep = np.concatenate([[True], np.diff(t32) > 0])  # glTF: strictly increasing (in float32)
+    keep[-1] = True
+    keep[-2] &= t32[-2] < t32[-1] if len(t32) > 1 else True
+    return t32[keep], new_k[keep].reshape(-1, width).astype(np.float32)
 
 
 def _window(clip: Clip) -> tuple[float, float]:
@@ -213,7 +228,7 @@ def layout_positions(
     if layout == "circle":
         if count == 1:
             return [(0.0, 0.0, 0.0)]
-        r = max(spacing * count / (2 * math.pi), spacing / 2)
+        r = spacing / (2 * math.sin(math.pi / count))  # neighbours `spacing` apart (the chord)
         out = []
         for i in range(count):
             th = 2 * math.pi * i / count
@@ -530,7 +545,7 @@ def crowd(
             }
         )
         merged.doc["scenes"][0]["nodes"].append(len(merged.doc["nodes"]) - 1)
-        clone = Clone(name, p, rig, place, offsets[k])
+        clone = Clone(name, p, rig, place, offsets[k], (x, z), heading)
         by_name = {a.get("name"): a for a in doc.get("animations", [])}
         for cname in chosen:
             a = by_name.get(cname)
