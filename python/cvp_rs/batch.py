@@ -469,33 +469,49 @@ def _glb_bytes(tr: Any) -> bytes:
 # --- engines ------------------------------------------------------------------------------------
 
 
-def _local_worker(conn: Any) -> None:  # pragma: no cover - runs in the worker processes
+def noop(item: WorkItem) -> ItemResult:
+    """An empty task: what the benchmark sends to measure an engine's overhead per task."""
+    return _result(item, status="ok")
+
+
+def _threads_env(jobs: int) -> dict[str, str]:
+    """Rust threads per worker (RAYON_NUM_THREADS): the cores shared out, unless already set."""
+    if os.environ.get("RAYON_NUM_THREADS"):
+        return {}
+    return {"RAYON_NUM_THREADS": str(max(1, (os.cpu_count() or 1) // jobs))}
+
+
+def _local_worker(conn: Any, env: dict[str, str]) -> None:  # pragma: no cover - in the workers
+    os.environ.update(env)  # before the first parallel call starts the thread pool
     while True:
         try:
-            item = conn.recv()
+            msg = conn.recv()
         except (EOFError, OSError):
             return
-        if item is None:
+        if msg is None:
             return
-        conn.send(run_item(item))
+        fn, item = msg
+        conn.send(fn(item))
 
 
 class _LocalPool:
     """`jobs` worker processes (spawned), one item at a time each, so that a worker that dies is
     known with the item it ran: it is replaced and the item goes back to the queue."""
 
-    def __init__(self, jobs: int):
+    def __init__(self, jobs: int, fn: Callable[[WorkItem], ItemResult] = run_item):
         import multiprocessing as mp
 
         self.ctx = mp.get_context("spawn")
         self.jobs = jobs
+        self.fn = fn
+        self.env = _threads_env(jobs)
         self.workers: list[tuple[Any, Any]] = []
         for _ in range(jobs):
             self.workers.append(self._start())
 
     def _start(self) -> tuple[Any, Any]:
         parent, child = self.ctx.Pipe()
-        p = self.ctx.Process(target=_local_worker, args=(child,), daemon=True)
+        p = self.ctx.Process(target=_local_worker, args=(child, self.env), daemon=True)
         p.start()
         child.close()
         return p, parent
@@ -512,7 +528,7 @@ class _LocalPool:
                     it = queue.popleft()
                     attempts[it.index] += 1
                     try:
-                        self.workers[slot][1].send(it)
+                        self.workers[slot][1].send((self.fn, it))
                         busy[slot] = it
                     except (OSError, EOFError):  # died while idle: replace it, retry the send
                         queue.appendleft(it)
@@ -568,8 +584,10 @@ class _LocalPool:
             conn.close()
 
 
-def _run_local(items: Sequence[WorkItem], jobs: int) -> Iterator[ItemResult]:
-    pool = _LocalPool(min(jobs, max(1, len(items))))
+def _run_local(
+    items: Sequence[WorkItem], jobs: int, fn: Callable[[WorkItem], ItemResult] = run_item
+) -> Iterator[ItemResult]:
+    pool = _LocalPool(min(jobs, max(1, len(items))), fn)
     try:
         yield from pool.run(items)
     finally:
@@ -577,7 +595,11 @@ def _run_local(items: Sequence[WorkItem], jobs: int) -> Iterator[ItemResult]:
 
 
 def _run_dask(
-    items: Sequence[WorkItem], jobs: int, scheduler: str | None, info: dict
+    items: Sequence[WorkItem],
+    jobs: int,
+    scheduler: str | None,
+    info: dict,
+    fn: Callable[[WorkItem], ItemResult] = run_item,
 ) -> Iterator[ItemResult]:
     try:
         from dask.distributed import Client, KilledWorker, LocalCluster, as_completed
@@ -593,7 +615,12 @@ def _run_dask(
             raise ArgumentError(f"--scheduler {scheduler}: cannot connect: {_one_line(e)}") from None
     else:
         cluster = LocalCluster(
-            n_workers=jobs, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=40
+            n_workers=jobs,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=40,
+            env=_threads_env(jobs),
         )
         client = Client(cluster)
     try:
@@ -604,9 +631,7 @@ def _run_dask(
         for it in items:
             # retries: a task whose worker dies is rescheduled by the scheduler (up to its
             # allowed-failures); retries rerun one that raised (run_item itself does not).
-            fut = client.submit(
-                run_item, it, key=f"cvp-batch-{run}-{it.index}-{it.name}", pure=False, retries=2
-            )
+            fut = client.submit(fn, it, key=f"cvp-batch-{run}-{it.index}-{it.name}", pure=False, retries=2)
             by_key[fut.key] = it
             futures.append(fut)
         for fut in as_completed(futures):
