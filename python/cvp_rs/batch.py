@@ -626,14 +626,12 @@ def _run_dask(
     try:
         info["dask_workers"] = len(client.scheduler_info().get("workers", {}))
         run = uuid.uuid4().hex[:8]
-        by_key = {}
-        futures = []
-        for it in items:
-            # retries: a task whose worker dies is rescheduled by the scheduler (up to its
-            # allowed-failures); retries rerun one that raised (run_item itself does not).
-            fut = client.submit(fn, it, key=f"cvp-batch-{run}-{it.index}-{it.name}", pure=False, retries=2)
-            by_key[fut.key] = it
-            futures.append(fut)
+        # One call for every task (client.map batches the submissions to the scheduler).
+        # retries: a task whose worker dies is rescheduled by the scheduler (up to its
+        # allowed-failures); retries rerun one that raised (run_item itself does not).
+        keys = [f"cvp-batch-{run}-{it.index}-{it.name}" for it in items]
+        futures = client.map(fn, list(items), key=keys, pure=False, retries=2)
+        by_key = {f.key: it for f, it in zip(futures, items)}
         for fut in as_completed(futures):
             it = by_key[fut.key]
             try:
