@@ -35,7 +35,7 @@ import psutil
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from batch_targets import SOURCE, make_targets  # noqa: E402
-from data_paths import ROOT, require_data  # noqa: E402
+from data_paths import require_data  # noqa: E402
 
 EMPTY_TASKS = 2000
 
@@ -129,10 +129,7 @@ def empty_task_overhead(engine: str, jobs: int) -> dict:
 
 
 def baseline_cli(pairs: list[tuple[Path, Path]], out: Path, want: dict[str, bytes]) -> dict:
-    env = {
-        **os.environ,
-        "PYTHONPATH": os.pathsep.join([str(ROOT / "python"), os.environ.get("PYTHONPATH", "")]),
-    }
+    env = dict(os.environ)  # the CLI imports cvp_rs as this process does
     t = time.perf_counter()
     same = True
     for obj, feats in pairs:

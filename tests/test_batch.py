@@ -23,14 +23,11 @@ import pytest
 from batch_targets import SOURCE, make_targets
 from cvp_rs.batch import CRASH_ENV, read_manifest, sidecar_path
 from cvp_rs.cli import main
-from data_paths import ROOT
 
 pytestmark = pytest.mark.needs_data
 
-PYTHON_ENV = {
-    **os.environ,
-    "PYTHONPATH": os.pathsep.join([str(ROOT / "python"), os.environ.get("PYTHONPATH", "")]),
-}
+# Subprocesses (the CLI, dask's scheduler and workers) import cvp_rs as this process does.
+PYTHON_ENV = dict(os.environ)
 
 
 @pytest.fixture(scope="module")

@@ -156,7 +156,8 @@ class BatchResult:
 
 def _check_options(where: str, opts: dict[str, Any]) -> dict[str, Any]:
     """The options with defaults filled in, checked; `where` names the file and item."""
-    from .cli import ENVELOPE_MODES, PARTS_RULES, SUGGEST_KINDS
+    from .envelope import ENVELOPE_MODES, PARTS_RULES
+    from .suggest import KINDS as SUGGEST_KINDS
 
     unknown = sorted(set(opts) - set(OPTIONS))
     if unknown:
