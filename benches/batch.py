@@ -87,6 +87,7 @@ def run_engine(engine: str, jobs: int, manifest: Path, out: Path, want: dict[str
     pids = {int(r["worker"].rsplit(":", 1)[1]) for r in res.items if r["worker"]}
     peaks = [rss.peak[p] for p in pids if p in rss.peak]
     same = all((out / f"{n}.glb").read_bytes() == b for n, b in want.items())
+    own = [r["peak_rss_mb"] for r in res.items if r["peak_rss_mb"] is not None]
     return {
         "engine": engine,
         "workers": jobs,
@@ -98,6 +99,8 @@ def run_engine(engine: str, jobs: int, manifest: Path, out: Path, want: dict[str
         "peak_rss_mb_max": max(peaks) / 2**20 if peaks else float("nan"),
         "peak_rss_mb_min": min(peaks) / 2**20 if peaks else float("nan"),
         "worker_processes": len(pids),
+        # As the workers report it (getrusage's ru_maxrss after each target): exact, not sampled.
+        "worker_peak_rss_mb": max(own) if own else float("nan"),
         "identical_to_single_runs": same,
     }
 
@@ -261,7 +264,8 @@ def markdown(doc: dict) -> str:
             f"| `--engine {r['engine']}` | {r['workers']} | {r['targets']} ({r['failed']} failed) "
             f"| {r['wall_s']:.1f} s | "
             f"{r['targets_per_min']:.0f} | {1000 * r['task_s_mean']:.0f} ms | "
-            f"{r['peak_rss_mb_min']:.0f}–{r['peak_rss_mb_max']:.0f} MB ({r['worker_processes']} processes) | "
+            f"{r['peak_rss_mb_min']:.0f}–{r['peak_rss_mb_max']:.0f} MB sampled, "
+            f"{r['worker_peak_rss_mb']:.0f} MB reported ({r['worker_processes']} processes) | "
             f"{'yes' if r['identical_to_single_runs'] else 'NO'} |"
         )
     lines += [

@@ -46,6 +46,7 @@ import io
 import json
 import os
 import socket
+import sys
 import time
 import uuid
 from collections import deque
@@ -87,6 +88,7 @@ SUMMARY_COLUMNS = [
     "joints_outside",
     "loose_triangles",
     "attempts",
+    "peak_rss_mb",
     "error",
 ]
 #: Test hook: ``NAME=MARKER`` makes the worker process running target NAME exit abruptly (as if
@@ -125,6 +127,8 @@ class ItemResult(TypedDict):
     warnings: int
     attempts: int
     worker: str
+    #: The worker process's peak resident memory so far (MB; None where the OS does not say).
+    peak_rss_mb: float | None
     error: str | None
 
 
@@ -377,6 +381,15 @@ def _worker_name() -> str:
     return f"{socket.gethostname()}:{os.getpid()}"
 
 
+def _peak_rss_mb() -> float | None:
+    try:
+        import resource
+    except ImportError:  # not on Windows
+        return None
+    kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KB on Linux, bytes on macOS
+    return round(kb / (2**20 if sys.platform == "darwin" else 2**10), 1)
+
+
 def _maybe_crash(item: WorkItem) -> None:
     spec = os.environ.get(CRASH_ENV)
     if not spec or "=" not in spec:
@@ -401,9 +414,12 @@ def _result(item: WorkItem, **kw: Any) -> ItemResult:
         "warnings": 0,
         "attempts": 1,
         "worker": _worker_name(),
+        "peak_rss_mb": _peak_rss_mb(),
         "error": None,
     }
     r.update(kw)  # type: ignore[typeddict-item]
+    if not r["worker"]:  # made here for a worker that died: its memory is not ours
+        r["peak_rss_mb"] = None
     return r
 
 
