@@ -193,11 +193,39 @@ def shift_clip(clip: Clip, share: float) -> Clip:
 # --- placement ----------------------------------------------------------------------------------
 
 
-def _upright(rig: Rig) -> np.ndarray:
+def clone_frames(rigs: Sequence[Rig]) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(up, facing) of every rig in its world. Clones of one source (the same joints) share the
+    source's skin frame, so their frames are one frame carried through each one's skin-to-world
+    map (:func:`cvp_rs.preview.carry_frame`): the frame of the clone whose own
+    :func:`~cvp_rs.preview.character_frame` agrees best with the others' (a medoid), so that one
+    clone whose feet or facing read badly (a remesh turned at random) does not stand askew."""
+    from .preview import carry_frame, character_frame
+
+    own = [character_frame(r) for r in rigs]
+    out = list(own)
+    groups: dict[tuple[str, ...], list[int]] = {}
+    for i, r in enumerate(rigs):
+        groups.setdefault(tuple(r.joint_names), []).append(i)
+    for members in groups.values():
+        if len(members) < 2:
+            continue
+        skin = []
+        for i in members:
+            inv = np.linalg.inv(rigs[i].skin_to_world[:3, :3])
+            u, f = inv @ own[i][0], inv @ own[i][1]
+            skin.append((u / np.linalg.norm(u), f / np.linalg.norm(f)))
+        score = [sum(float(u @ v + f @ g) for v, g in skin) for u, f in skin]
+        best = members[int(np.argmax(score))]
+        for i in members:
+            out[i] = own[i] if i == best else carry_frame(own[best], rigs[best], rigs[i])
+    return out
+
+
+def _upright(rig: Rig, frame: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """(4, 4): the rig's world → upright (up +Y, facing +Z), feet on y = 0, centred on x = z = 0."""
     from .preview import character_frame
 
-    up, facing = character_frame(rig)
+    up, facing = frame if frame is not None else character_frame(rig)
     left = np.cross(up, facing)
     m = np.eye(4)
     m[:3, :3] = np.stack([left, up, facing])
@@ -509,7 +537,7 @@ def crowd(
     else:
         chosen = [n for n in names if all(n in [c.name for c in r.clips] for r in loaded[1:])]
     log(f"loaded {len(loaded)} rigs; clips {', '.join(chosen) or 'none'}")
-    upright = [_upright(r) for r in loaded]
+    upright = [_upright(r, fr) for r, fr in zip(loaded, clone_frames(loaded))]
     feet = []
     for r, m in zip(loaded, upright):
         p = r.to_world(r.positions) @ m[:3, :3].T + m[:3, 3]
