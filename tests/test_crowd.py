@@ -87,7 +87,7 @@ def test_shift_keys_is_a_cyclic_shift_within_the_window(interpolation, path, spa
 def clones(tmp_path_factory):
     folder = tmp_path_factory.mktemp("clones")
     outs = []
-    for obj, feats in make_targets(folder, 3):
+    for obj, feats in make_targets(folder, 6):
         outs.append(cvp_rs.transfer(SOURCE, obj, feats).save(folder / f"{obj.stem}.glb"))
     return outs
 
@@ -104,16 +104,17 @@ def _doc_arrays(g: pygltflib.GLTF2, acc: int) -> np.ndarray:
 @pytest.mark.parametrize("layout", ["grid", "circle", "random"])
 def test_crowd_scene_places_every_clone_with_its_own_skeleton_and_offset(clones, tmp_path, layout):
     res = cvp_rs.crowd(clones, tmp_path / "crowd.glb", layout=layout, time_offset="stagger", seed=4)
+    n = len(clones)
     g = pygltflib.GLTF2().load(str(res.path))
     one = pygltflib.GLTF2().load(str(clones[0]))
-    assert len(g.scenes[0].nodes) == 3 and len(g.skins) == 3 and len(g.meshes) == 3
+    assert len(g.scenes[0].nodes) == n and len(g.skins) == n and len(g.meshes) == n
     joint_sets = [set(s.joints) for s in g.skins]
     assert all(len(js) == len(one.skins[0].joints) for js in joint_sets)
-    assert not (joint_sets[0] & joint_sets[1]) and not (joint_sets[1] & joint_sets[2])
+    assert len(set().union(*joint_sets)) == n * len(joint_sets[0]), "each clone its own joints"
     assert len(g.images) == len(one.images), "identical textures are stored once"
     assert [a.name for a in g.animations] == [a.name for a in one.animations] == res.animations
     for a, b in zip(g.animations, one.animations):
-        assert len(a.channels) == 3 * len(b.channels)
+        assert len(a.channels) == n * len(b.channels)
     # Upright on the floor (y = 0), apart: the clones' footprints do not overlap.
     reach, centres = [], []
     for c in res.clones:
@@ -122,21 +123,33 @@ def test_crowd_scene_places_every_clone_with_its_own_skeleton_and_offset(clones,
         centre = np.array(c.spot)
         centres.append(centre)
         reach.append(float(np.linalg.norm(w[:, [0, 2]] - centre, axis=1).max()))
-    for i in range(3):
+    for i in range(n):
         for j in range(i):
             d = float(np.linalg.norm(centres[i] - centres[j]))
             if layout == "random":  # at least 0.8x the spacing apart
                 assert d >= 0.8 * res.spacing - 1e-9
             else:  # at least the spacing (1.5x the widest footprint): no two clones overlap
                 assert d >= res.spacing - 1e-9 and d > reach[i] + reach[j]
-    # Clone k plays each clip from k/3 of it: its channels in the file are the original's read
+    # One kind of character stands one way: head and tail point alike in every clone (each
+    # clone's target was turned at random), turned by its heading alone.
+    dirs = []
+    for c in res.clones:
+        j = c.rig.to_world(c.rig.bind_positions) @ c.placement[:3, :3].T
+        names = c.rig.joint_names
+        d = j[names.index("b_Head_05")] - j[names.index("b_Tail01_012")]
+        yaw = np.array(
+            [[np.cos(c.heading), 0, np.sin(c.heading)], [0, 1, 0], [-np.sin(c.heading), 0, np.cos(c.heading)]]
+        )
+        dirs.append(yaw.T @ d / np.linalg.norm(d))
+    assert min(float(a @ b) for a in dirs for b in dirs) > 0.97, dirs
+    # Clone k plays each clip from k/n of it: its channels in the file are the original's read
     # that much later (cyclically), checked on the written glTF itself.
     base = cvp_rs.load_rig(clones[1])
     skin_nodes = g.skins[1].joints
     for anim, clip in zip(g.animations, base.clips):
         t0 = min(float(ch.times[0]) for ch in clip.channels)
         t1 = max(float(ch.times[-1]) for ch in clip.channels)
-        delta = (t1 - t0) / 3
+        delta = (t1 - t0) / n
         mine = [ch for ch in anim.channels if ch.target.node in skin_nodes]
         assert len(mine) == len(clip.channels)
         for ch, orig in zip(mine, clip.channels):
@@ -156,7 +169,7 @@ def test_crowd_scene_places_every_clone_with_its_own_skeleton_and_offset(clones,
 @pytest.mark.needs_data
 def test_crowd_cli_one_clip_random_offsets_and_its_picture(clones, tmp_path):
     out = tmp_path / "crowd.glb"
-    argv = ["crowd", *map(str, clones), "-o", str(out), "--layout", "circle", "--clip", "Walk"]
+    argv = ["crowd", *map(str, clones[:3]), "-o", str(out), "--layout", "circle", "--clip", "Walk"]
     argv += ["--time-offset", "random", "--seed", "3", "--preview", "--preview-time", "0.2", "--quiet"]
     assert main(argv) == 0
     first = out.read_bytes()
@@ -189,7 +202,7 @@ def test_crowd_bad_arguments_exit_2(clones, tmp_path, capsys):
     BPY is None, reason="Blender's bpy is not installed: set CVP_BPY_PYTHON to a python with bpy==5.0.1"
 )
 def test_blender_imports_the_crowd_with_every_character_and_action(clones, tmp_path):
-    res = cvp_rs.crowd(clones, tmp_path / "crowd.glb", layout="grid", time_offset="random", seed=1)
+    res = cvp_rs.crowd(clones[:3], tmp_path / "crowd.glb", layout="grid", time_offset="random", seed=1)
     frame = 7
     r = subprocess.run(
         [BPY, str(ROOT / "tests" / "blender_crowd_check.py"), str(res.path), str(frame)],
