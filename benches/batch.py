@@ -155,6 +155,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--targets", type=int, default=50)
     ap.add_argument("--cli-targets", type=int, default=10, help="targets for the one-process-each baseline")
+    ap.add_argument(
+        "--repeat", type=int, default=3, help="runs per engine and worker count (the best is shown)"
+    )
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "batch.md"))
     args = ap.parse_args(argv)
     require_data()
@@ -189,9 +192,15 @@ def main(argv: list[str] | None = None) -> int:
         print(cli, flush=True)
         for engine in ("local", "dask"):
             for jobs in (1, 2):
-                r = run_engine(engine, jobs, manifest, Path(tmp) / f"{engine}{jobs}", want)
-                print(r, flush=True)
-                rows.append(r)
+                runs = []
+                for k in range(args.repeat):
+                    runs.append(run_engine(engine, jobs, manifest, Path(tmp) / f"{engine}{jobs}_{k}", want))
+                    print(runs[-1], flush=True)
+                best = min(runs, key=lambda r: r["wall_s"])
+                best["wall_s_all"] = [r["wall_s"] for r in runs]
+                best["identical_to_single_runs"] = all(r["identical_to_single_runs"] for r in runs)
+                best["worker_peak_rss_mb"] = max(r["worker_peak_rss_mb"] for r in runs)
+                rows.append(best)
         overhead = [empty_task_overhead(e, 2) for e in ("local", "dask")]
         for o in overhead:
             print(o, flush=True)
@@ -248,7 +257,8 @@ def markdown(doc: dict) -> str:
         f"{', '.join(f'{x:.1f}' for x in doc['load_average'])} at the end. Source Fox.glb (24 joints, "
         "3 clips); targets: the static Husky remeshed and warped (tests/batch_targets.py).",
         "",
-        "| engine | workers | targets | wall | targets/min | per target (worker's own time) "
+        "| engine | workers | targets | wall (best of the runs) | targets/min "
+        "| per target (worker's own time) "
         "| peak RSS per worker | bytes = single runs |",
         "|---|---|---|---|---|---|---|---|",
     ]
@@ -262,10 +272,10 @@ def markdown(doc: dict) -> str:
     for r in doc["runs"]:
         lines.append(
             f"| `--engine {r['engine']}` | {r['workers']} | {r['targets']} ({r['failed']} failed) "
-            f"| {r['wall_s']:.1f} s | "
+            f"| {r['wall_s']:.1f} s (of {', '.join(f'{w:.1f}' for w in r['wall_s_all'])}) | "
             f"{r['targets_per_min']:.0f} | {1000 * r['task_s_mean']:.0f} ms | "
-            f"{r['peak_rss_mb_min']:.0f}–{r['peak_rss_mb_max']:.0f} MB sampled, "
-            f"{r['worker_peak_rss_mb']:.0f} MB reported ({r['worker_processes']} processes) | "
+            f"{r['worker_peak_rss_mb']:.0f} MB ({r['worker_processes']} processes; sampled "
+            f"{r['peak_rss_mb_min']:.0f}–{r['peak_rss_mb_max']:.0f} MB) | "
             f"{'yes' if r['identical_to_single_runs'] else 'NO'} |"
         )
     lines += [

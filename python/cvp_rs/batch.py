@@ -500,6 +500,9 @@ def _threads_env(jobs: int) -> dict[str, str]:
 
 def _local_worker(conn: Any, env: dict[str, str]) -> None:  # pragma: no cover - in the workers
     os.environ.update(env)  # before the first parallel call starts the thread pool
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     while True:
         try:
             msg = conn.recv()
