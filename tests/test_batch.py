@@ -75,6 +75,7 @@ def test_local_engine_two_workers_gives_the_bytes_of_single_runs(crowd, tmp_path
     for n in singles:
         side = json.loads(sidecar_path(tmp_path / "out" / f"{n}.glb").read_text())
         assert side["report"]["target"].endswith(f"{n}.obj") and len(side["input_hash"]) == 64
+    assert res.contact_sheets == [tmp_path / "out" / "contact_sheet.png"]
     png = (tmp_path / "out" / "contact_sheet.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20000
     assert not list(folder.glob("*.glb")), "inputs untouched: nothing written beside the targets"
@@ -278,6 +279,16 @@ def test_resume_after_a_killed_run_redoes_only_what_is_missing(crowd, tmp_path):
     third = cvp_rs.batch(SOURCE, changed, out, jobs=1, resume=True)
     assert [r["status"] for r in third.items] == ["ok"] + ["resumed"] * 5
     assert (out / "husky_00_identity.glb").read_bytes() == singles["husky_00_identity"]
+    # A target that now fails leaves no output of an earlier run behind.
+    broken = tmp_path / "broken.csv"
+    broken.write_text(changed.read_text().replace(rows[1]["features"], "nowhere.json"))
+    fourth = cvp_rs.batch(SOURCE, broken, out, jobs=1, resume=True)
+    assert [r["status"] for r in fourth.items] == ["resumed", "failed"] + ["resumed"] * 4
+    assert "nowhere.json" in fourth.items[1]["error"]
+    assert (
+        not (out / f"{rows[1]['name']}.glb").exists()
+        and not sidecar_path(out / f"{rows[1]['name']}.glb").exists()
+    )
 
 
 def test_manifest_formats_agree(crowd, tmp_path):

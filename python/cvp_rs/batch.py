@@ -4,7 +4,8 @@
 output folder, ``NAME.glb`` per target with its sidecar ``NAME.batch.json`` (the hash of its inputs
 and options, the output's SHA-256, the transfer's report), and ``summary.json`` /
 ``summary.csv`` (status, time, joints outside, loose base triangles, the one-line error of each
-failed target); ``preview=True`` adds ``contact_sheet.png``, every result in one grid.
+failed target); ``preview=True`` adds ``contact_sheet.png``, every result in one grid (100 a
+sheet: ``contact_sheet_2.png``, ... for more).
 
 Manifests (relative paths are relative to the manifest's folder):
 
@@ -91,6 +92,8 @@ SUMMARY_COLUMNS = [
     "peak_rss_mb",
     "error",
 ]
+#: Results per contact sheet: contact_sheet.png, then contact_sheet_2.png, ... for more.
+SHEET_PAGE = 100
 #: Test hook: ``NAME=MARKER`` makes the worker process running target NAME exit abruptly (as if
 #: killed) the first time, leaving the MARKER file so that the rerun goes through.
 CRASH_ENV = "CVP_RS_BATCH_TEST_CRASH"
@@ -140,7 +143,7 @@ class BatchResult:
     out_dir: Path
     summary_json: Path
     summary_csv: Path
-    contact_sheet: Path | None
+    contact_sheets: list[Path]
     time_s: float
     engine: str
     workers: int
@@ -634,6 +637,7 @@ def _run_dask(
         except (OSError, TimeoutError) as e:
             raise ArgumentError(f"--scheduler {scheduler}: cannot connect: {_one_line(e)}") from None
     else:
+        jobs = min(jobs, max(1, len(items)))
         cluster = LocalCluster(
             n_workers=jobs,
             threads_per_worker=1,
@@ -670,10 +674,30 @@ def _run_dask(
             cluster.close()
 
 
+def _sheet_name(page: int) -> str:
+    return "contact_sheet.png" if page == 1 else f"contact_sheet_{page}.png"
+
+
+def _remove_stale_output(item: WorkItem) -> None:
+    """A failed target's output from an earlier run (ours: it has our sidecar) is removed, so
+    that the folder holds no glb the summary does not stand for."""
+    side = sidecar_path(item.output)
+    try:
+        doc = json.loads(side.read_text())
+    except (OSError, ValueError):
+        return
+    if isinstance(doc, dict) and doc.get("format") == SIDECAR_FORMAT:
+        for q in (Path(item.output), side):
+            with contextlib.suppress(OSError):
+                q.unlink()
+
+
 def _remove_stale_temporaries(out: Path, items: Sequence[WorkItem]) -> None:
     """Temporary files a killed run left beside our outputs (write_atomic's ``.NAME.*.tmp``)."""
     names = {Path(it.output).name for it in items} | {sidecar_path(it.output).name for it in items}
-    names |= {"summary.json", "summary.csv", "contact_sheet.png"}
+    names |= {"summary.json", "summary.csv"} | {
+        _sheet_name(k + 1) for k in range(len(items) // SHEET_PAGE + 1)
+    }
     for q in out.glob(".*.tmp"):
         if any(q.name.startswith(f".{n}.") for n in names):
             with contextlib.suppress(OSError):
@@ -758,7 +782,7 @@ def batch(
     if resume:
         log(f"resume: {len(results)} up to date, {len(todo)} to run")
     info: dict[str, Any] = {}
-    workers = jobs
+    workers = min(jobs, len(todo)) if todo else 0
     bar = None
     if todo:
         log(
@@ -773,9 +797,11 @@ def batch(
     try:
         if todo:
             stream = _run_local(todo, jobs) if engine == "local" else _run_dask(todo, jobs, scheduler, info)
-            index = {it.name: it.index for it in todo}
+            index = {it.name: it for it in todo}
             for r in stream:
-                results[index[r["name"]]] = r
+                results[index[r["name"]].index] = r
+                if r["status"] == "failed":
+                    _remove_stale_output(index[r["name"]])
                 failed += r["status"] == "failed"  # listed at the end (lines would break the bar)
                 if bar is not None:
                     bar.set_postfix_str(f"done {len(results) - failed}, failed {failed}", refresh=False)
@@ -787,13 +813,14 @@ def batch(
         workers = int(info.get("dask_workers", 0))
     ordered = [results[i] for i in range(len(items))]
     elapsed = time.perf_counter() - t0
-    sheet = None
+    sheets: list[Path] = []
     if preview:
         from .crowd import contact_sheet
 
-        sheet = out / "contact_sheet.png"
-        contact_sheet(ordered, sheet)
-        log(f"wrote {sheet}")
+        for k in range(0, len(ordered), SHEET_PAGE):
+            page = k // SHEET_PAGE + 1
+            sheets.append(contact_sheet(ordered[k : k + SHEET_PAGE], out / _sheet_name(page)))
+        log(f"wrote {', '.join(str(p) for p in sheets)}")
     summary = {
         "format": SUMMARY_FORMAT,
         "source": src_path,
@@ -816,4 +843,4 @@ def batch(
     for r in ordered:
         w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in SUMMARY_COLUMNS})
     write_atomic(sc, buf.getvalue().encode())
-    return BatchResult(ordered, out, sj, sc, sheet, elapsed, engine, workers, info)
+    return BatchResult(ordered, out, sj, sc, sheets, elapsed, engine, workers, info)
