@@ -358,8 +358,16 @@ def test_bad_arguments_exit_2(crowd, tmp_path, capsys):
     cases.append(
         (["batch", str(SOURCE), "--targets", str(tmp_path / "csv" / "m.csv"), "-o", out], "'target'")
     )
+    # Outputs into the folder of targets named like the outputs: refused before anything runs.
+    glb_targets = tmp_path / "glbs"
+    glb_targets.mkdir()
+    (glb_targets / "a.glb").write_bytes(SOURCE.read_bytes())
+    (glb_targets / "a.json").write_text("{}")
+    cases.append((["batch", str(SOURCE), "--targets", str(glb_targets), "-o", str(glb_targets)], "overwrite"))
     for argv, word in cases:
         assert main(argv) == 2, argv
         err = capsys.readouterr().err
         assert word in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "out").exists() or not list((tmp_path / "out").iterdir())
+    assert sorted(q.name for q in glb_targets.iterdir()) == ["a.glb", "a.json"]
+    assert (glb_targets / "a.glb").read_bytes() == SOURCE.read_bytes()

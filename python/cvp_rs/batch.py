@@ -674,6 +674,25 @@ def _run_dask(
             cluster.close()
 
 
+def _check_no_overwrite(items: Sequence[WorkItem]) -> None:
+    """Inputs are only read: no output (glb, sidecar, summary, sheet) may be an input file."""
+    inputs: dict[Path, str] = {}
+    for it in items:
+        for what, p in (("source", it.source), ("target", it.target), ("features", it.features)):
+            if p not in FEATURE_MODES:
+                inputs.setdefault(Path(p).resolve(), f"the {what} of {it.name}")
+    out_dir = Path(items[0].output).parent if items else Path(".")
+    written = [out_dir / n for n in ("summary.json", "summary.csv")]
+    written += [out_dir / _sheet_name(k + 1) for k in range(len(items) // SHEET_PAGE + 1)]
+    for it in items:
+        written += [Path(it.output), sidecar_path(it.output)]
+    for w in written:
+        if w.resolve() in inputs:
+            raise ArgumentError(
+                f"{w}: the batch would overwrite {inputs[w.resolve()]}: write the outputs to another folder"
+            )
+
+
 def _sheet_name(page: int) -> str:
     return "contact_sheet.png" if page == 1 else f"contact_sheet_{page}.png"
 
@@ -768,6 +787,7 @@ def batch(
         except OSError:
             key = ""  # the worker reports the missing or unreadable file
         items.append(WorkItem(i, name, src_path, tgt, feats, opts, str(out / f"{name}.glb"), key))
+    _check_no_overwrite(items)
     log(f"{manifest}: {len(items)} targets, source {os.path.basename(src_path)} ({rig.joint_count} joints)")
     _remove_stale_temporaries(out, items)
 
