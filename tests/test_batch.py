@@ -71,6 +71,8 @@ def test_local_engine_two_workers_gives_the_bytes_of_single_runs(crowd, tmp_path
     # Two worker processes did the work, none of it in this process.
     workers = {r["worker"] for r in res.items}
     assert 1 <= len(workers) <= 2 and f"{socket.gethostname()}:{os.getpid()}" not in workers
+    # Each worker loaded the source once, for its first target.
+    assert sorted(w for r in res.items if r["source_loaded"] for w in [r["worker"]]) == sorted(workers)
     _check_summary(res, tmp_path / "out", 6)
     for n in singles:
         side = json.loads(sidecar_path(tmp_path / "out" / f"{n}.glb").read_text())
@@ -85,6 +87,8 @@ def test_dask_local_cluster_gives_the_same_bytes(crowd, tmp_path):
     _, manifest, _, singles = crowd
     res = cvp_rs.batch(SOURCE, manifest, tmp_path / "out", jobs=2, engine="dask")
     assert res.ok and res.workers == 2
+    loads = [r["worker"] for r in res.items if r["source_loaded"]]
+    assert sorted(loads) == sorted({r["worker"] for r in res.items}), "the source once per worker"
     assert _outputs(tmp_path / "out", singles) == singles
     _check_summary(res, tmp_path / "out", 6)
 

@@ -132,6 +132,8 @@ class ItemResult(TypedDict):
     worker: str
     #: The worker process's peak resident memory so far (MB; None where the OS does not say).
     peak_rss_mb: float | None
+    #: Whether this target's worker loaded the source for it (else it had it already).
+    source_loaded: bool
     error: str | None
 
 
@@ -356,19 +358,21 @@ def _up_to_date(item: WorkItem) -> ItemResult | None:
 
 # --- one target (runs in a worker) --------------------------------------------------------------
 
-_SOURCES: dict[tuple[str, float, int], Any] = {}
+_SOURCES: dict[tuple[str, int, int], Any] = {}
 
 
-def _source(path: str) -> Any:
-    """The source rig, loaded once per worker process (and again only if the file changes)."""
+def _source(path: str) -> tuple[Any, bool]:
+    """The source rig, loaded once per worker process (and again only if the file changes), and
+    whether this call loaded it."""
     from .rig import load_rig
 
     st = os.stat(path)
-    key = (os.path.abspath(path), st.st_mtime, st.st_size)
-    if key not in _SOURCES:
+    key = (os.path.abspath(path), st.st_mtime_ns, st.st_size)
+    loaded = key not in _SOURCES
+    if loaded:
         _SOURCES.clear()
         _SOURCES[key] = load_rig(path)
-    return _SOURCES[key]
+    return _SOURCES[key], loaded
 
 
 def _one_line(e: BaseException) -> str:
@@ -418,6 +422,7 @@ def _result(item: WorkItem, **kw: Any) -> ItemResult:
         "attempts": 1,
         "worker": _worker_name(),
         "peak_rss_mb": _peak_rss_mb(),
+        "source_loaded": False,
         "error": None,
     }
     r.update(kw)  # type: ignore[typeddict-item]
@@ -436,7 +441,7 @@ def run_item(item: WorkItem) -> ItemResult:
         from .suggest import suggest_features
         from .transfer import transfer
 
-        src = _source(item.source)
+        src, loaded = _source(item.source)
         o = item.options
         features: Any = item.features
         target: Any = item.target
@@ -465,6 +470,7 @@ def run_item(item: WorkItem) -> ItemResult:
             joints_outside_names=list(rep["joints_outside_target"]),
             loose_triangles=len(rep["patch_area_mismatch"]),
             warnings=len(rep["warnings"]),
+            source_loaded=loaded,
         )
         if item.key:
             side = {
