@@ -316,6 +316,14 @@ def test_manifest_formats_agree(crowd, tmp_path):
             }
         )
     )
+    csv_opts = tmp_path / "o.csv"
+    csv_opts.write_text(f"target,features,clips,complete,kind\n{pairs[0][0]},suggest,Walk;Run,no,quadruped\n")
+    ((_, _, feats, opts),) = read_manifest(csv_opts)
+    assert feats == "suggest" and (opts["clips"], opts["complete"], opts["kind"]) == (
+        ["Walk", "Run"],
+        False,
+        "quadruped",
+    )
     (a, b) = read_manifest(with_defaults)
     assert a[2] == b[2] == "suggest"
     assert (a[3]["max_influences"], b[3]["max_influences"], a[3]["clips"]) == (8, 4, ["Walk"])

@@ -623,36 +623,43 @@ def _run_local(
         pool.close()
 
 
+def _dask_connect(jobs: int, scheduler: str | None, count: int) -> tuple[Any, Any]:
+    """(client, LocalCluster or None): to the scheduler at `scheduler`, else to a LocalCluster of
+    `jobs` single-threaded worker processes (no more than `count`, the tasks)."""
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError:
+        raise ArgumentError(
+            "engine dask: dask.distributed is not installed (pip install 'cvp-rs[dask]')"
+        ) from None
+    if scheduler:
+        try:
+            return Client(scheduler, timeout="10s"), None
+        except (OSError, TimeoutError) as e:
+            raise ArgumentError(f"--scheduler {scheduler}: cannot connect: {_one_line(e)}") from None
+    jobs = min(jobs, max(1, count))
+    cluster = LocalCluster(
+        n_workers=jobs,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        silence_logs=40,
+        env=_threads_env(jobs),
+    )
+    return Client(cluster), cluster
+
+
 def _run_dask(
     items: Sequence[WorkItem],
     jobs: int,
     scheduler: str | None,
     info: dict,
     fn: Callable[[WorkItem], ItemResult] = run_item,
+    connection: tuple[Any, Any] | None = None,
 ) -> Iterator[ItemResult]:
-    try:
-        from dask.distributed import Client, KilledWorker, LocalCluster, as_completed
-    except ImportError:
-        raise ArgumentError(
-            "engine dask: dask.distributed is not installed (pip install 'cvp-rs[dask]')"
-        ) from None
-    cluster = None
-    if scheduler:
-        try:
-            client = Client(scheduler, timeout="10s")
-        except (OSError, TimeoutError) as e:
-            raise ArgumentError(f"--scheduler {scheduler}: cannot connect: {_one_line(e)}") from None
-    else:
-        jobs = min(jobs, max(1, len(items)))
-        cluster = LocalCluster(
-            n_workers=jobs,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=None,
-            silence_logs=40,
-            env=_threads_env(jobs),
-        )
-        client = Client(cluster)
+    from dask.distributed import KilledWorker, as_completed
+
+    client, cluster = connection or _dask_connect(jobs, scheduler, len(items))
     try:
         info["dask_workers"] = len(client.scheduler_info().get("workers", {}))
         run = uuid.uuid4().hex[:8]
@@ -815,6 +822,7 @@ def batch(
             f"engine {engine}: "
             + (f"scheduler {scheduler}" if scheduler else f"{min(jobs, len(todo))} worker process(es)")
         )
+    connection = _dask_connect(jobs, scheduler, len(todo)) if todo and engine == "dask" else None
     if progress_bar:
         from tqdm import tqdm
 
@@ -822,7 +830,10 @@ def batch(
     failed = 0
     try:
         if todo:
-            stream = _run_local(todo, jobs) if engine == "local" else _run_dask(todo, jobs, scheduler, info)
+            if engine == "local":
+                stream = _run_local(todo, jobs)
+            else:
+                stream = _run_dask(todo, jobs, scheduler, info, connection=connection)
             index = {it.name: it for it in todo}
             for r in stream:
                 results[index[r["name"]].index] = r
