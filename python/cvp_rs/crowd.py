@@ -655,12 +655,37 @@ def _placed_panel(
     return panel, np.concatenate(cols)
 
 
+def _floor(points: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A chequered floor at y = 0 under `points`, in tiles of half the spacing (small, so that
+    the painter's sort puts them behind what stands on them)."""
+    lo, hi = points[:, [0, 2]].min(0) - spacing / 4, points[:, [0, 2]].max(0) + spacing / 4
+    tile = max(spacing / 2, float((hi - lo).max()) / 60)
+    nx, nz = (int(math.ceil(float(e) / tile)) for e in hi - lo)
+    v: list[list[float]] = []
+    f: list[list[int]] = []
+    c: list[list[float]] = []
+    for i in range(nx):
+        for k in range(nz):
+            x0, z0 = lo[0] + i * tile, lo[1] + k * tile
+            base = len(v)
+            v += [[x0, 0, z0], [x0 + tile, 0, z0], [x0 + tile, 0, z0 + tile], [x0, 0, z0 + tile]]
+            f += [[base, base + 2, base + 1], [base, base + 3, base + 2]]
+            # Brighter than white: the renderer shades by the view angle, and the floor is seen
+            # at a slant; these come out light greys.
+            c += [[1.25] * 3 if (i + k) % 2 else [1.36] * 3] * 4
+    return np.array(v, dtype=np.float64), np.array(f, dtype=np.int64), np.array(c)
+
+
 def render_crowd(
-    res: CrowdResult, time: float = 0.0, clip: str | None = None, panel_width: int = 1200
+    res: CrowdResult,
+    time: float = 0.0,
+    clip: str | None = None,
+    panel_width: int = 1200,
+    floor: bool = True,
 ) -> Preview:
     """One frame of the crowd at `time` (seconds) of `clip` (default: a walk, else a run, else
     the first animation; none at all: the bind pose), every clone posed by its shifted clip, seen
-    from above the front right."""
+    from above the front right, on a chequered floor."""
     from .pose import posed_positions
     from .preview import _compose, vertex_colours
 
@@ -677,6 +702,9 @@ def render_crowd(
             sk = c.rig.positions
         w = c.rig.to_world(sk) @ c.placement[:3, :3].T + c.placement[:3, 3]
         parts.append((w, c.rig.faces, vertex_colours(c.rig)))
+    if floor:
+        every = np.concatenate([w for w, _, _ in parts])
+        parts.insert(0, _floor(every, res.spacing))
     title = f"{res.path.name}: {len(res.clones)} clones" + (
         f", {clip} t={time:.2f}s" if clip else ", bind pose"
     )
