@@ -174,7 +174,7 @@ def _check_options(where: str, opts: dict[str, Any]) -> dict[str, Any]:
     out = dict(OPTIONS)
     out.update({k: v for k, v in opts.items() if v is not None})
     mi = out["max_influences"]
-    if isinstance(mi, str) and mi.strip().isdigit():
+    if isinstance(mi, str) and mi.strip().isdigit() or isinstance(mi, float) and mi.is_integer():
         mi = int(mi)
     if mi not in (4, 8) or isinstance(mi, bool):
         raise ArgumentError(f"{where}: max_influences must be 4 or 8, not {out['max_influences']!r}")
@@ -307,6 +307,8 @@ def _file_digest(path: str) -> str:
             doc = json.loads(Path(path).read_text())
         except (ValueError, OSError):
             doc = {}
+        if not isinstance(doc, dict):
+            doc = {}
         for item in [*doc.get("buffers", []), *doc.get("images", [])]:
             uri = item.get("uri") if isinstance(item, dict) else None
             if isinstance(uri, str) and not uri.startswith("data:"):
@@ -352,7 +354,15 @@ def _up_to_date(item: WorkItem) -> ItemResult | None:
     res = doc.get("result")
     if not isinstance(res, dict):
         return None
-    r: ItemResult = {**res, "status": "resumed", "attempts": 0}  # type: ignore[typeddict-item]
+    r: ItemResult = {  # type: ignore[typeddict-item]
+        **_result(item, worker=""),
+        **res,
+        "status": "resumed",
+        "attempts": 0,
+        "target": item.target,
+        "features": item.features,
+        "output": item.output,
+    }
     return r
 
 
