@@ -354,7 +354,7 @@ def _up_to_date(item: WorkItem) -> ItemResult | None:
     res = doc.get("result")
     if not isinstance(res, dict):
         return None
-    r: ItemResult = {  # type: ignore[typeddict-item]
+    r: ItemResult = {
         **_result(item, worker=""),
         **res,
         "status": "resumed",
