@@ -221,14 +221,18 @@ def test_a_worker_killed_mid_run_has_its_target_rerun(crowd, tmp_path, monkeypat
         assert res.items[2]["worker"].rsplit(":", 1)[1] != marker.read_text().rsplit(":", 1)[1]
 
 
-def test_a_target_that_always_kills_its_worker_fails_alone(crowd, tmp_path, monkeypatch):
+@pytest.mark.parametrize("engine", ["local", "dask"])
+def test_a_target_that_always_kills_its_worker_fails_alone(crowd, tmp_path, monkeypatch, engine):
     _, manifest, pairs, singles = crowd
     victim = "husky_01_limbs_longer"
-    monkeypatch.setenv(CRASH_ENV, f"{victim}={tmp_path / 'no' / 'marker'}")  # cannot be written: always dies
-    res = cvp_rs.batch(SOURCE, manifest, tmp_path / "out", jobs=2)
+    monkeypatch.setenv(CRASH_ENV, f"{victim}=always")
+    res = cvp_rs.batch(SOURCE, manifest, tmp_path / "out", jobs=2, engine=engine)
     failed = {r["name"]: r for r in res.failed}
-    assert list(failed) == [victim] and failed[victim]["attempts"] == 3
-    assert "worker died" in failed[victim]["error"]
+    assert list(failed) == [victim]
+    if engine == "local":
+        assert failed[victim]["attempts"] == 3 and "worker died" in failed[victim]["error"]
+    else:  # the scheduler gives up after its allowed-failures: KilledWorker
+        assert "KilledWorker" in failed[victim]["error"]
     others = {n: b for n, b in singles.items() if n != victim}
     assert _outputs(tmp_path / "out", others) == others
 

@@ -95,7 +95,8 @@ SUMMARY_COLUMNS = [
 #: Results per contact sheet: contact_sheet.png, then contact_sheet_2.png, ... for more.
 SHEET_PAGE = 100
 #: Test hook: ``NAME=MARKER`` makes the worker process running target NAME exit abruptly (as if
-#: killed) the first time, leaving the MARKER file so that the rerun goes through.
+#: killed) the first time, leaving the MARKER file so that the rerun goes through;
+#: ``NAME=always``: every time.
 CRASH_ENV = "CVP_RS_BATCH_TEST_CRASH"
 
 Log = Callable[[str], None]
@@ -412,7 +413,11 @@ def _maybe_crash(item: WorkItem) -> None:
     if not spec or "=" not in spec:
         return
     name, marker = spec.split("=", 1)
-    if name == item.name and not os.path.exists(marker):
+    if name != item.name:
+        return
+    if marker == "always":
+        os._exit(17)
+    if not os.path.exists(marker):
         Path(marker).write_text(_worker_name())
         os._exit(17)
 
