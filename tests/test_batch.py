@@ -387,3 +387,18 @@ def test_bad_arguments_exit_2(crowd, tmp_path, capsys):
     assert not (tmp_path / "out").exists() or not list((tmp_path / "out").iterdir())
     assert sorted(q.name for q in glb_targets.iterdir()) == ["a.glb", "a.json"]
     assert (glb_targets / "a.glb").read_bytes() == SOURCE.read_bytes()
+
+
+def test_the_readme_manifests_read(tmp_path):
+    from data_paths import ROOT
+
+    text = (ROOT / "README.md").read_text(encoding="utf-8").split("## Crowds", 1)[1]
+    csv_block = text.split("```csv\n", 1)[1].split("```", 1)[0]
+    json_block = text.split("```json\n", 1)[1].split("```", 1)[0]
+    (tmp_path / "targets.csv").write_text(csv_block)
+    (tmp_path / "targets.json").write_text(json_block)
+    a = read_manifest(tmp_path / "targets.csv")
+    b = read_manifest(tmp_path / "targets.json")
+    assert [e[0] for e in a] == ["husky_a", "husky_b"] and a[1][2] == "suggest"
+    assert (a[1][3]["max_influences"], a[1][3]["clips"]) == (8, ["Walk", "Run"])
+    assert [e[0] for e in b] == ["husky_a", "b"] and b[0][2] == "suggest" and b[1][2].endswith("pairs/b.json")
