@@ -175,9 +175,8 @@ def test_broken_targets_fail_alone_and_the_cli_says_which(crowd, tmp_path, capsy
             }
         )
     )
-    code = main(
-        ["batch", str(SOURCE), "--targets", str(manifest), "-o", str(tmp_path / "out"), "--jobs", "2"]
-    )
+    argv = ["batch", str(SOURCE), "--targets", str(manifest), "-o", str(tmp_path / "out"), "--jobs", "2"]
+    code = main([*argv, "--preview"])  # the contact sheet draws the failed ones as empty tiles
     err = capsys.readouterr().err
     assert code == 1
     doc = json.loads((tmp_path / "out" / "summary.json").read_text())
@@ -196,6 +195,7 @@ def test_broken_targets_fail_alone_and_the_cli_says_which(crowd, tmp_path, capsy
         assert f"failed: {name}: {msg}" in err
         assert not (tmp_path / "out" / f"{name}.glb").exists()
     assert (tmp_path / "out" / "husky_00_identity.glb").read_bytes() == singles["husky_00_identity"]
+    assert (tmp_path / "out" / "contact_sheet.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # "suggest": the pairs found automatically, then completed, as transfer does with them.
     rig, mesh = cvp_rs.load_rig(SOURCE), cvp_rs.load_mesh(obj1)
     want = (
