@@ -12,6 +12,7 @@ import hashlib
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import cvp_rs
 import numpy as np
@@ -20,6 +21,8 @@ from cvp_rs import _core, cli
 from cvp_rs.errors import ArgumentError, MeshError
 from cvp_rs.proxy import PROXY_ABOVE, PROXY_VERTICES, proxied, proxy_of
 from data_paths import FEATURES, SOURCES, TARGETS
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benches"))
 
 pytestmark = pytest.mark.needs_data
 SMPL = TARGETS / "SMPL_human_man.obj"
@@ -173,3 +176,17 @@ def test_cli_proxy_flags_and_determinism(tmp_path):
     )
     assert r.returncode == 2 and "--proxy-above: must be at least 1" in r.stderr
     assert not (tmp_path / "x.glb").exists()
+
+
+def test_info_says_when_a_proxy_will_be_used(tmp_path):
+    from scaling import refine_mesh, write_obj  # benches/scaling.py
+
+    big = tmp_path / "smpl_big.obj"
+    write_obj(big, *refine_mesh(cvp_rs.load_mesh(SMPL), PROXY_ABOVE + 1000))
+    r = subprocess.run(
+        [sys.executable, "-m", "cvp_rs", "info", str(big), str(SMPL)], capture_output=True, text=True
+    )
+    assert r.returncode == 0, r.stderr
+    big_part, small_part = r.stdout.split("SMPL_human_man.obj")
+    assert f"a decimated proxy of {PROXY_VERTICES}" in big_part
+    assert "proxy" not in small_part

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 
 from .envelope import envelope_of, envelope_reason, enveloped
+from .proxy import PROXY_ABOVE, PROXY_VERTICES
 from .results import EnvelopeSummary, FileInfo, MeshInfo, RigInfo
 from .rig import GLTF_SUFFIXES, Mesh, Rig, load_mesh, load_rig
 
@@ -103,6 +104,12 @@ def format_info(d: FileInfo) -> str:
             f"{e['vertices']} vertices, genus 0; parts within {e['max_distance_from_parts']:.1%} of "
             f"the diagonal; envelope to parts {e['mean_distance_to_parts']:.2%} mean, "
             f"{e['max_distance_to_parts']:.1%} max",
+        )
+    if e is None and d["main_vertices"] > PROXY_ABOVE:
+        row(
+            "proxy",
+            f"used: {d['main_vertices']} main-surface vertices > {PROXY_ABOVE}: a transfer maps it through "
+            f"a decimated proxy of {PROXY_VERTICES} (--proxy-above, --full-resolution)",
         )
     row("size", f"bbox diagonal {d['bbox_diagonal']:.4g}")
     if d["kind"] == "rig":
