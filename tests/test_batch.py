@@ -339,6 +339,7 @@ def test_manifest_formats_agree(crowd, tmp_path):
         ('[{"target": "a.obj", "features": "a.json", "max_influence": 4}]', ["target 0", "max_influence"]),
         ('[{"target": "a.obj", "features": "a.json", "max_influences": 5}]', ["target 0", "4 or 8"]),
         ('[{"target": "a.obj", "features": "a.json", "envelope": "sometimes"}]', ["target 0", "envelope"]),
+        ('[{"target": "a.obj", "features": "a.json", "proxy_above": 0}]', ["target 0", "proxy_above"]),
         (
             '[{"target": "a.obj", "features": "a.json"}, {"target": "x/a.obj", "features": "b.json"}]',
             ["a.glb"],

@@ -19,7 +19,7 @@ Manifests (relative paths are relative to the manifest's folder):
 
 Options (:data:`OPTIONS`): ``max_influences`` (4 or 8), ``clips`` (a list, or names separated by
 ``;`` in CSV), ``complete`` (complete the given pairs first, default true), ``envelope``,
-``parts`` (as :func:`cvp_rs.transfer`), ``kind`` (for ``"suggest"``: :func:`cvp_rs.
+``parts``, ``proxy_above`` (a whole number, or ``"never"``: as :func:`cvp_rs.transfer`), ``kind`` (for ``"suggest"``: :func:`cvp_rs.
 suggest_features`). ``"features": "suggest"`` finds the pairs automatically; given pairs are
 completed unless ``complete`` is false.
 
@@ -73,6 +73,7 @@ OPTIONS: dict[str, Any] = {
     "envelope": "auto",
     "parts": "auto",
     "kind": "auto",
+    "proxy_above": 30_000,
 }
 FEATURE_MODES = ("suggest",)
 MESH_SUFFIXES = (".obj", ".off", ".ply", ".stl", ".glb", ".gltf")
@@ -195,6 +196,12 @@ def _check_options(where: str, opts: dict[str, Any]) -> dict[str, Any]:
     if clips is not None and (not isinstance(clips, list) or not all(isinstance(s, str) for s in clips)):
         raise ArgumentError(f"{where}: clips must be a list of clip names, not {clips!r}")
     out["clips"] = clips
+    pa = out["proxy_above"]
+    if isinstance(pa, str) and pa.strip().isdigit():
+        pa = int(pa)
+    if pa != "never" and (isinstance(pa, bool) or not isinstance(pa, int) or pa < 1):
+        raise ArgumentError(f"{where}: proxy_above must be a whole number ≥ 1 or 'never', not {pa!r}")
+    out["proxy_above"] = pa
     for key, allowed in (("envelope", ENVELOPE_MODES), ("parts", PARTS_RULES), ("kind", SUGGEST_KINDS)):
         if out[key] not in allowed:
             raise ArgumentError(f"{where}: {key} must be one of {', '.join(allowed)}, not {out[key]!r}")
@@ -472,6 +479,7 @@ def run_item(item: WorkItem) -> ItemResult:
             complete=o["complete"],
             envelope=o["envelope"],
             parts=o["parts"],
+            proxy_above=None if o["proxy_above"] == "never" else o["proxy_above"],
         )
         data = _glb_bytes(tr)
         write_atomic(item.output, data)
