@@ -20,8 +20,8 @@ Manifests (relative paths are relative to the manifest's folder):
 Options (:data:`OPTIONS`): ``max_influences`` (4 or 8), ``clips`` (a list, or names separated by
 ``;`` in CSV), ``complete`` (complete the given pairs first, default true), ``envelope``,
 ``parts``, ``proxy_above`` (a whole number, or ``"never"``: as :func:`cvp_rs.transfer`),
-``kind`` (for ``"suggest"``: :func:`cvp_rs.suggest_features`). ``"features": "suggest"`` finds the pairs automatically; given pairs are
-completed unless ``complete`` is false.
+``kind`` (for ``"suggest"``: :func:`cvp_rs.suggest_features`). ``"features": "suggest"`` finds
+the pairs automatically; given pairs are completed unless ``complete`` is false.
 
 Engines: ``"local"`` runs a pool of ``jobs`` worker processes on this machine; ``"dask"`` submits
 one task per target to a Dask distributed scheduler (``scheduler=ADDRESS``; without one, a
