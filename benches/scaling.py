@@ -43,6 +43,7 @@ for _p in (str(ROOT / "tests"), str(HERE)):
         sys.path.insert(0, _p)
 
 import cvp_rs  # noqa: E402
+from cvp_rs.proxy import PROXY_ABOVE, PROXY_VERTICES  # noqa: E402
 from data_paths import PAIRS, pair_files, require_data  # noqa: E402
 
 SIZES = (5_000, 20_000, 50_000, 100_000, 200_000)
@@ -52,6 +53,10 @@ SMOOTHING_ITERATIONS = 3
 MVC_NUMPY_EVALS = 2_000_000  # numpy reference: about this many point-triangle evaluations per size
 MEMORY_GOAL_BYTES = 2 * 1024**3
 MEMORY_GOAL_SIZE = 200_000
+#: Issue 19's time goals: whole pipeline at these sizes (both main surfaces), seconds.
+TIME_GOALS = {100_000: 5.0, 200_000: 10.0}
+#: Full-resolution baseline rows (no proxy) up to this size by default.
+BASELINE_MAX = 100_000
 UPPER_FIT = 50_000  # second fit: sizes from here up
 
 #: Chang et al., Table 1 (Pentium 4 3.4 GHz): source/target vertices, features, partitioning s,
@@ -266,7 +271,10 @@ def run_pipeline(spec: dict, out_dir: Path) -> dict:
     t = time.perf_counter()
     s_surf, t_surf = rig.surface(), mesh.surface()
     st["prepare_surfaces"] = time.perf_counter() - t
-    tr = cvp_rs.transfer(rig, mesh, spec["features"])
+    # The baseline rows map at full resolution; the others as a user's run does (proxies above
+    # cvp_rs.proxy.PROXY_ABOVE main-surface vertices).
+    proxy_above = None if spec.get("full_resolution") else PROXY_ABOVE
+    tr = cvp_rs.transfer(rig, mesh, spec["features"], proxy_above=proxy_above)
     times, cp = tr.report["times"], tr.report["cross_parameterization"]
     st["features"] = times["load"]  # surfaces are cached: feature parsing and snapping only
     for name, value in cp["times"].items():  # a stage the package adds later gets its own column
@@ -290,6 +298,7 @@ def run_pipeline(spec: dict, out_dir: Path) -> dict:
         "source_faces": len(s_surf.main_faces),
         "target_faces": len(t_surf.main_faces),
         "features": len(tr.pairs),
+        "proxy": tr.report["proxy"],
         "joints": rig.joint_count,
         "uv_seam_vertices_split": tr.report.get("uv_seam_vertices_split"),
         "working_vertices": cp.get("working_vertices"),
@@ -472,7 +481,9 @@ def short(pair: str) -> str:
     return pair[: -len(".json")].replace("__", " → ")
 
 
-def render(meta: dict, series: dict, pairs: dict, smoothing_iterations: int) -> str:
+def render(
+    meta: dict, series: dict, pairs: dict, smoothing_iterations: int, baseline: dict | None = None
+) -> str:
     L: list[str] = []
     L.append("# Pipeline stages versus mesh size (issue 6)")
     L.append("")
@@ -573,6 +584,7 @@ def render(meta: dict, series: dict, pairs: dict, smoothing_iterations: int) -> 
                 f"({r['peak_rss_pipeline'] / 2**30:.2f} GiB) at the end of the pipeline; "
                 f"{fmt_mb(r['peak_rss_child'])} for the whole child including the extra measurements."
             )
+    L.extend(render_time_goal(series, baseline or {}))
     # MVC against numpy.
     L.append("")
     L.append("## MVC stage against the numpy reference")
@@ -674,6 +686,35 @@ def render(meta: dict, series: dict, pairs: dict, smoothing_iterations: int) -> 
     return "\n".join(L)
 
 
+def render_time_goal(series: dict, baseline: dict) -> list[str]:
+    """The time goals of issue 19 and the proxies' speed-up against full resolution (same run)."""
+    L = ["", "## Time goal: a 100k pair ≤ 5 s, a 200k pair ≤ 10 s (whole pipeline, 2 cores)", ""]
+    L.append(
+        f"Above {PROXY_ABOVE} main-surface vertices the completion and the cross-parameterization run on "
+        f"{PROXY_VERTICES}-vertex proxies (`docs/method.md` §1.4; *proxy* = decimating both, in parallel), "
+        "the joints, weights and UVs on the full meshes. *Full resolution* = the same pipeline with "
+        "`proxy_above=None` (`--full-resolution`), in the same run: the baseline."
+    )
+    L.append("")
+    L.append("| pair | N | with proxies | full resolution | full ÷ proxies | goal | |")
+    L.append("|---|---|---|---|---|---|---|")
+    for p, rows in series.items():
+        base = dict(baseline.get(p, []))
+        for n, r in rows:
+            if "error" in r:
+                continue
+            b = base.get(n)
+            full = fmt_s(b["total"]) if b and "error" not in b else ("failed" if b else "—")
+            ratio = f"{b['total'] / r['total']:.1f}×" if b and "error" not in b else "—"
+            goal = TIME_GOALS.get(n)
+            verdict = "" if goal is None else ("**met**" if r["total"] <= goal else "**not met**")
+            L.append(
+                f"| {short(p)} | {n // 1000}k | {fmt_s(r['total'])} | {full} | {ratio} | "
+                f"{'—' if goal is None else f'≤ {goal:.0f} s'} | {verdict} |"
+            )
+    return L
+
+
 def _meta(args) -> dict:
     cpu = platform.processor() or platform.machine()
     try:
@@ -714,6 +755,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=2, help="fresh runs per size (per-stage minimum)")
     ap.add_argument("--smoothing-iterations", type=int, default=SMOOTHING_ITERATIONS, help="0: skip")
     ap.add_argument("--skip-pairs", action="store_true", help="skip the unrefined test-data pairs")
+    ap.add_argument(
+        "--baseline-max",
+        type=int,
+        default=BASELINE_MAX,
+        help="also run the pipeline at full resolution (no proxy) at sizes up to this (0: none)",
+    )
     ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per child")
     ap.add_argument(
         "--no-snapshot",
@@ -746,22 +793,25 @@ def main(argv: list[str] | None = None) -> int:
     else:
         meta["package"] = f"{Path(cvp_rs.__file__).parent} as installed"
 
-    def one(pair: str, n: int | None) -> dict:
+    def one(pair: str, n: int | None, full_resolution: bool = False) -> dict:
         runs = []
         with tempfile.TemporaryDirectory(prefix="cvp-scaling-") as d:
             spec = make_inputs(pair, n, Path(d))
             spec.update(mvc_eval_budget=MVC_NUMPY_EVALS, smoothing_iterations=args.smoothing_iterations)
+            if full_resolution:
+                spec.update(full_resolution=True, mvc_eval_budget=0, smoothing_iterations=0)
             for _ in range(args.repeat):
                 runs.append(run_child(spec, Path(d), args.timeout, snapshot and snapshot.name))
                 if "error" in runs[-1]:
                     break
         r = best_of(runs)
-        label = f"{n // 1000}k" if n else "original"
+        label = (f"{n // 1000}k" if n else "original") + (" full resolution" if full_resolution else "")
         msg = f"FAILED {r['error']}" if "error" in r else f"total {fmt_s(r['total'])}"
         print(f"{short(pair)} {label}: {msg}", file=sys.stderr, flush=True)
         return r
 
     series = {p: [(n, one(p, n)) for n in sizes] for p in series_names}
+    baseline = {p: [(n, one(p, n, True)) for n in sizes if n <= args.baseline_max] for p in series_names}
     pairs = {} if args.skip_pairs else {p: one(p, None) for p in PAIRS}
     meta["load_after"] = os.getloadavg()[0]
     if snapshot is not None:
@@ -770,11 +820,16 @@ def main(argv: list[str] | None = None) -> int:
         meta["extension_mtime"] += "; the installed package was rebuilt during the run" + (
             ", rows may mix two builds" if snapshot is None else ", the children used the copy"
         )
-    text = render(meta, series, pairs, args.smoothing_iterations)
+    text = render(meta, series, pairs, args.smoothing_iterations, baseline)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)
     out.with_suffix(".json").write_text(
-        json.dumps({"meta": meta, "series": series, "pairs": pairs}, indent=1, default=float, sort_keys=True)
+        json.dumps(
+            {"meta": meta, "series": series, "baseline": baseline, "pairs": pairs},
+            indent=1,
+            default=float,
+            sort_keys=True,
+        )
     )
     print(text)
     return 0
