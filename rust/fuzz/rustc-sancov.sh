@@ -3,7 +3,7 @@
 # adds the sanitizer-coverage flags that `cargo fuzz build --sanitizer none` adds, but only to the
 # crates whose code the readers run (the core, the glTF and JSON parsers, the fuzz targets; not
 # proc-macros, which load into rustc without the coverage runtime), so
-# that the rest (faer, rayon, ...) builds as plain release code, faster.
+# that the rest (serde, glam, ...) builds without the instrumentation, faster.
 rustc=$1
 shift
 crate=

@@ -16,16 +16,28 @@
 //!
 //! Lower stages never import higher ones: `mesh` imports none of them, `io`, `register`, `cross` and
 //! `volume` only `mesh`, `transfer` all of them. Errors are one enum, [`CvpError`].
+//!
+//! Cargo feature `solve` (default): everything past reading (`register`, `cross`, `volume`,
+//! `transfer`, `complete`, `mesh::fit`) and the crates only they need (faer, rayon). Without it
+//! (`default-features = false`) the crate is the readers and the mesh types, `io`, `mesh` and
+//! `error`: what the fuzz targets (`rust/fuzz`) link, so that they build in a fraction of the time.
+// Without `solve` the links above to the stages left out cannot resolve.
+#![cfg_attr(not(feature = "solve"), allow(rustdoc::broken_intra_doc_links))]
 
+#[cfg(feature = "solve")]
 pub mod complete;
+#[cfg(feature = "solve")]
 pub mod cross;
 pub mod error;
 pub mod io;
 pub mod mesh;
+#[cfg(feature = "solve")]
 pub mod register;
 #[cfg(test)]
 mod test_meshes;
+#[cfg(feature = "solve")]
 pub mod transfer;
+#[cfg(feature = "solve")]
 pub mod volume;
 
 pub use error::{CvpError, Result};

@@ -3,6 +3,7 @@
 
 pub mod bvh;
 pub mod envelope;
+#[cfg(feature = "solve")]
 pub mod fit;
 pub mod surface;
 pub mod topology;

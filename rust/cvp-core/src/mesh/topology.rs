@@ -5,6 +5,7 @@
 //! well-defined edges.
 
 use glam::DVec3;
+#[cfg(feature = "solve")]
 use rayon::slice::ParallelSliceMut;
 
 /// Union-find with path halving; deterministic (the smaller index becomes the root).
@@ -105,7 +106,11 @@ impl Topology {
                 keyed.push((key, (3 * f + k) as u32));
             }
         }
+        // The keys are distinct (each carries its half-edge): both sorts give the same order.
+        #[cfg(feature = "solve")]
         keyed.par_sort_unstable();
+        #[cfg(not(feature = "solve"))]
+        keyed.sort_unstable();
         let mut edges = Vec::new();
         let mut face_edges = vec![[0u32; 3]; nf];
         let mut edge_face_offsets = vec![0u32];
