@@ -4,6 +4,7 @@
 pub mod bvh;
 pub mod decimate;
 pub mod envelope;
+#[cfg(feature = "solve")]
 pub mod fit;
 pub mod surface;
 pub mod topology;
