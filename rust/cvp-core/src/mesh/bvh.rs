@@ -147,11 +147,16 @@ impl FaceBvh {
         self.search(x, f64::INFINITY)
     }
 
-    /// [`Self::closest_point`] of every point, in parallel (the result does not depend on the
-    /// thread count: each query is independent).
+    /// [`Self::closest_point`] of every point, in parallel with the `solve` feature (the result
+    /// does not depend on the thread count: each query is independent).
     pub fn closest_points(&self, points: &[DVec3]) -> Vec<ClosestPoint> {
-        use rayon::prelude::*;
-        points.par_iter().map(|&x| self.closest_point(x)).collect()
+        #[cfg(feature = "solve")]
+        {
+            use rayon::prelude::*;
+            points.par_iter().map(|&x| self.closest_point(x)).collect()
+        }
+        #[cfg(not(feature = "solve"))]
+        points.iter().map(|&x| self.closest_point(x)).collect()
     }
 
     /// [`Self::closest_point`] when it is at most `radius` from `x`, else `None`; boxes
