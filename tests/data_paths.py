@@ -72,3 +72,12 @@ def pair_files(name: str) -> tuple[Path, Path, Path]:
     s = next(SOURCES.glob(src + ".*"))
     t = next(TARGETS.glob(tgt + ".*"))
     return s, t, FEATURES / name
+
+
+def bpy_python() -> str | None:
+    """The Python with Blender's bpy the Blender tests run: CVP_BPY_PYTHON, else the clone's
+    .venv-bpy (which .ci/run creates); None when neither exists."""
+    for cand in (os.environ.get("CVP_BPY_PYTHON"), str(ROOT / ".venv-bpy" / "bin" / "python")):
+        if cand and Path(cand).exists():
+            return cand
+    return None

@@ -7,7 +7,6 @@ interpreter (.ci/run creates .venv-bpy and does). Without it the test says so an
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 from pathlib import Path
 
@@ -16,17 +15,9 @@ import numpy as np
 import pygltflib
 import pytest
 from cvp_rs.pose import posed_positions
-from data_paths import PAIRS, ROOT, pair_files
+from data_paths import PAIRS, ROOT, bpy_python, pair_files
 
-
-def _bpy_python() -> str | None:
-    for cand in (os.environ.get("CVP_BPY_PYTHON"), str(ROOT / ".venv-bpy" / "bin" / "python")):
-        if cand and Path(cand).exists():
-            return cand
-    return None
-
-
-BPY = _bpy_python()
+BPY = bpy_python()
 pytestmark = [
     # Every test here reads the real models (data_checks.py fails them with one message without).
     pytest.mark.needs_data,

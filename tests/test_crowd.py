@@ -5,7 +5,6 @@ one action per clip."""
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import zlib
 from pathlib import Path
@@ -19,17 +18,9 @@ from cvp_rs.cli import main
 from cvp_rs.crowd import shift_keys
 from cvp_rs.pose import posed_positions, sample_channel
 from cvp_rs.rig import Channel
-from data_paths import ROOT, TARGETS
+from data_paths import ROOT, TARGETS, bpy_python
 
-
-def _bpy_python() -> str | None:
-    for cand in (os.environ.get("CVP_BPY_PYTHON"), str(ROOT / ".venv-bpy" / "bin" / "python")):
-        if cand and Path(cand).exists():
-            return cand
-    return None
-
-
-BPY = _bpy_python()
+BPY = bpy_python()
 
 
 def _random_channel(rng, interpolation, path, t_lo, t_hi, keys=9, seamless=True):
