@@ -36,6 +36,7 @@ __all__ = [
     "transfer",
     "build_envelope",
     "closest_points",
+    "decimate",
     "ClosestPointMesh",
     "smooth_over_edges",
     "reproject_map",
