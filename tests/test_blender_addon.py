@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import os
 import subprocess
-import sys
 from pathlib import Path
 
 import cvp_rs
@@ -38,11 +37,8 @@ C = np.array([[1.0, 0, 0], [0, 0, -1.0], [0, 1.0, 0]])
 
 @pytest.fixture(scope="session")
 def addon_zip(tmp_path_factory):
-    sys.path.insert(0, str(ROOT / "blender"))
-    try:
-        import build
-    finally:
-        sys.path.remove(str(ROOT / "blender"))
+    from blender_build import build
+
     return build.build(tmp_path_factory.mktemp("blender-dist"))
 
 

@@ -1,0 +1,198 @@
+"""The Blender add-on's pure logic, outside Blender: pair bookkeeping, coordinate spaces, the
+source match, feature documents through cvp_rs, and the extension build (no download)."""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import json
+import sys
+import zipfile
+
+import cvp_rs
+import numpy as np
+import pytest
+from data_paths import FEATURES, ROOT, SOURCES, TARGETS
+
+sys.path.insert(0, str(ROOT / "blender"))
+from blender_build import build  # noqa: E402
+from cvp_rs_blender import core, spaces  # noqa: E402
+from cvp_rs_blender.pairs import PairError, PairList, features_document, mirror_name  # noqa: E402
+
+sys.path.remove(str(ROOT / "blender"))
+
+
+def test_the_pure_modules_do_not_need_bpy():
+    assert "bpy" not in sys.modules
+
+
+@pytest.mark.parametrize(
+    "name, other",
+    [
+        ("l_hand", "r_hand"),
+        ("r_front_paw", "l_front_paw"),
+        ("hand.L", "hand.R"),
+        ("LeftFoot", "RightFoot"),
+        ("left_ear", "right_ear"),
+        ("thigh_R", "thigh_L"),
+        ("head_top", "head_top_mirror"),
+        ("lip", "lip_mirror"),  # an "l" inside a word is no side
+    ],
+)
+def test_mirror_name(name, other):
+    assert mirror_name(name) == other
+
+
+def test_pair_list_rules():
+    pl = PairList()
+    a = pl.add("body", 3, 10)
+    assert a.name == "pair1" and pl.add("body", 4, 11).name == "pair2"
+    pl.add("body", 5, 12, "nose")
+    with pytest.raises(PairError, match="'nose': the name is used twice"):
+        pl.add("body", 6, 13, "nose")
+    with pytest.raises(PairError, match="source vertex 3 of 'body' is already used by pair 'pair1'"):
+        pl.add("body", 3, 14, "x")
+    pl.add("eyes", 3, 14, "eye")  # the same index on another source object is another vertex
+    with pytest.raises(PairError, match="target vertex 12 is already used by pair 'nose'"):
+        pl.add("body", 7, 12, "y")
+    with pytest.raises(PairError, match="used twice"):
+        pl.rename(0, "nose")
+    with pytest.raises(PairError, match="needs a name"):
+        pl.rename(0, "  ")
+    assert pl.rename(0, "tail").name == "tail"
+    assert pl.free_name("nose") == "nose2" and pl.free_name("ear") == "ear"
+    assert len(pl) == 4 and pl.names == ["tail", "pair2", "nose", "eye"]
+    pl.move(3, 0)
+    assert pl.names[0] == "eye"
+    pl.add("body", 8, 15, "knee", added="bend: knee, front")
+    assert pl.clear_added() == 1 and "knee" not in pl.names
+    assert pl.remove(pl.index("nose")).target_vertex == 12
+    with pytest.raises(PairError, match="no pair named 'nose'"):
+        pl.index("nose")
+
+
+def test_fit_similarity_recovers_a_similarity():
+    rng = np.random.default_rng(1)
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    q *= np.sign(np.linalg.det(q))  # a rotation
+    m = np.eye(4)
+    m[:3, :3], m[:3, 3] = 0.37 * q, [1.0, -2.0, 0.5]
+    a = rng.normal(size=(20, 3))
+    fit, rms = spaces.fit_similarity(a, spaces.transform(m, a))
+    np.testing.assert_allclose(fit, m, atol=1e-12)
+    assert rms < 1e-12
+    # A mirror image is fitted by a proper rotation (with a residual), never by a reflection.
+    mirrored = a * [-1.0, 1.0, 1.0]
+    fit, rms = spaces.fit_similarity(a, mirrored)
+    assert np.linalg.det(fit[:3, :3]) > 0 and rms > 0.1
+    with pytest.raises(ValueError, match="at least 3"):
+        spaces.fit_similarity(a[:2], a[:2])
+
+
+def test_axes_and_placement():
+    c = spaces.Y_UP_TO_Z_UP
+    np.testing.assert_array_equal(spaces.transform(c, [[1.0, 2.0, 3.0]]), [[1.0, -3.0, 2.0]])
+    np.testing.assert_array_equal(spaces.import_axes(".OBJ"), c)
+    np.testing.assert_array_equal(spaces.import_axes(".ply"), np.eye(4))
+    # The OBJ importer keeps the file's numbers and rotates the object: K is the identity.
+    np.testing.assert_allclose(spaces.file_from_local(c, ".obj"), np.eye(4))
+    # Moved and scaled after the import: K (recorded at import) is unchanged, the result is
+    # placed where the target now is.
+    moved = np.eye(4)
+    moved[:3, 3] = [0.5, 0.0, 1.0]
+    moved = moved @ c @ np.diag([2.0, 2.0, 2.0, 1.0])
+    x = spaces.result_placement(moved, np.eye(4))
+    f = np.array([[0.1, 0.2, 0.3]])
+    np.testing.assert_allclose(spaces.transform(x @ c, f), spaces.transform(moved, f))
+    np.testing.assert_allclose(spaces.result_placement(c, np.eye(4)), np.eye(4), atol=1e-15)
+
+
+def test_nearest_ties_to_the_lowest_index():
+    p = np.array([[0.0, 0, 0], [1.0, 0, 0], [1.0, 0, 0], [0.0, 5, 0]])
+    idx, d = spaces.nearest(p, [[0.9, 0, 0], [0.0, 4.0, 0]], chunk=1)
+    assert idx.tolist() == [1, 3] and np.allclose(d, [0.1, 1.0])
+
+
+def _as_blender(rig, m):
+    """The Fox as the glTF importer would place it, moved by the similarity m (armature space)."""
+    pose = core.source_poses(rig)[0]
+    heads = dict(zip(rig.joint_names, spaces.transform(m, pose.joints)))
+    return heads, spaces.transform(m, pose.vertices)
+
+
+def test_source_match_finds_raw_vertices_through_any_similarity():
+    rig = cvp_rs.load_rig(SOURCES / "Fox.glb")
+    m = np.eye(4)
+    m[:3, :3] = 0.01 * spaces.Y_UP_TO_Z_UP[:3, :3]
+    m[:3, 3] = [3.0, 1.0, -2.0]
+    heads, verts = _as_blender(rig, m)
+    match = core.source_match(rig, heads)
+    assert match.fit_residual < 1e-9
+    pick = np.array([0, 17, 900, len(verts) - 1])
+    raw = core.raw_source_vertices(match, verts[pick], ["a", "b", "c", "d"], rig)
+    # Fox duplicates vertices along seams: the match may give a copy at the same place.
+    np.testing.assert_allclose(rig.positions[raw], rig.positions[pick])
+    np.testing.assert_allclose(match.armature_points(raw), verts[pick], atol=1e-9)
+    far = verts[[5]] + 0.2 * np.ptp(verts, 0)
+    with pytest.raises(cvp_rs.FeatureError, match="pair 'x': the source vertex lies"):
+        core.raw_source_vertices(match, far, ["x"], rig)
+    with pytest.raises(cvp_rs.ArgumentError, match="bones named like the file's joints"):
+        core.source_match(rig, {"a": (0, 0, 0), "b": (1, 0, 0)})
+
+
+def test_a_document_snaps_like_the_shared_file(tmp_path):
+    """Pairs as the panel keeps them → a cvp-features/1 file → the same vertices as the shared one."""
+    src, tgt = SOURCES / "Fox.glb", TARGETS / "Quaternius_Husky_static.obj"
+    shared = cvp_rs.load_features(FEATURES / "Fox__Quaternius_Husky_static.json", src, tgt)
+    rig, mesh = cvp_rs.load_rig(src), cvp_rs.load_mesh(tgt)
+    pl = PairList()
+    for i, (n, t) in enumerate(zip(shared.names, shared.target_vertex)):
+        pl.add("fox", i, int(t), n)  # the Blender source vertex is not used by file_document
+    doc = core.file_document(list(pl), rig, shared.source_vertex, mesh.positions, src.name, tgt.name)
+    path = core.write_document(doc, tmp_path / "pairs.json")
+    again = cvp_rs.load_features(path, src, tgt)
+    np.testing.assert_array_equal(again.source_main, shared.source_main)
+    np.testing.assert_array_equal(again.target_main, shared.target_main)
+    assert json.loads(path.read_text())["source_file"] == "Fox.glb"
+    # The index form the transfer uses reads back to the same raw vertices.
+    blender_mesh = core.target_mesh("husky", mesh.positions, mesh.faces)
+    fp = cvp_rs.parse_features(core.index_document(list(pl), shared.source_vertex), rig, blender_mesh)
+    np.testing.assert_array_equal(fp.source_vertex, shared.source_vertex)
+    np.testing.assert_array_equal(fp.target_vertex, shared.target_vertex)
+
+
+def test_features_document_needs_one_position_per_pair():
+    pl = PairList()
+    pl.add("o", 1, 2, "a", added="limb tip: hand")
+    doc = features_document(list(pl), [[0, 0, 0]], [[1, 2, 3]], "s.glb", "t.obj")
+    assert doc["pairs"] == [
+        {"name": "a", "source": [0.0, 0.0, 0.0], "target": [1.0, 2.0, 3.0], "added": "limb tip: hand"}
+    ]
+    with pytest.raises(ValueError):
+        features_document(list(pl), [], [[1, 2, 3]], "s.glb", "t.obj")
+
+
+def test_build_assembles_the_zip_without_downloading(tmp_path):
+    deps = tmp_path / "deps"
+    deps.mkdir()
+    out = build.build(tmp_path / "dist", deps=deps)
+    assert out.name == f"cvp_rs_blender-{build.project_version()}.zip"
+    with zipfile.ZipFile(out) as z:
+        names = z.namelist()
+        manifest = z.read("blender_manifest.toml").decode()
+        wheel = next(n for n in names if n.startswith("wheels/cvp_rs-"))
+        assert f'"./{wheel}"' in manifest and 'platforms = ["linux-x64"]' in manifest
+        assert {"__init__.py", "pairs.py", "spaces.py", "ops.py", "ui.py"} <= set(names)
+        assert not any("__pycache__" in n for n in names)
+        whl = tmp_path / "w.whl"
+        whl.write_bytes(z.read(wheel))
+    with zipfile.ZipFile(whl) as w:
+        record = w.read(next(n for n in w.namelist() if n.endswith("RECORD"))).decode().splitlines()
+        assert any(n.startswith("cvp_rs/_core") and ".abi3." in n for n in w.namelist())
+        for line in record:
+            name, digest, size = line.rsplit(",", 2)
+            if not digest:
+                continue
+            data = w.read(name)
+            want = base64.urlsafe_b64encode(hashlib.sha256(data).digest()).rstrip(b"=").decode()
+            assert digest == f"sha256={want}" and int(size) == len(data), name
