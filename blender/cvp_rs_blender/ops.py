@@ -599,7 +599,7 @@ class CVP_OT_load_features(bpy.types.Operator, ImportHelper):
 # ---------------------------------------------------------------------------------------------
 # Transfer
 
-_jobs: dict[int, core.TransferJob] = {}
+_running: list[core.TransferJob] = []  # the transfer in progress (one at a time)
 
 
 def transfer_inputs(context, output: str) -> tuple[core.TransferInputs, dict]:
@@ -622,7 +622,10 @@ def transfer_inputs(context, output: str) -> tuple[core.TransferInputs, dict]:
     return inputs, {"target": sc.target.name, "placement": place}
 
 
-_ID_TYPES = ("objects", "meshes", "armatures", "actions", "materials", "images", "collections", "textures")
+_ID_TYPES = (
+    "objects", "meshes", "armatures", "actions", "materials", "images", "collections", "textures",
+    "node_groups", "cameras", "lights",
+)  # fmt: skip
 
 
 def _snapshot() -> dict[str, set[int]]:
@@ -718,6 +721,7 @@ class CVP_OT_transfer(bpy.types.Operator):
             glb = self._tmp
         inputs, self._meta = transfer_inputs(context, glb)
         self._job = core.TransferJob(inputs).start()
+        _running[:] = [self._job]
         s.running, s.progress, s.status = True, 0.0, "transfer: starting"
         return True
 
@@ -736,9 +740,10 @@ class CVP_OT_transfer(bpy.types.Operator):
 
             try:
                 arm, mesh = build_result(context, job.inputs.output, self._meta or {})
-            except cvp_rs.CvpError as e:
-                s.status = str(e)
-                self.report({"ERROR"}, str(e))
+            except Exception as e:  # the import failed: build_result removed what it made
+                msg = str(e) if isinstance(e, cvp_rs.CvpError) else f"internal error: {type(e).__name__}: {e}"
+                s.status = msg
+                self.report({"ERROR"}, msg)
                 return {"CANCELLED"}
             for w in (job.report or {}).get("warnings", []):
                 self.report({"WARNING"}, w)
@@ -752,6 +757,9 @@ class CVP_OT_transfer(bpy.types.Operator):
     def execute(self, context):
         import cvp_rs
 
+        if _running and _running[0].thread is not None and _running[0].thread.is_alive():
+            self.report({"ERROR"}, "a transfer is already running")
+            return {"CANCELLED"}
         try:
             self._prepare(context)
         except (cvp_rs.CvpError, PairError) as e:
