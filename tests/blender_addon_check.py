@@ -99,6 +99,17 @@ out["mirrored"] = [(p.name, p.source_object, p.source_vertex, p.target_vertex) f
 out["mirror_of"] = left
 bpy.ops.cvp_rs.load_features(filepath=cfg["features"])
 
+# Complete adds pairs with their reasons (drawn in the other style); Suggest starts from none.
+out["complete"] = op(bpy.ops.cvp_rs.complete)
+out["after_complete"] = [(p.name, p.added) for p in s.pairs]
+out["markers_added"] = [m["added"] for m in draw.marker_points(s)]
+out["clear_added"] = op(bpy.ops.cvp_rs.clear_added)
+out["after_clear"] = [p.name for p in s.pairs]
+s.pairs.clear()
+out["suggest"] = op(bpy.ops.cvp_rs.suggest)
+out["after_suggest"] = [(p.name, p.added) for p in s.pairs]
+bpy.ops.cvp_rs.load_features(filepath=cfg["features"])
+
 # Failures leave the scene as it was.
 before = data_ids()
 while len(s.pairs) > 3:

@@ -137,6 +137,20 @@ def test_mirror_adds_the_other_side(run):
     assert dt < 0.05 * np.linalg.norm(np.ptp(tgt.positions, 0)), dt
 
 
+def test_complete_and_suggest_add_pairs_in_the_other_style(run):
+    got, _, shared, _ = run
+    assert got["complete"][0] == ["FINISHED"], got["complete"]
+    given, added = got["after_complete"][: len(shared)], got["after_complete"][len(shared) :]
+    assert [n for n, _ in given] == shared.names and not any(why for _, why in given)
+    assert added and all(why for _, why in added), added
+    assert got["markers_added"] == [bool(why) for _, why in got["after_complete"]]
+    assert got["clear_added"][0] == ["FINISHED"] and got["after_clear"] == shared.names
+    assert got["suggest"][0] == ["FINISHED"], got["suggest"]
+    assert len(got["after_suggest"]) >= 4 and all(
+        why.startswith("suggested") for _, why in got["after_suggest"]
+    )
+
+
 def test_failed_transfers_leave_the_scene_as_it_was(run):
     got, _, _, _ = run
     assert got["too_few"][0] == ["ERROR"] and "3 pairs; at least 4" in got["too_few"][1], got["too_few"]
