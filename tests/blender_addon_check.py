@@ -87,6 +87,18 @@ arm.data.pose_position = "POSE"
 bpy.context.view_layer.update()
 out["target_world"] = [list(r) for r in tgt.matrix_world]
 
+# Rename through the list (a used name gets a free one) and select/frame a pair.
+first = s.pairs[0].name
+s.pairs[1].name = first
+out["renamed_to_used"] = s.pairs[1].name
+s.active = 2
+out["select"] = op(bpy.ops.cvp_rs.select_pair, frame=False)
+out["selected"] = [
+    [v.index for v in src_mesh.data.vertices if v.select],
+    [v.index for v in tgt.data.vertices if v.select],
+]
+bpy.ops.cvp_rs.load_features(filepath=cfg["features"])
+
 # Mirror: onto a side whose pair exists, refused; with that pair deleted, it comes back.
 names = [p.name for p in s.pairs]
 left = next(n for n in names if n.startswith("l_") and "r_" + n[2:] in names)

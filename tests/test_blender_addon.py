@@ -120,6 +120,14 @@ def test_loaded_markers_sit_on_the_snapped_vertices(run):
         assert m["number"] == shared.names.index(p[0]) + 1 and not m["added"]
 
 
+def test_rename_and_select(run):
+    got, _, shared, _ = run
+    assert got["renamed_to_used"] == shared.names[0] + "2"
+    assert got["select"][0] == ["FINISHED"]
+    _, _, sv, tv, _ = got["pairs"][2]
+    assert got["selected"] == [[sv], [tv]]
+
+
 def test_mirror_adds_the_other_side(run):
     got, _, shared, rig = run
     left = got["mirror_of"]
