@@ -186,4 +186,6 @@ if rarm and rmesh:
         out["poses"].append(
             {"action": action.name, "clip": clip, "frame": frame, "fps": scene.render.fps, "world": co}
         )
+bpy.ops.preferences.addon_disable(module="bl_ext.user_default.cvp_rs_blender")
+out["disabled_cleanly"] = not hasattr(bpy.types.Scene, "cvp_rs") and not hasattr(bpy.types, "CVP_PT_panel")
 print("CVP-ADDON " + json.dumps(out, default=lambda x: list(x)))

@@ -82,6 +82,7 @@ def test_the_zip_installs_into_a_fresh_user_folder(run):
     assert got["install"] == ["FINISHED"] and got["addon_enabled"] and got["panel_registered"]
     # cvp_rs came from the extension's own wheels, not from any other install.
     assert got["cvp_rs_file"].startswith(cfg["user_dir"]), got["cvp_rs_file"]
+    assert got["disabled_cleanly"]
 
 
 def test_saved_pairs_snap_like_the_shared_file(run):
