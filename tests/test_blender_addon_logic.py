@@ -196,3 +196,28 @@ def test_build_assembles_the_zip_without_downloading(tmp_path):
             data = w.read(name)
             want = base64.urlsafe_b64encode(hashlib.sha256(data).digest()).rstrip(b"=").decode()
             assert digest == f"sha256={want}" and int(size) == len(data), name
+
+
+def test_progress_from_the_transfer_messages():
+    assert core.progress([]) == (0.05, "transfer: loading")
+    f, status = core.progress(["loaded a.glb", "completed the features: 3 added", "surface map: 40 paths"])
+    assert abs(f - (0.05 + 0.9 * 3 / 5)) < 1e-12 and status == "transfer: surface map: 40 paths"
+    every = ["loaded", "completed", "surface map", "joints", "weights", "weights again"]
+    assert core.progress(every)[0] == 0.95  # 100 % is for the result in the scene
+
+
+def test_a_transfer_job_reports_a_failure_in_one_line(tmp_path):
+    """The worker thread turns a cvp_rs error into the one-line message the panel reports."""
+    src, tgt = SOURCES / "Fox.glb", TARGETS / "Quaternius_Husky_static.obj"
+    mesh = cvp_rs.load_mesh(tgt)
+    doc = {
+        "format": "cvp-features/1",
+        "pairs": [{"name": f"p{i}", "source": i, "target": i} for i in range(3)],
+    }
+    job = core.TransferJob(
+        core.TransferInputs(str(src), "husky", mesh.positions, mesh.faces, doc, str(tmp_path / "out.glb"))
+    ).start()
+    job.wait(60)
+    assert job.done and job.report is None
+    assert job.error == "husky pairs: pairs: 3 pairs; at least 4 are needed (15-30 recommended)", job.error
+    assert not (tmp_path / "out.glb").exists()

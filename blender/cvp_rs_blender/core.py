@@ -219,6 +219,19 @@ class TransferJob:
             self.error = f"internal error: {type(e).__name__}: {e}"
 
 
+#: The transfer's progress messages that start a stage (``cvp_rs.transfer``'s ``progress``).
+STAGES = ("loaded", "completed", "surface map", "joints", "weights")
+
+
+def progress(messages: Sequence[str]) -> tuple[float, str]:
+    """(fraction done, status line) from the transfer's messages so far: 5 % for starting, then
+    an equal share per stage seen; 100 % only when the result is in the scene."""
+    seen = {st for m in messages for st in STAGES if m.startswith(st)}
+    return min(
+        0.95, 0.05 + 0.9 * len(seen) / len(STAGES)
+    ), f"transfer: {messages[-1] if messages else 'loading'}"
+
+
 def auto_pairs(
     kind: str, rig, mesh, given_doc: dict | None
 ) -> tuple[list[tuple[str, int, int, str]], list[str]]:

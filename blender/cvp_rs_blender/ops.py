@@ -99,6 +99,13 @@ def _matrix(m) -> np.ndarray:
     return np.array([list(r) for r in m], dtype=np.float64)
 
 
+def _mesh(obj):
+    """The object's mesh data, with the edits of Edit Mode written into it."""
+    if obj.mode == "EDIT":
+        obj.update_from_editmode()
+    return obj.data
+
+
 def _vertices(mesh) -> np.ndarray:
     co = np.empty(len(mesh.vertices) * 3, dtype=np.float32)
     mesh.vertices.foreach_get("co", co)
@@ -175,7 +182,7 @@ def target_file(s, t) -> str:
 
 def target_arrays(s, t) -> tuple[np.ndarray, np.ndarray]:
     """The target's vertices in its file's coordinates and its triangles, Blender's order."""
-    me = t.data
+    me = _mesh(t)
     me.calc_loop_triangles()
     tri = np.empty(len(me.loop_triangles) * 3, dtype=np.int32)
     me.loop_triangles.foreach_get("vertices", tri)
@@ -205,7 +212,7 @@ class Scene:
         o = bpy.data.objects.get(obj_name)
         if o is None:
             raise core_error("FeatureError", f"source object '{obj_name}' no longer exists")
-        co = _vertices(o.data)
+        co = _vertices(_mesh(o))
         v = np.asarray(vertices, dtype=np.int64)
         if len(v) and v.max() >= len(co):
             raise core_error(
@@ -228,7 +235,7 @@ class Scene:
         best = [("", -1, np.inf)] * len(want)
         for o in self.meshes:
             m = np.linalg.inv(_matrix(self.arm.matrix_world)) @ _matrix(o.matrix_world)
-            pts = spaces.transform(m, _vertices(o.data))
+            pts = spaces.transform(m, _vertices(_mesh(o)))
             if not len(pts):
                 continue
             idx, dist = spaces.nearest(pts, want)
@@ -780,10 +787,7 @@ class CVP_OT_transfer(bpy.types.Operator):
         job = self._job
         assert job is not None
         s = settings(context)
-        stages = ("loaded", "completed", "surface map", "joints", "weights")
-        seen = [m for m in job.messages if m.startswith(stages)]
-        s.progress = min(0.95, 0.05 + 0.9 * len(seen) / len(stages))
-        s.status = f"transfer: {job.messages[-1] if job.messages else 'loading'}"
+        s.progress, s.status = core.progress(list(job.messages))
         _report_status(context, f"cvp-rs {s.status} ({100 * s.progress:.0f} %)")
         for area in context.screen.areas if context.screen else []:
             area.tag_redraw()
