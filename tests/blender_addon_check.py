@@ -186,6 +186,14 @@ if rarm and rmesh:
         out["poses"].append(
             {"action": action.name, "clip": clip, "frame": frame, "fps": scene.render.fps, "world": co}
         )
+# The source as a .glb path only (no armature in the scene): raw file vertices, target markers.
+s.target = tgt
+s.source = None
+out["pathonly_load"] = op(bpy.ops.cvp_rs.load_features, filepath=cfg["features"])
+out["pathonly_pairs"] = [(p.source_object, p.source_vertex) for p in s.pairs]
+out["pathonly_markers"] = [m["source"] is None and m["target"] is not None for m in draw.marker_points(s)]
+out["pathonly_save"] = op(bpy.ops.cvp_rs.save_features, filepath=cfg["saved_pathonly"])
+
 bpy.ops.preferences.addon_disable(module="bl_ext.user_default.cvp_rs_blender")
 out["disabled_cleanly"] = not hasattr(bpy.types.Scene, "cvp_rs") and not hasattr(bpy.types, "CVP_PT_panel")
 print("CVP-ADDON " + json.dumps(out, default=lambda x: list(x)))

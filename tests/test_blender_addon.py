@@ -54,6 +54,7 @@ def run(addon_zip, tmp_path_factory):
         "target": str(TARGET),
         "features": str(SHARED),
         "saved": str(tmp / "saved.json"),
+        "saved_pathonly": str(tmp / "saved_pathonly.json"),
         "output": str(tmp / "out.glb"),
         "target_move": [0.5, -0.25, 0.1],
         "target_scale": 2.0,
@@ -127,6 +128,17 @@ def test_rename_and_select(run):
     assert got["select"][0] == ["FINISHED"]
     _, _, sv, tv, _ = got["pairs"][2]
     assert got["selected"] == [[sv], [tv]]
+
+
+def test_a_source_given_as_a_path_only(run):
+    got, cfg, shared, _ = run
+    assert got["pathonly_load"][0] == ["FINISHED"], got["pathonly_load"]
+    assert got["pathonly_pairs"] == [["", int(v)] for v in shared.source_vertex]
+    assert all(got["pathonly_markers"])
+    assert got["pathonly_save"][0] == ["FINISHED"], got["pathonly_save"]
+    saved = cvp_rs.load_features(cfg["saved_pathonly"], SOURCE, TARGET)
+    np.testing.assert_array_equal(saved.source_main, shared.source_main)
+    np.testing.assert_array_equal(saved.target_main, shared.target_main)
 
 
 def test_mirror_adds_the_other_side(run):

@@ -192,21 +192,32 @@ def target_arrays(s, t) -> tuple[np.ndarray, np.ndarray]:
 class Scene:
     """Everything the operators need from the scene, gathered in the main thread."""
 
-    def __init__(self, context, need_target: bool = True):
+    def __init__(self, context):
         s = self.settings = settings(context)
-        self.arm = source_armature(s)
+        # The source is its .glb; its armature in the scene is optional (without it, pairs keep
+        # the file's raw source vertices and only the target's markers are drawn).
+        self.arm = source_armature(s) if s.source is not None else None
         self.path = source_path(s)
         self.rig = core.load_rig(self.path)
-        heads = {b.name: tuple(b.head_local) for b in self.arm.data.bones}
-        self.match = core.source_match(self.rig, heads)
-        self.meshes = source_meshes(self.arm)
-        if not self.meshes:
-            raise core_error("ArgumentError", f"source '{self.arm.name}': no mesh object uses this armature")
-        self.target = target_object(s) if need_target else s.target
-        if self.target is not None and self.target.type == "MESH":
-            self.k = target_file_from_local(s, self.target)
-            self.target_positions, self.target_faces = target_arrays(s, self.target)
-            self.target_mesh = core.target_mesh(self.target.name, self.target_positions, self.target_faces)
+        self.match = None
+        self.meshes = []
+        if self.arm is not None:
+            heads = {b.name: tuple(b.head_local) for b in self.arm.data.bones}
+            self.match = core.source_match(self.rig, heads)
+            self.meshes = source_meshes(self.arm)
+            if not self.meshes:
+                raise core_error(
+                    "ArgumentError", f"source '{self.arm.name}': no mesh object uses this armature"
+                )
+        self.target = target_object(s)
+        self.k = target_file_from_local(s, self.target)
+        self.target_positions, self.target_faces = target_arrays(s, self.target)
+        self.target_mesh = core.target_mesh(self.target.name, self.target_positions, self.target_faces)
+
+    @property
+    def skin_vertices(self) -> np.ndarray:
+        """The source's raw vertices in skin space, in the pose Blender shows at rest."""
+        return self.match.pose.vertices if self.match is not None else core.source_poses(self.rig)[0].vertices
 
     def armature_points(self, obj_name: str, vertices) -> np.ndarray:
         o = bpy.data.objects.get(obj_name)
@@ -222,15 +233,34 @@ class Scene:
         return spaces.transform(m, co[v])
 
     def source_raw(self, pairs) -> np.ndarray:
-        pts = (
-            np.concatenate([self.armature_points(p.source_object, [p.source_vertex]) for p in pairs])
-            if len(pairs)
-            else np.zeros((0, 3))
-        )
-        return core.raw_source_vertices(self.match, pts, [p.name for p in pairs], self.rig)
+        """Raw rig vertices of the pairs' source ends: matched from Blender's vertices, or kept as
+        the file's raw vertex where the pair has no source object."""
+        raw = np.zeros(len(pairs), dtype=np.int64)
+        n = len(self.rig.positions)
+        on_mesh = [i for i, p in enumerate(pairs) if p.source_object]
+        for i, p in enumerate(pairs):
+            if not p.source_object:
+                if p.source_vertex >= n:
+                    raise core_error(
+                        "FeatureError", f"pair '{p.name}': source vertex {p.source_vertex} out of range ({n})"
+                    )
+                raw[i] = p.source_vertex
+        if on_mesh:
+            if self.match is None:
+                raise core_error("ArgumentError", "source: choose the armature the pairs were marked on")
+            pts = np.concatenate(
+                [self.armature_points(pairs[i].source_object, [pairs[i].source_vertex]) for i in on_mesh]
+            )
+            raw[on_mesh] = core.raw_source_vertices(
+                self.match, pts, [pairs[i].name for i in on_mesh], self.rig
+            )
+        return raw
 
     def blender_source_vertex(self, raw: np.ndarray) -> list[tuple[str, int]]:
-        """Per raw rig vertex, the nearest Blender source vertex (object name, index)."""
+        """Per raw rig vertex, the nearest Blender source vertex (object name, index); without an
+        armature, ("", the raw vertex)."""
+        if self.match is None:
+            return [("", int(r)) for r in raw]
         want = self.match.armature_points(raw)
         best = [("", -1, np.inf)] * len(want)
         for o in self.meshes:
@@ -475,7 +505,7 @@ class CVP_OT_mirror_pair(bpy.types.Operator):
             # Source: across the plane x = middle of the rig in skin space (glTF characters are
             # left-right symmetric across x); target: across its file's x middle likewise.
             raw = sc.source_raw([p])
-            skin = sc.match.pose.vertices
+            skin = sc.skin_vertices
             mid = 0.5 * (skin[:, 0].min() + skin[:, 0].max())
             q = skin[raw[0]].copy()
             q[0] = 2 * mid - q[0]
