@@ -18,9 +18,10 @@ import cvp_rs
 import numpy as np
 import pytest
 from cvp_rs.pose import posed_positions
-from data_paths import FEATURES, ROOT, SOURCES, TARGETS
-from test_blender import BPY, _key_frames
+from data_paths import FEATURES, ROOT, SOURCES, TARGETS, bpy_python
+from test_blender import _key_frames
 
+BPY = bpy_python()
 pytestmark = [
     pytest.mark.needs_data,
     pytest.mark.skipif(
