@@ -18,7 +18,7 @@ import cvp_rs
 import numpy as np
 import pytest
 from cvp_rs.pose import posed_positions
-from data_paths import FEATURES, ROOT, SOURCES, TARGETS, bpy_python
+from data_paths import FEATURES, ROOT, SOURCES, TARGETS, bpy_python, pair_files
 from test_blender import _key_frames
 
 BPY = bpy_python()
@@ -215,3 +215,50 @@ def test_result_poses_like_cvp_rs_where_the_target_is(run):
         gap = np.sqrt(((blender[:, None] - ours[None]) ** 2).sum(-1)).min(1)
         print(p["clip"], p["frame"], f"gap {gap.max() / diag:.2e} of the diagonal")
         assert gap.max() <= 1e-3 * diag, (p["clip"], p["frame"], gap.max() / diag)
+
+
+ROUNDTRIP = [
+    "CesiumMan__SMPL_human_man.json",
+    "Quaternius_KnightCharacter__SMPL_human_man.json",
+    "Quaternius_Husky__koala_low_resolution.json",
+    # Imported with the scene's default pose as Blender's rest pose (not the guessed bind pose).
+    "Quaternius_Husky__koala_low_resolution.json default-pose",
+]
+
+
+@pytest.fixture(scope="module")
+def roundtrip(addon_zip, tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("blender-roundtrip")
+    cases = []
+    for i, name in enumerate(ROUNDTRIP):
+        src, tgt, feat = pair_files(name.split()[0])
+        case = {"name": name, "source": str(src), "target": str(tgt), "features": str(feat)}
+        case["saved"] = str(tmp / f"saved{i}.json")
+        if name.endswith("default-pose"):
+            case["gltf_options"] = {"guess_original_bind_pose": False}
+        cases.append(case)
+    cfg = {"zip": str(addon_zip), "user_dir": str(tmp / "user"), "cases": cases}
+    (tmp / "cfg.json").write_text(json.dumps(cfg))
+    r = subprocess.run(
+        [BPY, str(ROOT / "tests" / "blender_addon_roundtrip.py"), str(tmp / "cfg.json")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"},
+    )
+    line = next((ln for ln in r.stdout.splitlines() if ln.startswith("CVP-ROUNDTRIP ")), None)
+    assert line is not None, r.stdout[-3000:] + r.stderr[-3000:]
+    return {c["name"]: (c, got) for c, got in zip(cases, json.loads(line[len("CVP-ROUNDTRIP ") :]))}
+
+
+@pytest.mark.parametrize("name", ROUNDTRIP)
+def test_shared_files_load_and_save_back_to_the_same_vertices(roundtrip, name):
+    """Other sources (a posed frame, bind ≠ default pose, other scales) and a turned target."""
+    case, got = roundtrip[name]
+    assert got["ok"], got.get("error")
+    src, tgt, feat = pair_files(name.split()[0])
+    shared = cvp_rs.load_features(feat, src, tgt)
+    saved = cvp_rs.load_features(case["saved"], src, tgt)
+    assert saved.names == shared.names == [p[0] for p in got["pairs"]]
+    np.testing.assert_array_equal(saved.source_main, shared.source_main)
+    np.testing.assert_array_equal(saved.target_main, shared.target_main)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 from pathlib import Path
@@ -189,6 +190,22 @@ def target_arrays(s, t) -> tuple[np.ndarray, np.ndarray]:
     return spaces.transform(target_file_from_local(s, t), _vertices(me)), tri.reshape(-1, 3).astype(np.int64)
 
 
+@contextlib.contextmanager
+def _at_rest(arm):
+    """The armature in its rest position for a moment: objects parented to bones (a robot's
+    rigid parts) are then where the file has them, whatever frame the scene is at."""
+    if arm is None or arm.data.pose_position == "REST":
+        yield
+        return
+    arm.data.pose_position = "REST"
+    bpy.context.view_layer.update()
+    try:
+        yield
+    finally:
+        arm.data.pose_position = "POSE"
+        bpy.context.view_layer.update()
+
+
 class Scene:
     """Everything the operators need from the scene, gathered in the main thread."""
 
@@ -229,7 +246,8 @@ class Scene:
             raise core_error(
                 "FeatureError", f"source object '{obj_name}': vertex {int(v.max())} out of range"
             )
-        m = np.linalg.inv(_matrix(self.arm.matrix_world)) @ _matrix(o.matrix_world)
+        with _at_rest(self.arm):
+            m = np.linalg.inv(_matrix(self.arm.matrix_world)) @ _matrix(o.matrix_world)
         return spaces.transform(m, co[v])
 
     def source_raw(self, pairs) -> np.ndarray:
@@ -263,8 +281,13 @@ class Scene:
             return [("", int(r)) for r in raw]
         want = self.match.armature_points(raw)
         best = [("", -1, np.inf)] * len(want)
+        with _at_rest(self.arm):
+            mats = {
+                o.name: np.linalg.inv(_matrix(self.arm.matrix_world)) @ _matrix(o.matrix_world)
+                for o in self.meshes
+            }
         for o in self.meshes:
-            m = np.linalg.inv(_matrix(self.arm.matrix_world)) @ _matrix(o.matrix_world)
+            m = mats[o.name]
             pts = spaces.transform(m, _vertices(_mesh(o)))
             if not len(pts):
                 continue
