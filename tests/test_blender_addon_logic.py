@@ -221,3 +221,11 @@ def test_a_transfer_job_reports_a_failure_in_one_line(tmp_path):
     assert job.done and job.report is None
     assert job.error == "husky pairs: pairs: 3 pairs; at least 4 are needed (15-30 recommended)", job.error
     assert not (tmp_path / "out.glb").exists()
+
+
+def test_nearest_corner_of_a_clicked_face():
+    corners = [[0.0, 0, 0], [1.0, 0, 0], [0.0, 1, 0], [1.0, 1, 0]]
+    assert spaces.nearest_corner(corners, [10, 11, 12, 13], [0.9, 0.8, 0.0]) == 13
+    assert spaces.nearest_corner(corners, [10, 11, 12, 13], [0.1, 0.2, 0.0]) == 10
+    with pytest.raises(ValueError):
+        spaces.nearest_corner(corners, [1, 2], [0, 0, 0])

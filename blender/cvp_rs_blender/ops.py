@@ -441,6 +441,81 @@ class CVP_OT_add_pair(bpy.types.Operator):
         return _errors(self, run)
 
 
+def _pick(context, event):
+    """(object, vertex) under the mouse: the vertex of the hit face nearest to the hit point,
+    on the mesh as the viewport shows it (posed), or None."""
+    from bpy_extras import view3d_utils
+
+    region, rv3d = context.region, context.region_data
+    xy = (event.mouse_region_x, event.mouse_region_y)
+    origin = view3d_utils.region_2d_to_origin_3d(region, rv3d, xy)
+    direction = view3d_utils.region_2d_to_vector_3d(region, rv3d, xy)
+    dg = context.evaluated_depsgraph_get()
+    hit, loc, _n, face, obj, _m = context.scene.ray_cast(dg, origin, direction)
+    if not hit or obj is None or obj.type != "MESH":
+        return None
+    ev = obj.evaluated_get(dg)
+    me = ev.data
+    if not (0 <= face < len(me.polygons)):
+        return None
+    verts = list(me.polygons[face].vertices)
+    corners = [tuple(ev.matrix_world @ me.vertices[v].co) for v in verts]
+    return obj.original, spaces.nearest_corner(corners, verts, tuple(loc))
+
+
+class CVP_OT_pick_pair(bpy.types.Operator):
+    """Click a point on the source and one on the target to add a pair (Esc / right click: stop)"""
+
+    bl_idname = "cvp_rs.pick_pair"
+    bl_label = "Pick Pair"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def invoke(self, context, event):
+        if context.area is None or context.area.type != "VIEW_3D":
+            self.report({"ERROR"}, "pick pairs in a 3D viewport")
+            return {"CANCELLED"}
+        self._source = None
+        self._target = None
+        context.window_manager.modal_handler_add(self)
+        context.workspace.status_text_set("cvp-rs: click the source, then the target (Esc: stop)")
+        return {"RUNNING_MODAL"}
+
+    def _stop(self, context, result):
+        context.workspace.status_text_set(None)
+        return result
+
+    def modal(self, context, event):
+        if event.type in {"ESC", "RIGHTMOUSE"} and event.value == "PRESS":
+            return self._stop(context, {"FINISHED"})
+        if event.type != "LEFTMOUSE" or event.value != "PRESS":
+            return {"PASS_THROUGH"}
+        s = settings(context)
+        picked = _pick(context, event)
+        if picked is None:
+            return {"RUNNING_MODAL"}
+        obj, v = picked
+        if s.source is not None and obj in source_meshes(s.source):
+            self._source = (obj.name, v)
+        elif s.target is not None and obj == s.target:
+            self._target = v
+        else:
+            self.report({"WARNING"}, f"'{obj.name}' is neither the source's mesh nor the target")
+            return {"RUNNING_MODAL"}
+        if self._source is not None and self._target is not None:
+            pl = pair_list(s)
+            try:
+                p = pl.add(self._source[0], self._source[1], self._target)
+            except PairError as e:
+                self.report({"ERROR"}, str(e))
+            else:
+                store_pairs(s, pl)
+                s.active = len(pl) - 1
+                self.report({"INFO"}, f"pair '{p.name}' added")
+            self._source = self._target = None
+        draw.tag_redraw()
+        return {"RUNNING_MODAL"}
+
+
 class CVP_OT_remove_pair(bpy.types.Operator):
     """Delete the active pair"""
 
@@ -856,6 +931,7 @@ classes = (
     CVP_OT_import_source,
     CVP_OT_import_target,
     CVP_OT_add_pair,
+    CVP_OT_pick_pair,
     CVP_OT_remove_pair,
     CVP_OT_clear_added,
     CVP_OT_select_pair,

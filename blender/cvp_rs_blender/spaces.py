@@ -158,3 +158,12 @@ class SourceMatch:
     def armature_points(self, raw: np.ndarray) -> np.ndarray:
         """Raw rig vertices in the armature object's space (where Blender has them at rest)."""
         return transform(self.armature_from_skin, self.pose.vertices[np.asarray(raw, dtype=np.int64)])
+
+
+def nearest_corner(corners: np.ndarray, indices: Sequence[int], hit: Sequence[float]) -> int:
+    """The vertex of a clicked face nearest to the click: `corners` are the face's vertex
+    positions, `indices` their vertex indices, `hit` where the ray met the face."""
+    c = np.asarray(corners, dtype=np.float64).reshape(-1, 3)
+    if len(c) == 0 or len(c) != len(indices):
+        raise ValueError("one position per face vertex")
+    return int(indices[int(np.argmin(((c - np.asarray(hit, dtype=np.float64)) ** 2).sum(1)))])

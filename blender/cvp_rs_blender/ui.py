@@ -47,6 +47,7 @@ class CVP_PT_panel(bpy.types.Panel):
         col.operator("cvp_rs.mirror_pair", text="", icon="MOD_MIRROR")
         row = box.row(align=True)
         row.operator("cvp_rs.add_pair", text="Add Pair (Ctrl Alt P)")
+        row.operator("cvp_rs.pick_pair", text="Pick", icon="EYEDROPPER")
         row = box.row(align=True)
         row.operator("cvp_rs.suggest")
         row.operator("cvp_rs.complete")
