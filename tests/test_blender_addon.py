@@ -197,7 +197,7 @@ def test_transfer_builds_an_animated_armature(run):
     assert ("ARMATURE", arm_name) in [tuple(m) for m in res["modifiers"]]
     assert res["parent"] == arm_name and res["target_hidden"]
     assert res["uv_layers"] >= 1 and res["materials"]
-    assert len(res["actions"]) == len(rig.clips) and res["nla_tracks"] >= 1
+    assert len(res["actions"]) == len(rig.clips) and res["nla_tracks"] == len(rig.clips)
     assert {p["clip"] for p in got["poses"]} == {c.name for c in rig.clips}
 
 
