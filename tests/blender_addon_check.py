@@ -137,6 +137,22 @@ out["not_mesh"] = op(bpy.ops.cvp_rs.transfer, background=False)
 out["not_mesh_unchanged"] = data_ids() == before
 s.target = tgt
 
+# A result that fails while it is imported (a glTF without a rig) is removed again, whole.
+from bl_ext.user_default.cvp_rs_blender import ops as addon_ops  # noqa: E402
+
+static = os.path.join(os.path.dirname(cfg["saved"]), "static.glb")
+bpy.ops.object.select_all(action="DESELECT")
+tgt.select_set(True)
+bpy.ops.export_scene.gltf(filepath=static, use_selection=True, export_animations=False)
+before = data_ids()
+try:
+    addon_ops.build_result(bpy.context, static, {"target": tgt.name, "placement": np.eye(4)})
+    out["bad_result"] = None
+except Exception as e:  # noqa: BLE001
+    out["bad_result"] = f"{type(e).__name__}: {e}"
+out["bad_result_unchanged"] = data_ids() == before
+out["bad_result_diff"] = {k: sorted(set(v) ^ set(before[k])) for k, v in data_ids().items() if v != before[k]}
+
 # The transfer.
 s.output_path = cfg["output"]
 before = {o.name for o in bpy.data.objects}

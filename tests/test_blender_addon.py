@@ -181,6 +181,9 @@ def test_failed_transfers_leave_the_scene_as_it_was(run):
         "not_mesh"
     ]
     assert got["not_mesh_unchanged"]
+    # A result whose import goes wrong half-way is removed again.
+    assert got["bad_result"] and "0 armatures" in got["bad_result"], got["bad_result"]
+    assert got["bad_result_unchanged"], got["bad_result_diff"]
 
 
 def test_transfer_builds_an_animated_armature(run):
