@@ -2,49 +2,21 @@
 //! benches/README.md "Fuzzing") through the readers: each input loads or gives a `CvpError`
 //! that names the input; a panic fails the test.
 
-use std::alloc::{GlobalAlloc, Layout, System};
 use std::path::{Path, PathBuf};
 
 use cvp_core::io::text_mesh::{load_obj_from_slice, load_off_from_slice};
 use cvp_core::io::{load_gltf_mesh_from_slice, load_rig_from_slice};
 use cvp_core::CvpError;
 
-/// As in the fuzz targets (`rust/fuzz/src/lib.rs`): one allocation over 256 MiB aborts the test,
-/// so that an input that once allocated gigabytes (of lazily mapped zeros, say) fails here too.
-struct CappedAlloc;
-
-const LIMIT: usize = 256 << 20;
-
-// SAFETY: forwards to `System`, or returns null (allocation failure), as `GlobalAlloc` allows.
-unsafe impl GlobalAlloc for CappedAlloc {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if layout.size() > LIMIT {
-            return std::ptr::null_mut();
-        }
-        System.alloc(layout)
-    }
-
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        if layout.size() > LIMIT {
-            return std::ptr::null_mut();
-        }
-        System.alloc_zeroed(layout)
-    }
-
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if new_size > LIMIT {
-            return std::ptr::null_mut();
-        }
-        System.realloc(ptr, layout, new_size)
-    }
-
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        System.dealloc(ptr, layout)
-    }
-}
+/// The fuzz targets' allocator (`rust/fuzz/src/lib.rs`, compiled into this test too): one
+/// allocation over 256 MiB aborts the test, so that an input that once allocated gigabytes (of
+/// lazily mapped zeros, say) fails here as it did in the fuzzer.
+#[allow(dead_code)]
+#[path = "../../fuzz/src/lib.rs"]
+mod capped;
 
 #[global_allocator]
-static ALLOC: CappedAlloc = CappedAlloc;
+static ALLOC: capped::CappedAlloc = capped::CappedAlloc;
 
 fn inputs(target: &str) -> Vec<PathBuf> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fuzz");

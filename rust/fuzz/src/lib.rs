@@ -5,6 +5,9 @@
 //! every target allocates through [`CappedAlloc`]: one allocation over [`LIMIT`] bytes aborts,
 //! which libFuzzer reports as a crash. No reader needs that much for a fuzz input (`-max_len` is
 //! at most 64 KiB).
+//!
+//! Standard library only: cvp-core's corpus replay (`rust/cvp-core/tests/fuzz_inputs.rs`)
+//! compiles this file into its test with `#[path]`, so both run under the same allocator.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 
