@@ -190,3 +190,28 @@ def test_info_says_when_a_proxy_will_be_used(tmp_path):
     big_part, small_part = r.stdout.split("SMPL_human_man.obj")
     assert f"a decimated proxy of {PROXY_VERTICES}" in big_part
     assert "proxy" not in small_part
+
+
+def test_pairs_on_seam_copies_reach_the_proxy(full_and_proxied):
+    """A pair given on any raw copy of a welded vertex (CesiumMan's UV seams split vertices; 3 of
+    the shared file's source ends are on one) is kept in the proxy and maps onto its partner."""
+    src, tgt, _, _ = full_and_proxied
+    s = src.surface()
+    base = cvp_rs.load_features(CESIUM_PAIRS, src, tgt)
+    w = s.welded_of_raw
+    # Each source end moved to the last raw copy of its welded vertex.
+    ends = [int(np.flatnonzero(w == w[r]).max()) for r in base.source_vertex]
+    moved = [e for e, r in zip(ends, base.source_vertex) if e != r]
+    assert len(moved) >= 1 and all(s.raw_of_main_vertex[s.main_vertex_of_raw[e]] != e for e in moved)
+    data = {
+        "format": "cvp-features/1",
+        "pairs": [
+            {"name": n, "source": e, "target": int(b)}
+            for n, e, b in zip(base.names, ends, base.target_vertex)
+        ],
+    }
+    pairs = cvp_rs.parse_features(data, src, tgt, "seams.json")
+    tr = cvp_rs.transfer(src, tgt, pairs, complete=False, **FORCED)
+    img = tr.cross_map.source_to_target.positions()[tr.pairs.source_vertex]
+    err = np.linalg.norm(img - tgt.positions[tr.pairs.target_vertex], axis=1)
+    assert err.max() <= 1e-9 * tgt.surface().bbox_diagonal

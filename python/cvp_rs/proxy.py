@@ -169,14 +169,16 @@ def with_proxies(
 
 
 def _onto_proxy(obj: Rig | Mesh, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(proxy raw vertices, proxy main vertices) of the original's raw vertices `raw` (all kept)."""
+    """(proxy raw vertices, proxy main vertices) of the original's raw vertices `raw`, whose main
+    vertices are all kept (a raw vertex may be any copy of its welded vertex: a UV seam's)."""
     p = proxied(obj)
     if p is None:
         return raw, obj.surface().main_vertex_of_raw[raw]
-    order = np.argsort(p.raw_of_proxy, kind="stable")
-    at = np.searchsorted(p.raw_of_proxy, raw, sorter=order)
-    v = order[np.minimum(at, len(order) - 1)]
-    assert (p.raw_of_proxy[v] == raw).all(), "a feature vertex was not kept in the proxy"
+    main_of = p.original.surface().main_vertex_of_raw
+    kept = main_of[p.raw_of_proxy]  # ascending: proxy_of keeps main vertices in order
+    want = main_of[np.asarray(raw, np.int64)]
+    v = np.minimum(np.searchsorted(kept, want), len(kept) - 1)
+    assert (kept[v] == want).all(), "a feature vertex was not kept in the proxy"
     return v, obj.surface().main_vertex_of_raw[v]
 
 
