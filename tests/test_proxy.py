@@ -215,3 +215,22 @@ def test_pairs_on_seam_copies_reach_the_proxy(full_and_proxied):
     img = tr.cross_map.source_to_target.positions()[tr.pairs.source_vertex]
     err = np.linalg.norm(img - tgt.positions[tr.pairs.target_vertex], axis=1)
     assert err.max() <= 1e-9 * tgt.surface().bbox_diagonal
+
+
+def test_complete_features_through_proxies_gives_full_mesh_pairs():
+    src, tgt = cvp_rs.load_rig(CESIUM), cvp_rs.load_mesh(SMPL)
+    given = cvp_rs.load_features(CESIUM_PAIRS, src, tgt)
+    done = cvp_rs.complete_features(src, tgt, given, **FORCED)
+    assert len(done) > len(given)
+    # The given pairs come back as given; the added ones are vertices of the full meshes.
+    np.testing.assert_array_equal(done.source_vertex[: len(given)], given.source_vertex)
+    np.testing.assert_array_equal(done.target_vertex[: len(given)], given.target_vertex)
+    ss, ts = src.surface(), tgt.surface()
+    np.testing.assert_array_equal(ss.main_vertex_of_raw[done.source_vertex], done.source_main)
+    np.testing.assert_array_equal(ts.main_vertex_of_raw[done.target_vertex], done.target_main)
+    assert done.registered is not None and done.registered.shape == (len(ss.main_positions), 3)
+    # The lifted registration lies on or near the target (within 3 % of its diagonal).
+    _, _, dist = _core.closest_points(
+        np.ascontiguousarray(done.registered), np.ascontiguousarray(tgt.positions, dtype=np.float64), tgt.faces
+    )
+    assert np.median(dist) < 0.03 * ts.bbox_diagonal
