@@ -215,6 +215,8 @@ def test_pairs_on_seam_copies_reach_the_proxy(full_and_proxied):
     img = tr.cross_map.source_to_target.positions()[tr.pairs.source_vertex]
     err = np.linalg.norm(img - tgt.positions[tr.pairs.target_vertex], axis=1)
     assert err.max() <= 1e-9 * tgt.surface().bbox_diagonal
+    # ... and the report lists them on the copies they were given on.
+    np.testing.assert_array_equal(tr.pairs.source_vertex, ends)
 
 
 def test_complete_features_through_proxies_gives_full_mesh_pairs():

@@ -76,12 +76,7 @@ def complete_features(
         done = complete_features(
             ps, pt, pp, spacing=spacing, max_distance=max_distance, min_bone=min_bone, proxy_above=None
         )
-        out = lift_pairs(done, ps, pt)
-        # The given pairs exactly as given (a seam copy stays that copy, not its welded twin).
-        k = len(fp)
-        sv, tv = out.source_vertex.copy(), out.target_vertex.copy()
-        sv[:k], tv[:k] = fp.source_vertex, fp.target_vertex
-        return replace(out, source_vertex=sv, target_vertex=tv)
+        return lift_pairs(done, ps, pt, given=fp)
     ss, ts = src.surface(), tgt.surface()
     d = _core.complete_features(
         ss.handle(),

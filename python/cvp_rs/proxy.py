@@ -253,11 +253,19 @@ def _lift_patches(hits: _Hits, stand_in_patch: np.ndarray) -> np.ndarray:
     return out
 
 
-def lift_pairs(pairs: FeaturePairs, source: Rig | Mesh, target: Rig | Mesh) -> FeaturePairs:
+def lift_pairs(
+    pairs: FeaturePairs, source: Rig | Mesh, target: Rig | Mesh, given: FeaturePairs | None = None
+) -> FeaturePairs:
     """Pairs on the stand-ins as pairs on the originals (every proxy vertex is an original one);
-    the registration, when there is one, lifted to the source's main vertices."""
+    the registration, when there is one, lifted to the source's main vertices. The first
+    ``len(given)`` pairs get `given`'s raw vertices back exactly (a UV seam's copy stays that
+    copy rather than its welded twin)."""
     sv, ss = _to_original(source, pairs.source_vertex)
     tv, ts = _to_original(target, pairs.target_vertex)
+    if given is not None:
+        k = len(given)
+        sv, tv = sv.copy(), tv.copy()
+        sv[:k], tv[:k] = given.source_vertex, given.target_vertex
     registered = pairs.registered
     if registered is not None and proxied(source) is not None:
         reg = np.zeros((len(source.positions), 3))

@@ -160,7 +160,7 @@ def transfer(
     guide = map_pairs.registered if complete and not mirrored else None
     cm = cross_parameterize(map_src, map_tgt, map_pairs, guide=guide)
     if proxies:
-        pairs = lift_pairs(map_pairs, map_src, map_tgt)
+        pairs = lift_pairs(map_pairs, map_src, map_tgt, given=given_pairs)
         cm = lift_cross_map(cm, pairs)
     else:
         pairs = map_pairs
