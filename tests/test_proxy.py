@@ -232,7 +232,6 @@ def test_complete_features_through_proxies_gives_full_mesh_pairs():
     np.testing.assert_array_equal(ts.main_vertex_of_raw[done.target_vertex], done.target_main)
     assert done.registered is not None and done.registered.shape == (len(ss.main_positions), 3)
     # The lifted registration lies on or near the target (within 3 % of its diagonal).
-    _, _, dist = _core.closest_points(
-        np.ascontiguousarray(done.registered), np.ascontiguousarray(tgt.positions, dtype=np.float64), tgt.faces
-    )
+    reg = np.ascontiguousarray(done.registered)
+    _, _, dist = _core.closest_points(reg, np.ascontiguousarray(tgt.positions, dtype=np.float64), tgt.faces)
     assert np.median(dist) < 0.03 * ts.bbox_diagonal
