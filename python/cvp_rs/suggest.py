@@ -316,11 +316,28 @@ def target_frame(
     # read with the sign the source shows in its own frame (toes ahead of the ankles, head ahead
     # of the middle: decisive when the two differ in shape but not in anatomy).
     rot = np.stack([left, up, fwd])
-    d_as, d_flip = (match.distance(r, center) for r in (rot, rot * np.array([[-1.0], [1.0], [-1.0]])))
-    shape_vote = float(np.clip((d_flip - d_as) / max(d_flip + d_as, 1e-12) / 0.05, -1.0, 1.0))
+
+    def lean_rot(r: np.ndarray, a: float) -> np.ndarray:
+        u = np.cos(a) * r[1] + np.sin(a) * r[2]
+        return np.stack([r[0], u, np.cross(r[0], u)])
+
+    # Each facing at its own best lean: a folded body matches the source's shape only once
+    # leaned, and unleaned it may match better facing the wrong way.
+    leans = np.radians(np.arange(-24.0, 24.01, 6.0))
+    d_as, d_flip = (
+        min(match.distance(lean_rot(r, a), center) for a in leans)
+        for r in (rot, rot * np.array([[-1.0], [1.0], [-1.0]]))
+    )
+    shape_raw = (d_flip - d_as) / max(d_flip + d_as, 1e-12)
+    shape_vote = float(np.clip(shape_raw / 0.05, -1.0, 1.0))
     want = facing_cue(reference, t_kind)
     got = facing_cue(coords, t_kind)
     cue_vote = float(np.clip(got * np.sign(want) / 0.03, -1.0, 1.0))
+    if t_kind == "quadruped":
+        # A quadruped's head end differs from its tail end in shape far more than a biped's
+        # front from its back: the shape decides, the head-height cue (which a body bent
+        # nose-down turns around) only breaks a near tie.
+        cue_vote *= 0.5
     vote = shape_vote + cue_vote
     if vote < 0:
         left, fwd = -left, -fwd
