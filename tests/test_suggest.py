@@ -150,7 +150,7 @@ def test_cli_features_suggest_then_transfer(tmp_path):
         text=True,
     )
     assert run.returncode == 0, run.stderr
-    assert "biped: 8 landmarks suggested" in run.stderr and "target frame (confidence" in run.stderr
+    assert "biped: 9 landmarks suggested" in run.stderr and "target frame (confidence" in run.stderr
     doc = json.loads(out.read_text())
     assert all("confidence" in p and p["reason"] for p in doc["pairs"]) and doc["notes"]
     assert (tmp_path / "p.png").stat().st_size > 10_000

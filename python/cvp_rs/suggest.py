@@ -22,17 +22,20 @@ Frames, no file axis assumed:
 Kind (:func:`shape_kind`): a standing biped spans more across than front to back, a quadruped is
 narrowest across; the source's and the target's must agree (``kind=`` overrides).
 
-Landmarks in frame coordinates (x left, y up, z forward), ties within 0.5 % of the extent to the
-lowest vertex index:
+Landmarks in frame coordinates (x left, y up, z forward). An extreme is not the single most
+extreme vertex (a flat crown, fingertip cluster or heel has none that a frame turned by a degree,
+or a remesh of the same shape, would pick again) but the *middle of its band*: of the vertices
+within 1 % of the largest extent of the extreme, the one nearest their centroid weighted by
+vertex area × how far into the band each lies (:func:`_band_pick`):
 
-- biped (8): ``head_top`` highest; ``face_front`` most forward in the top 12 % of the height;
-  ``l_hand`` / ``r_hand`` farthest left / right; ``l_toe`` / ``r_toe`` and ``l_heel`` /
-  ``r_heel`` most forward / backward within 4 % of the height above the lowest vertex, on each
-  side of the mid-plane;
-- quadruped (9): ``nose`` most forward in the upper half; ``tail_tip`` most backward;
-  ``head_top`` highest mid-strip vertex in the front 35 %; ``l_ear`` / ``r_ear`` highest on each
-  side in the front half; four paws: per quadrant around the area centroid, the vertex nearest
-  the mean of the quadrant's lowest 2 % (the middle of the sole).
+- biped (9): ``head_top`` top; ``face_front`` front of the top 12 % of the height; ``l_hand`` /
+  ``r_hand`` left / right tips; ``l_toe`` / ``r_toe`` and ``l_heel`` / ``r_heel`` front / back
+  of the lowest 4 % of the height on each side of the mid-plane; ``crotch`` the highest vertex
+  of the shortest edge path between the toes (where the legs part; none when that path stays
+  within 20 % of the floor: a robe);
+- quadruped (9): ``nose`` front of the upper half; ``tail_tip`` back; ``head_top`` top of the
+  mid-strip in the front 35 %; ``l_ear`` / ``r_ear`` top of each side of the front half; four
+  paws: per quadrant around the area centroid, the middle of its lowest 2 % (the sole).
 
 Each pair carries a confidence (0–1: how clearly the frame was decided, times how clearly the
 landmark stands out) and its rule as the reason; a suggestion below :data:`CONFIDENT` is
@@ -70,7 +73,7 @@ MIRROR_TIE = 1.5
 #: A character's extremities reach at least this far from its centre, × its RMS radius.
 MIN_EXTREMITY = 1.35
 SIDE_TOKENS = {"l": 1.0, "left": 1.0, "r": -1.0, "right": -1.0}
-BIPED_NAMES = ["head_top", "face_front", "l_hand", "r_hand", "l_toe", "r_toe", "l_heel", "r_heel"]
+BIPED_NAMES = ["head_top", "face_front", "l_hand", "r_hand", "l_toe", "r_toe", "l_heel", "r_heel", "crotch"]
 QUADRUPED_NAMES = [
     "nose",
     "tail_tip",
@@ -431,43 +434,105 @@ def shape_kind(v: np.ndarray, f: np.ndarray, sym: Symmetry | None = None) -> tup
     return kind, ratio
 
 
-def _pick(mask: np.ndarray, score: np.ndarray, tol: float, tie: np.ndarray) -> int:
-    """The vertex in `mask` with the largest `score`; within `tol` of it the smallest `tie`, then
-    the lowest index; -1 for an empty mask."""
+#: Width of a landmark's band, as a share of the largest frame extent (module docs).
+BAND = 0.01
+
+
+def vertex_areas(v: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """A third of the area of the faces around each vertex (zero on unused vertices)."""
+    _, area = _area_weights(v, f)
+    out = np.zeros(len(v))
+    for k in range(3):
+        np.add.at(out, f[:, k], area / 3.0)
+    return out
+
+
+def _band_pick(c: np.ndarray, area: np.ndarray, mask: np.ndarray, score: np.ndarray, band: float) -> int:
+    """The vertex of `mask` nearest the area-weighted centroid of the part of `mask` whose
+    `score` lies within `band` of its largest (ties to the lowest index); -1 for an empty mask.
+
+    The middle of a band, not the single extreme vertex: a flat top (a crown, a fingertip
+    cluster, a heel) has no stable extreme vertex, a frame turned by a degree or another mesh of
+    the same shape picks one far away; the band's area centroid moves continuously with both."""
     idx = np.flatnonzero(mask)
     if not len(idx):
         return -1
     s = score[idx]
-    near = idx[s >= s.max() - tol]
-    return int(near[np.lexsort((near, tie[near]))[0]])
+    sel = s >= s.max() - band
+    top = idx[sel]
+    w = area[top]
+    w = w * (s[sel] - (s.max() - band)) / band
+    mid = (c[top] * w[:, None]).sum(0) / w.sum() if w.sum() > 0 else c[top].mean(0)
+    d = ((c[top] - mid) ** 2).sum(1)
+    return int(top[np.lexsort((top, d))[0]])
 
 
-def place_biped(c: np.ndarray) -> dict[str, tuple[int, str]]:
-    """The 8 biped landmarks (module docs) of frame coordinates `c`: name → (vertex, rule)."""
+def place_biped(c: np.ndarray, f: np.ndarray) -> dict[str, tuple[int, str]]:
+    """The 9 biped landmarks (module docs) of frame coordinates `c`: name → (vertex, rule)."""
     lo, hi = c.min(0), c.max(0)
     ext = hi - lo
-    tol = 0.005 * float(ext.max())
+    band = BAND * float(ext.max())
+    area = vertex_areas(c, f)
     x, y, z = c[:, 0] - (lo[0] + hi[0]) / 2, c[:, 1] - lo[1], c[:, 2]
     h = float(ext[1])
     every = np.ones(len(c), bool)
-    idx = np.arange(len(c), dtype=np.float64)
     rules = {
-        "head_top": (every, y, "the highest vertex"),
-        "face_front": (y >= 0.88 * h, z, "the most forward vertex in the top 12 % of the height"),
-        "l_hand": (every, x, "the vertex farthest to the left"),
-        "r_hand": (every, -x, "the vertex farthest to the right"),
+        "head_top": (every, y, "the middle of the top of the head"),
+        "face_front": (y >= 0.88 * h, z, "the middle of the front of the face (top 12 % of the height)"),
+        "l_hand": (every, x, "the middle of the leftmost tip"),
+        "r_hand": (every, -x, "the middle of the rightmost tip"),
     }
     sole = y <= 0.04 * h
     for side, m in (("l", x > 0), ("r", x < 0)):
         word = "left" if side == "l" else "right"
-        rules[f"{side}_toe"] = (sole & m, z, f"the most forward vertex of the {word} sole (lowest 4 %)")
-        rules[f"{side}_heel"] = (sole & m, -z, f"the most backward vertex of the {word} sole (lowest 4 %)")
+        rules[f"{side}_toe"] = (sole & m, z, f"the middle of the front of the {word} sole (lowest 4 %)")
+        rules[f"{side}_heel"] = (sole & m, -z, f"the middle of the back of the {word} sole (lowest 4 %)")
     out = {}
     for name, (mask, score, why) in rules.items():
-        v = _pick(mask, score, tol, idx)
+        v = _band_pick(c, area, mask, score, band)
         if v >= 0:
             out[name] = (v, why)
+    if "l_toe" in out and "r_toe" in out:
+        path = edge_path(c, f, out["l_toe"][0], out["r_toe"][0])
+        if len(path):
+            top = path[np.lexsort((path, -y[path]))[0]]
+            # Legs joined (a robe) give a path along the floor: no crotch.
+            if y[top] >= 0.2 * h:
+                out["crotch"] = (int(top), "the highest point of the shortest path between the toes")
     return out
+
+
+def edge_path(v: np.ndarray, f: np.ndarray, a: int, b: int) -> np.ndarray:
+    """The vertices of the shortest edge path from `a` to `b` (Dijkstra; empty if none)."""
+    import heapq
+
+    e = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1), axis=0)
+    w = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1)
+    order = np.argsort(np.concatenate([e[:, 0], e[:, 1]]), kind="stable")
+    nbr = np.concatenate([e[:, 1], e[:, 0]])[order].tolist()
+    wt = np.concatenate([w, w])[order].tolist()
+    start = np.searchsorted(np.concatenate([e[:, 0], e[:, 1]])[order], np.arange(len(v) + 1)).tolist()
+    dist = [float("inf")] * len(v)
+    prev = [-1] * len(v)
+    dist[a] = 0.0
+    heap = [(0.0, a)]
+    while heap:
+        d, x = heapq.heappop(heap)
+        if x == b:
+            break
+        if d > dist[x]:
+            continue
+        for k in range(start[x], start[x + 1]):
+            y, nd = nbr[k], d + wt[k]
+            if nd < dist[y]:
+                dist[y], prev[y] = nd, x
+                heapq.heappush(heap, (nd, y))
+    if prev[b] < 0 and a != b:
+        return np.zeros(0, dtype=np.int64)
+    out = [b]
+    while out[-1] != a:
+        out.append(prev[out[-1]])
+    return np.array(out[::-1], dtype=np.int64)
 
 
 def place_quadruped(c: np.ndarray, f: np.ndarray) -> dict[str, tuple[int, str]]:
@@ -478,38 +543,32 @@ def place_quadruped(c: np.ndarray, f: np.ndarray) -> dict[str, tuple[int, str]]:
     fw = c[:, 2] - mid[2]
     lf = c[:, 0] - mid[0]
     big_h, big_l, big_w = float(np.ptp(u)), float(np.ptp(fw)), float(np.ptp(lf))
+    band = BAND * max(big_h, big_l, big_w)
+    area = vertex_areas(c, f)
     strip = np.abs(lf) <= 0.15 * big_w
-    off_mid = np.abs(lf)
-    tl, th = 0.005 * big_l, 0.005 * big_h
     out: dict[str, tuple[int, str]] = {}
 
-    def put(name: str, mask: np.ndarray, score: np.ndarray, tol: float, tie: np.ndarray, why: str) -> None:
-        v = _pick(mask, score, tol, tie)
+    def put(name: str, mask: np.ndarray, score: np.ndarray, why: str, width: float = band) -> None:
+        v = _band_pick(c, area, mask, score, width)
         if v >= 0:
             out[name] = (v, why)
 
-    put("nose", u >= big_h / 2, fw, tl, off_mid, "the most forward vertex in the upper half")
-    put("tail_tip", np.ones(len(c), bool), -fw, tl, off_mid, "the most backward vertex")
+    put("nose", u >= big_h / 2, fw, "the middle of the front tip in the upper half")
+    put("tail_tip", np.ones(len(c), bool), -fw, "the middle of the back tip")
     front35 = fw >= fw.max() - 0.35 * big_l
-    put("head_top", strip & front35, u, th, off_mid, "the highest mid-line vertex in the front 35 %")
+    put("head_top", strip & front35, u, "the middle of the top of the mid-line in the front 35 %")
     front = fw >= (fw.max() + fw.min()) / 2
     for side, sign in (("l", 1.0), ("r", -1.0)):
         m = front & (sign * lf > 0)
-        if m.any():
-            centre = np.abs(sign * lf - (sign * lf[m]).mean())
-            word = "left" if side == "l" else "right"
-            put(f"{side}_ear", m, u, th, centre, f"the highest vertex on the {word} of the front half")
+        word = "left" if side == "l" else "right"
+        put(f"{side}_ear", m, u, f"the middle of the top on the {word} of the front half")
     cen = area_centroid(c, f)
     cf, cl = cen[2] - mid[2], cen[0] - mid[0]
     for end, fs in (("front", 1.0), ("hind", -1.0)):
         for side, ls in (("l", 1.0), ("r", -1.0)):
-            q = np.flatnonzero((fs * (fw - cf) > 0) & (ls * (lf - cl) > 0))
-            if not len(q):
-                continue
-            sole = q[u[q] <= u[q].min() + 0.02 * big_h]
-            d = ((c[sole] - c[sole].mean(0)) ** 2).sum(1)
+            q = (fs * (fw - cf) > 0) & (ls * (lf - cl) > 0)
             word = ("left" if side == "l" else "right") + " " + end
-            out[f"{side}_{end}_paw"] = (int(sole[np.lexsort((sole, d))[0]]), f"the middle of the {word} sole")
+            put(f"{side}_{end}_paw", q, -u, f"the middle of the {word} sole", 0.02 * big_h)
     return out
 
 
@@ -618,7 +677,7 @@ def suggest_features(
     else:
         tframe, _ = target_frame(tv, tf, sframe.coords(sv), sf, kind, t_sym)
     sc, tc = sframe.coords(sv), tframe.coords(tv)
-    place = (lambda c, f: place_biped(c)) if kind == "biped" else place_quadruped
+    place = place_biped if kind == "biped" else place_quadruped
     s_pts, t_pts = place(sc, sf), place(tc, tf)
     if tframe.confidence < CONFIDENT:
         warnings.append(
