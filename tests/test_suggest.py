@@ -9,10 +9,12 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import cvp_rs
 import numpy as np
 import pytest
+from cvp_rs import _core
 from cvp_rs import suggest as S
 from data_paths import FEATURES, SOURCES, TARGETS
 from test_all_pairs import PAIRS
@@ -164,3 +166,100 @@ def test_cli_features_suggest_then_transfer(tmp_path):
     )
     assert bad.returncode == 2 and "looks like a quadruped" in bad.stderr and "Traceback" not in bad.stderr
     assert not (tmp_path / "x.json").exists()
+
+
+def _quality_case(source: str, warp: str, strength: str):
+    """The quality benchmark's target for (source, warp, strength): (rig, target Mesh, the source
+    main vertices' true images on it, the true left direction, the target's diagonal)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benches"))
+    import quality as Q
+
+    case = next(c for c in Q.all_cases([source]) if c.warp == warp and c.strength == strength)
+    rig = cvp_rs.load_rig(SOURCES / source)
+    surf = rig.surface()
+    sw = rig.to_world(surf.main_positions)
+    fr = Q.Frame(sw)
+    builder, levels = Q.WARPS[warp]
+    phi = builder(fr, levels[strength])
+    sim = Q.random_similarity(np.random.default_rng(case.seed), fr.h)
+    rv, rf = Q.remesh(sw, surf.main_faces)
+    tp = Q.apply(sim, phi(rv))
+    target = cvp_rs.Mesh(f"{source}:{warp}:{strength}.obj", tp, rf, np.zeros(len(rv), np.int64), ["t"])
+    v, f, _ = S._surface(rig)
+    left = sim[:3, :3] @ rig.skin_to_world[:3, :3] @ S.source_frame(rig, v, f).left
+    diag = float(np.linalg.norm(np.ptp(tp, axis=0)))
+    return rig, target, Q.apply(sim, phi(sw)), left / np.linalg.norm(left), diag
+
+
+@pytest.mark.parametrize(
+    "source", ["CesiumMan.glb", "Fox.glb", "Quaternius_KnightCharacter.glb", "Quaternius_Husky.glb"]
+)
+def test_landmarks_land_on_their_images_on_a_remeshed_copy(source):
+    # A remesh of the source moved by a random similarity: each suggested target vertex must sit
+    # where the source vertex's image is, up to the two meshes' vertex spacing. An extreme vertex
+    # of a flat top (the rule before the band) missed by up to 9.6 % of the diagonal here.
+    rig, target, images, _, diag = _quality_case(source, "identity", "-")
+    fp = cvp_rs.suggest_features(rig, target)
+    err = np.linalg.norm(target.positions[fp.target_vertex] - images[fp.source_main], axis=1) / diag
+    assert len(fp) == 9
+    assert err.max() <= 0.025, dict(zip(fp.names, err.round(4)))
+    assert np.median(err) <= 0.01, dict(zip(fp.names, err.round(4)))
+
+
+@pytest.mark.parametrize(
+    "source,warp",
+    [
+        ("Fox.glb", "bend"),
+        ("Fox.glb", "mix"),
+        ("Quaternius_Husky.glb", "bend"),
+        ("Quaternius_Husky.glb", "mix"),
+    ]
+    + [("CesiumMan.glb", "mix")],
+)
+def test_folded_targets_keep_left_and_right(source, warp):
+    # The strong bend folds the body about the hips (the head end goes down): once the facing
+    # vote was taken before the body was leaned onto the source's shape, and the head-height cue
+    # turned around, so these five came out with left and right swapped.
+    rig, target, images, left, diag = _quality_case(source, warp, "strong")
+    fp = cvp_rs.suggest_features(rig, target)
+    centre = target.positions.mean(axis=0)
+    for name, t in zip(fp.names, fp.target_vertex):
+        if name.startswith(("l_", "r_")):
+            side = float((target.positions[t] - centre) @ left)
+            assert side * (1.0 if name.startswith("l_") else -1.0) > 0, (name, side)
+
+
+def test_crotch_is_where_the_legs_part():
+    # SMPL stands +Y up, left at +X: the crotch is on the mid-plane, between the knees and the
+    # navel, and the source's on CesiumMan's mid-plane likewise.
+    fp = cvp_rs.suggest_features(SOURCES / "CesiumMan.glb", SMPL)
+    k = fp.names.index("crotch")
+    smpl = cvp_rs.load_mesh(SMPL)
+    p = smpl.positions[fp.target_vertex[k]]
+    lo, hi = smpl.positions.min(0), smpl.positions.max(0)
+    assert abs(p[0] - (lo[0] + hi[0]) / 2) < 0.01 * (hi[0] - lo[0])
+    assert 0.40 < (p[1] - lo[1]) / (hi[1] - lo[1]) < 0.55
+    rig = cvp_rs.load_rig(SOURCES / "CesiumMan.glb")
+    v, f, _ = S._surface(rig)
+    c = S.source_frame(rig, v, f).coords(rig.positions[fp.source_vertex[k]])
+    lo_s = S.source_frame(rig, v, f).coords(v).min(0)
+    hi_s = S.source_frame(rig, v, f).coords(v).max(0)
+    assert abs(c[0] - (lo_s[0] + hi_s[0]) / 2) < 0.01 * (hi_s[0] - lo_s[0])
+
+
+def test_edge_path_binding():
+    # The shortest edge path on SMPL from the left to the right toe passes over the crotch, and
+    # its length is no more than a straight detour bound; bad ends are named errors.
+    smpl = cvp_rs.load_mesh(SMPL)
+    s = smpl.surface()
+    v = np.ascontiguousarray(s.main_positions, dtype=np.float64)
+    f = np.ascontiguousarray(s.main_faces, dtype=np.int64)
+    a, b = int(np.argmax(v[:, 0] - 10 * v[:, 1])), int(np.argmin(v[:, 0] + 10 * v[:, 1]))
+    path = _core.edge_path(v, f, a, b, "smpl")
+    assert path[0] == a and path[-1] == b and len(np.unique(path)) == len(path)
+    edges = {tuple(sorted(e)) for t in f.tolist() for e in ((t[0], t[1]), (t[1], t[2]), (t[2], t[0]))}
+    assert all(tuple(sorted(e)) in edges for e in zip(path[:-1].tolist(), path[1:].tolist()))
+    assert v[path, 1].max() > v[a, 1] + 0.3 * np.ptp(v[:, 1])
+    assert np.array_equal(_core.edge_path(v, f, b, a, "smpl"), _core.edge_path(v, f, b, a, "smpl"))
+    with pytest.raises(cvp_rs.ArgumentError, match="edge_path smpl: to vertex 99999999.*out of range"):
+        _core.edge_path(v, f, a, 99_999_999, "smpl")

@@ -37,6 +37,7 @@ __all__ = [
     "build_envelope",
     "closest_points",
     "decimate",
+    "edge_path",
     "ClosestPointMesh",
     "smooth_over_edges",
     "reproject_map",
@@ -229,6 +230,10 @@ def decimate(
     positions: _F64, faces: _I64, target_vertices: int, locked: _I64, mesh: str
 ) -> tuple[_I64, _I64]:
     """(kept input vertices, faces over them): half-edge-collapse decimation (cvp_core::mesh::decimate)."""
+
+def edge_path(positions: _F64, faces: _I64, start: int, end: int, mesh: str) -> _I64:
+    """Vertices of the shortest edge path start → end, both included; empty if unreachable
+    (cvp_core::mesh::geodesic::edge_path)."""
 
 def closest_points(points: _F64, positions: _F64, faces: _I64) -> tuple[_I64, _F64, _F64]:
     """(face, bary (N, 3), distance) of the closest point of the mesh to every point."""

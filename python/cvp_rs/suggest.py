@@ -493,46 +493,13 @@ def place_biped(c: np.ndarray, f: np.ndarray) -> dict[str, tuple[int, str]]:
         if v >= 0:
             out[name] = (v, why)
     if "l_toe" in out and "r_toe" in out:
-        path = edge_path(c, f, out["l_toe"][0], out["r_toe"][0])
+        path = _core.edge_path(_c(c), _c(f, np.int64), out["l_toe"][0], out["r_toe"][0], "suggest")
         if len(path):
             top = path[np.lexsort((path, -y[path]))[0]]
             # Legs joined (a robe) give a path along the floor: no crotch.
             if y[top] >= 0.2 * h:
                 out["crotch"] = (int(top), "the highest point of the shortest path between the toes")
     return out
-
-
-def edge_path(v: np.ndarray, f: np.ndarray, a: int, b: int) -> np.ndarray:
-    """The vertices of the shortest edge path from `a` to `b` (Dijkstra; empty if none)."""
-    import heapq
-
-    e = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1), axis=0)
-    w = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1)
-    order = np.argsort(np.concatenate([e[:, 0], e[:, 1]]), kind="stable")
-    nbr = np.concatenate([e[:, 1], e[:, 0]])[order].tolist()
-    wt = np.concatenate([w, w])[order].tolist()
-    start = np.searchsorted(np.concatenate([e[:, 0], e[:, 1]])[order], np.arange(len(v) + 1)).tolist()
-    dist = [float("inf")] * len(v)
-    prev = [-1] * len(v)
-    dist[a] = 0.0
-    heap = [(0.0, a)]
-    while heap:
-        d, x = heapq.heappop(heap)
-        if x == b:
-            break
-        if d > dist[x]:
-            continue
-        for k in range(start[x], start[x + 1]):
-            y, nd = nbr[k], d + wt[k]
-            if nd < dist[y]:
-                dist[y], prev[y] = nd, x
-                heapq.heappush(heap, (nd, y))
-    if prev[b] < 0 and a != b:
-        return np.zeros(0, dtype=np.int64)
-    out = [b]
-    while out[-1] != a:
-        out.append(prev[out[-1]])
-    return np.array(out[::-1], dtype=np.int64)
 
 
 def place_quadruped(c: np.ndarray, f: np.ndarray) -> dict[str, tuple[int, str]]:

@@ -5,6 +5,7 @@ use cvp_core::error::CvpError;
 use cvp_core::mesh::bvh::{ClosestPoint, FaceBvh};
 use cvp_core::mesh::decimate::decimate as core_decimate;
 use cvp_core::mesh::envelope::{build_envelope as core_build_envelope, EnvelopeOptions};
+use cvp_core::mesh::geodesic::edge_path as core_edge_path;
 use glam::DVec3;
 use numpy::PyReadonlyArray2;
 use pyo3::prelude::*;
@@ -72,6 +73,24 @@ pub fn decimate<'py>(
         arr1(py, d.kept.iter().map(|&v| v as i64).collect()).into_any(),
         faces_to_numpy(py, &d.faces)?,
     ))
+}
+
+/// The vertices (int64, both ends included) of the shortest edge path from `start` to `end`
+/// over `positions`/`faces` (`cvp_core::mesh::geodesic::edge_path`); empty when `end` cannot be
+/// reached. `mesh` names the mesh in errors.
+#[pyfunction]
+pub fn edge_path<'py>(
+    py: Python<'py>,
+    positions: PyReadonlyArray2<'py, f64>,
+    faces: PyReadonlyArray2<'py, i64>,
+    start: u32,
+    end: u32,
+    mesh: &str,
+) -> PyResult<Bound<'py, PyAny>> {
+    let p = points_from_numpy("edge_path", "positions", &positions)?;
+    let f = faces_from_numpy("edge_path", &faces, p.len())?;
+    let path = run(py, "edge_path", || core_edge_path(mesh, &p, &f, start, end))?;
+    Ok(arr1(py, path.iter().map(|&v| v as i64).collect()).into_any())
 }
 
 type Hits<'py> = (Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>);

@@ -6,6 +6,7 @@ pub mod decimate;
 pub mod envelope;
 #[cfg(feature = "solve")]
 pub mod fit;
+pub mod geodesic;
 pub mod surface;
 pub mod topology;
 mod tri_mesh;
