@@ -247,19 +247,23 @@ def test_crotch_is_where_the_legs_part():
     assert abs(c[0] - (lo_s[0] + hi_s[0]) / 2) < 0.01 * (hi_s[0] - lo_s[0])
 
 
-def test_edge_path_binding():
-    # The shortest edge path on SMPL from the left to the right toe passes over the crotch, and
-    # its length is no more than a straight detour bound; bad ends are named errors.
+def test_lowest_pass_binding():
+    # On SMPL (+Y up) the lowest pass between the two feet is the crotch: on the mid-plane, about
+    # half-way up; an isolated vertex is never reached; bad input is a named error.
     smpl = cvp_rs.load_mesh(SMPL)
     s = smpl.surface()
     v = np.ascontiguousarray(s.main_positions, dtype=np.float64)
     f = np.ascontiguousarray(s.main_faces, dtype=np.int64)
-    a, b = int(np.argmax(v[:, 0] - 10 * v[:, 1])), int(np.argmin(v[:, 0] + 10 * v[:, 1]))
-    path = _core.edge_path(v, f, a, b, "smpl")
-    assert path[0] == a and path[-1] == b and len(np.unique(path)) == len(path)
-    edges = {tuple(sorted(e)) for t in f.tolist() for e in ((t[0], t[1]), (t[1], t[2]), (t[2], t[0]))}
-    assert all(tuple(sorted(e)) in edges for e in zip(path[:-1].tolist(), path[1:].tolist()))
-    assert v[path, 1].max() > v[a, 1] + 0.3 * np.ptp(v[:, 1])
-    assert np.array_equal(_core.edge_path(v, f, b, a, "smpl"), _core.edge_path(v, f, b, a, "smpl"))
-    with pytest.raises(cvp_rs.ArgumentError, match="edge_path smpl: to vertex 99999999.*out of range"):
-        _core.edge_path(v, f, a, 99_999_999, "smpl")
+    a, b = int(np.argmin(v[:, 1] - 0.1 * v[:, 0])), int(np.argmin(v[:, 1] + 0.1 * v[:, 0]))
+    assert v[a, 0] > 0 > v[b, 0]
+    y = v[:, 1]
+    p = _core.lowest_pass(y[::-1][::-1], f, a, b, "smpl")  # a strided view is read as is
+    lo, hi = v.min(0), v.max(0)
+    assert abs(v[p, 0] - (lo[0] + hi[0]) / 2) < 0.02 * (hi[0] - lo[0])
+    assert 0.40 < (v[p, 1] - lo[1]) / (hi[1] - lo[1]) < 0.55
+    alone = np.concatenate([y, [0.0]])
+    assert _core.lowest_pass(alone, f, a, len(y), "smpl") == -1
+    with pytest.raises(cvp_rs.ArgumentError, match="lowest_pass smpl: vertex b = 99999999: out of range"):
+        _core.lowest_pass(y, f, a, 99_999_999, "smpl")
+    with pytest.raises(cvp_rs.MeshError, match="smpl: vertex 0: height is not finite"):
+        _core.lowest_pass(np.where(np.arange(len(y)) == 0, np.nan, y), f, a, b, "smpl")

@@ -37,7 +37,7 @@ __all__ = [
     "build_envelope",
     "closest_points",
     "decimate",
-    "edge_path",
+    "lowest_pass",
     "ClosestPointMesh",
     "smooth_over_edges",
     "reproject_map",
@@ -231,9 +231,9 @@ def decimate(
 ) -> tuple[_I64, _I64]:
     """(kept input vertices, faces over them): half-edge-collapse decimation (cvp_core::mesh::decimate)."""
 
-def edge_path(positions: _F64, faces: _I64, start: int, end: int, mesh: str) -> _I64:
-    """Vertices of the shortest edge path start → end, both included; empty if unreachable
-    (cvp_core::mesh::geodesic::edge_path)."""
+def lowest_pass(height: _F64, faces: _I64, a: int, b: int, mesh: str) -> int:
+    """The vertex at which `a` and `b` first connect in the sublevel sets of `height`, -1 if
+    never (cvp_core::mesh::sublevel::lowest_pass)."""
 
 def closest_points(points: _F64, positions: _F64, faces: _I64) -> tuple[_I64, _F64, _F64]:
     """(face, bary (N, 3), distance) of the closest point of the mesh to every point."""

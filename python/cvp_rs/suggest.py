@@ -30,9 +30,11 @@ vertex area × how far into the band each lies (:func:`_band_pick`):
 
 - biped (9): ``head_top`` top; ``face_front`` front of the top 12 % of the height; ``l_hand`` /
   ``r_hand`` left / right tips; ``l_toe`` / ``r_toe`` and ``l_heel`` / ``r_heel`` front / back
-  of the lowest 4 % of the height on each side of the mid-plane; ``crotch`` the highest vertex
-  of the shortest edge path between the toes (where the legs part; none when that path stays
-  within 20 % of the floor: a robe);
+  of the lowest 4 % of the height on each side of the mid-plane; ``crotch`` where the legs
+  part: the lowest pass between the toes (the vertex at which they first connect when the
+  surface is filled from the floor up, :func:`cvp_rs._core.lowest_pass`), then of the vertices
+  at its height the one nearest the body's vertical axis (a box-modelled seat is flat); none
+  when the pass lies in the lowest 20 % (a robe);
 - quadruped (9): ``nose`` front of the upper half; ``tail_tip`` back; ``head_top`` top of the
   mid-strip in the front 35 %; ``l_ear`` / ``r_ear`` top of each side of the front half; four
   paws: per quadrant around the area centroid, the middle of its lowest 2 % (the sole).
@@ -493,12 +495,15 @@ def place_biped(c: np.ndarray, f: np.ndarray) -> dict[str, tuple[int, str]]:
         if v >= 0:
             out[name] = (v, why)
     if "l_toe" in out and "r_toe" in out:
-        path = _core.edge_path(_c(c), _c(f, np.int64), out["l_toe"][0], out["r_toe"][0], "suggest")
-        if len(path):
-            top = path[np.lexsort((path, -y[path]))[0]]
-            # Legs joined (a robe) give a path along the floor: no crotch.
-            if y[top] >= 0.2 * h:
-                out["crotch"] = (int(top), "the highest point of the shortest path between the toes")
+        s_v = _core.lowest_pass(_c(y), _c(f, np.int64), out["l_toe"][0], out["r_toe"][0], "suggest")
+        if s_v >= 0 and y[s_v] >= 0.2 * h:
+            # The crotch bottom may be flat (a box-modelled seat): of the vertices at the
+            # saddle's height (within the band), the one nearest the body's vertical axis.
+            slab = np.abs(y - y[s_v]) <= band
+            d = x**2 + (z - area_centroid(c, f)[2]) ** 2
+            idx = np.flatnonzero(slab)
+            why = "where the legs part: the lowest pass between the toes"
+            out["crotch"] = (int(idx[np.lexsort((idx, d[idx]))[0]]), why)
     return out
 
 

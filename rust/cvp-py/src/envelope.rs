@@ -5,7 +5,7 @@ use cvp_core::error::CvpError;
 use cvp_core::mesh::bvh::{ClosestPoint, FaceBvh};
 use cvp_core::mesh::decimate::decimate as core_decimate;
 use cvp_core::mesh::envelope::{build_envelope as core_build_envelope, EnvelopeOptions};
-use cvp_core::mesh::geodesic::edge_path as core_edge_path;
+use cvp_core::mesh::sublevel::lowest_pass as core_lowest_pass;
 use glam::DVec3;
 use numpy::PyReadonlyArray2;
 use pyo3::prelude::*;
@@ -75,22 +75,22 @@ pub fn decimate<'py>(
     ))
 }
 
-/// The vertices (int64, both ends included) of the shortest edge path from `start` to `end`
-/// over `positions`/`faces` (`cvp_core::mesh::geodesic::edge_path`); empty when `end` cannot be
-/// reached. `mesh` names the mesh in errors.
+/// The lowest pass between vertices `a` and `b` of the height function `height` (N,) over
+/// `faces` (`cvp_core::mesh::sublevel::lowest_pass`): the vertex at which they first connect in
+/// the sublevel sets, or -1 when they never do. `mesh` names the mesh in errors.
 #[pyfunction]
-pub fn edge_path<'py>(
+pub fn lowest_pass<'py>(
     py: Python<'py>,
-    positions: PyReadonlyArray2<'py, f64>,
+    height: numpy::PyReadonlyArray1<'py, f64>,
     faces: PyReadonlyArray2<'py, i64>,
-    start: u32,
-    end: u32,
+    a: u32,
+    b: u32,
     mesh: &str,
-) -> PyResult<Bound<'py, PyAny>> {
-    let p = points_from_numpy("edge_path", "positions", &positions)?;
-    let f = faces_from_numpy("edge_path", &faces, p.len())?;
-    let path = run(py, "edge_path", || core_edge_path(mesh, &p, &f, start, end))?;
-    Ok(arr1(py, path.iter().map(|&v| v as i64).collect()).into_any())
+) -> PyResult<i64> {
+    let h: Vec<f64> = height.as_array().iter().copied().collect();
+    let f = faces_from_numpy("lowest_pass", &faces, h.len())?;
+    let pass = run(py, "lowest_pass", || core_lowest_pass(mesh, &h, &f, a, b))?;
+    Ok(pass.map_or(-1, |v| v as i64))
 }
 
 type Hits<'py> = (Bound<'py, PyAny>, Bound<'py, PyAny>, Bound<'py, PyAny>);

@@ -401,7 +401,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(envelope::build_envelope, m)?)?;
     m.add_function(wrap_pyfunction!(envelope::closest_points, m)?)?;
     m.add_function(wrap_pyfunction!(envelope::decimate, m)?)?;
-    m.add_function(wrap_pyfunction!(envelope::edge_path, m)?)?;
+    m.add_function(wrap_pyfunction!(envelope::lowest_pass, m)?)?;
     m.add_class::<envelope::ClosestPointMesh>()?;
     mvc::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;

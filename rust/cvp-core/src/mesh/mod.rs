@@ -6,7 +6,7 @@ pub mod decimate;
 pub mod envelope;
 #[cfg(feature = "solve")]
 pub mod fit;
-pub mod geodesic;
+pub mod sublevel;
 pub mod surface;
 pub mod topology;
 mod tri_mesh;
