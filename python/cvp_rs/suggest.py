@@ -449,28 +449,56 @@ def vertex_areas(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     return out
 
 
-def _band_pick(c: np.ndarray, area: np.ndarray, mask: np.ndarray, score: np.ndarray, band: float) -> int:
-    """The vertex of `mask` nearest the area-weighted centroid of the part of `mask` whose
-    `score` lies within `band` of its largest (ties to the lowest index); -1 for an empty mask.
+@dataclass(frozen=True, eq=False)
+class Landmark:
+    """A landmark placed by its rule: the chosen `vertex`, the rule (`why`), the point the rule
+    aims at (`anchor`, frame coordinates: the middle of a band, a point on the body's axis) and
+    the vertices it chose among (`pool`, indices)."""
+
+    vertex: int
+    why: str
+    anchor: np.ndarray
+    pool: np.ndarray
+
+
+def _band_pick(
+    c: np.ndarray, area: np.ndarray, mask: np.ndarray, score: np.ndarray, band: float, why: str
+) -> Landmark | None:
+    """The vertex of `mask` nearest the centroid of the part of `mask` whose `score` lies within
+    `band` of its largest, each vertex weighted by its area × how far into the band it lies
+    (ties to the lowest index); None for an empty mask.
 
     The middle of a band, not the single extreme vertex: a flat top (a crown, a fingertip
     cluster, a heel) has no stable extreme vertex, a frame turned by a degree or another mesh of
-    the same shape picks one far away; the band's area centroid moves continuously with both."""
+    the same shape picks one far away; the band's centroid moves continuously with both."""
     idx = np.flatnonzero(mask)
     if not len(idx):
-        return -1
+        return None
     s = score[idx]
     sel = s >= s.max() - band
     top = idx[sel]
-    w = area[top]
-    w = w * (s[sel] - (s.max() - band)) / band
+    w = area[top] * (s[sel] - (s.max() - band)) / band
     mid = (c[top] * w[:, None]).sum(0) / w.sum() if w.sum() > 0 else c[top].mean(0)
-    d = ((c[top] - mid) ** 2).sum(1)
-    return int(top[np.lexsort((top, d))[0]])
+    return Landmark(_nearest(c, top, mid), why, mid, top)
 
 
-def place_biped(c: np.ndarray, f: np.ndarray) -> dict[str, tuple[int, str]]:
-    """The 9 biped landmarks (module docs) of frame coordinates `c`: name → (vertex, rule)."""
+def _nearest(c: np.ndarray, pool: np.ndarray, point: np.ndarray) -> int:
+    """The vertex of `pool` nearest `point` (ties to the lowest index)."""
+    d = ((c[pool] - point) ** 2).sum(1)
+    return int(pool[np.lexsort((pool, d))[0]])
+
+
+def snap_like_source(s: Landmark, t: Landmark, sc: np.ndarray, tc: np.ndarray) -> int:
+    """The target vertex for landmark `t` that sits where the source's vertex sits relative to
+    its anchor: the vertex of `t.pool` nearest ``t.anchor + (source vertex − s.anchor)``, the
+    offset scaled per axis by the two bodies' extents. A landmark between vertices (the middle
+    of a low-poly sole) otherwise snaps to any corner on each mesh, a sole's width apart."""
+    k = np.ptp(tc, axis=0) / np.maximum(np.ptp(sc, axis=0), 1e-300)
+    return _nearest(tc, t.pool, t.anchor + (sc[s.vertex] - s.anchor) * k)
+
+
+def place_biped(c: np.ndarray, f: np.ndarray) -> dict[str, Landmark]:
+    """The 9 biped landmarks (module docs) of frame coordinates `c`, by name."""
     lo, hi = c.min(0), c.max(0)
     ext = hi - lo
     band = BAND * float(ext.max())
@@ -491,24 +519,24 @@ def place_biped(c: np.ndarray, f: np.ndarray) -> dict[str, tuple[int, str]]:
         rules[f"{side}_heel"] = (sole & m, -z, f"the middle of the back of the {word} sole (lowest 4 %)")
     out = {}
     for name, (mask, score, why) in rules.items():
-        v = _band_pick(c, area, mask, score, band)
-        if v >= 0:
-            out[name] = (v, why)
+        lm = _band_pick(c, area, mask, score, band, why)
+        if lm is not None:
+            out[name] = lm
     if "l_toe" in out and "r_toe" in out:
-        s_v = _core.lowest_pass(_c(y), _c(f, np.int64), out["l_toe"][0], out["r_toe"][0], "suggest")
+        s_v = _core.lowest_pass(_c(y), _c(f, np.int64), out["l_toe"].vertex, out["r_toe"].vertex, "suggest")
         if s_v >= 0 and y[s_v] >= 0.2 * h:
             # The crotch bottom may be flat (a box-modelled seat): of the vertices at the
             # saddle's height (within the band), the one nearest the body's vertical axis.
-            slab = np.abs(y - y[s_v]) <= band
-            d = x**2 + (z - area_centroid(c, f)[2]) ** 2
-            idx = np.flatnonzero(slab)
+            slab = np.flatnonzero(np.abs(y - y[s_v]) <= band)
+            axis = np.array([(lo[0] + hi[0]) / 2, c[s_v, 1], area_centroid(c, f)[2]])
             why = "where the legs part: the lowest pass between the toes"
-            out["crotch"] = (int(idx[np.lexsort((idx, d[idx]))[0]]), why)
+            d = (c[slab, 0] - axis[0]) ** 2 + (c[slab, 2] - axis[2]) ** 2
+            out["crotch"] = Landmark(int(slab[np.lexsort((slab, d))[0]]), why, axis, slab)
     return out
 
 
-def place_quadruped(c: np.ndarray, f: np.ndarray) -> dict[str, tuple[int, str]]:
-    """The 9 quadruped landmarks (module docs) of frame coordinates `c`: name → (vertex, rule)."""
+def place_quadruped(c: np.ndarray, f: np.ndarray) -> dict[str, Landmark]:
+    """The 9 quadruped landmarks (module docs) of frame coordinates `c`, by name."""
     lo, hi = c.min(0), c.max(0)
     mid = (lo + hi) / 2
     u = c[:, 1] - lo[1]
@@ -518,12 +546,12 @@ def place_quadruped(c: np.ndarray, f: np.ndarray) -> dict[str, tuple[int, str]]:
     band = BAND * max(big_h, big_l, big_w)
     area = vertex_areas(c, f)
     strip = np.abs(lf) <= 0.15 * big_w
-    out: dict[str, tuple[int, str]] = {}
+    out: dict[str, Landmark] = {}
 
     def put(name: str, mask: np.ndarray, score: np.ndarray, why: str, width: float = band) -> None:
-        v = _band_pick(c, area, mask, score, width)
-        if v >= 0:
-            out[name] = (v, why)
+        lm = _band_pick(c, area, mask, score, width, why)
+        if lm is not None:
+            out[name] = lm
 
     put("nose", u >= big_h / 2, fw, "the middle of the front tip in the upper half")
     put("tail_tip", np.ones(len(c), bool), -fw, "the middle of the back tip")
@@ -675,7 +703,7 @@ def suggest_features(
     for n in BIPED_NAMES if kind == "biped" else QUADRUPED_NAMES:
         if n not in s_pts or n not in t_pts or n in names:
             continue
-        a, b = s_pts[n][0], t_pts[n][0]
+        a, b = s_pts[n].vertex, snap_like_source(s_pts[n], t_pts[n], sc, tc)
         ra, rb = int(s_raw[a]), int(t_raw[b])
         if ra in used_s or rb in used_t:
             continue
@@ -690,7 +718,7 @@ def suggest_features(
         ends["source"].append(ra)
         ends["target"].append(rb)
         conf.append(round(tframe.confidence, 3))
-        reasons.append(t_pts[n][1])
+        reasons.append(t_pts[n].why)
     if len(names) < 4:
         raise ArgumentError(
             f"{tgt.path}: only {len(names)} landmarks were found on both meshes (at least 4): "
