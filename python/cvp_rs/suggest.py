@@ -39,6 +39,11 @@ vertex area × how far into the band each lies (:func:`_band_pick`):
   mid-strip in the front 35 %; ``l_ear`` / ``r_ear`` top of each side of the front half; four
   paws: per quadrant around the area centroid, the middle of its lowest 2 % (the sole).
 
+The target's vertex is then snapped *like the source's* (:func:`snap_like_source`): a rule's
+aim often falls between vertices (the middle of a low-poly sole), where each mesh would snap to
+any corner; the target takes the vertex nearest its own aim plus the source vertex's offset
+from the source's aim.
+
 Each pair carries a confidence (0–1: how clearly the frame was decided, times how clearly the
 landmark stands out) and its rule as the reason; a suggestion below :data:`CONFIDENT` is
 reported in ``FeaturePairs.warnings``.
@@ -443,10 +448,7 @@ BAND = 0.01
 def vertex_areas(v: np.ndarray, f: np.ndarray) -> np.ndarray:
     """A third of the area of the faces around each vertex (zero on unused vertices)."""
     _, area = _area_weights(v, f)
-    out = np.zeros(len(v))
-    for k in range(3):
-        np.add.at(out, f[:, k], area / 3.0)
-    return out
+    return np.bincount(f.ravel(), weights=np.repeat(area / 3.0, 3), minlength=len(v))
 
 
 @dataclass(frozen=True, eq=False)
