@@ -82,7 +82,7 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent / "tests"))
 from data_paths import FEATURES, SOURCES, TARGETS, require_data  # noqa: E402
 from place_features import ANSWER_KEY_PAIRS, SPARSE_QUADRUPED, feature_path  # noqa: E402
-from quality import _source_dense, apply, closest_points  # noqa: E402
+from quality import _source_dense, apply, closest_points, remesh  # noqa: E402
 
 SPARSE_BIPED = ["head_top", "l_hand", "r_hand", "l_elbow", "r_elbow", "l_knee", "r_knee", "crotch"]
 DEMO = HERE.parent / "python" / "cvp_rs" / "examples" / "Quaternius_KnightCharacter__SMPL_human_man.json"
@@ -295,6 +295,9 @@ def biped(name: str) -> bool:
 
 #: Keyword arguments every ``cvp_rs.transfer`` of the run gets (``--option KEY=VALUE``).
 TRANSFER_OPTIONS: dict[str, object] = {}
+#: With ``--remesh F``: every target remeshed as the quality benchmark does (subdivided ×2, then
+#: decimated to F × its face count), a perturbed copy of the same shape; None: as loaded.
+REMESH: list[float | None] = [None]
 #: The test-data Knight file with the knight's side mirrored front/back (see benches/README.md,
 #: "The Knight file is a mirror image"): written by ``knight_front_back_corrected``.
 KNIGHT_CORRECTED = HERE / "features" / "Quaternius_KnightCharacter__SMPL_human_man.front_back_corrected.json"
@@ -416,13 +419,31 @@ def rig_metrics(
     return out
 
 
+def _remeshed(mesh: cvp_rs.Mesh, factor: float) -> cvp_rs.Mesh:
+    """`mesh`'s main surface remeshed (benches/quality.py's ``remesh``): the feature files'
+    target points, being positions, snap onto it like onto the original."""
+    s = mesh.surface()
+    v, f = remesh(np.asarray(s.main_positions, np.float64), np.asarray(s.main_faces, np.int64), factor)
+    return cvp_rs.Mesh(mesh.path, v, f, np.zeros(len(v), np.int64), ["remeshed"])
+
+
 def run_case(case: Case, pictures: Path | None) -> dict:
     rig = cvp_rs.load_rig(case.source)
     tgt = cvp_rs.load_mesh(case.target)
+    if REMESH[0] is not None:
+        tgt = _remeshed(tgt, REMESH[0])
     if case.suggest:
         pairs = cvp_rs.suggest_features(rig, tgt)
     else:
-        pairs = cvp_rs.parse_features(_features(case), rig, tgt, path=str(case.features))
+        data = _features(case)
+        if REMESH[0] is not None:
+            # The file's target points are the original's vertices: each goes to the remeshed
+            # copy's nearest vertex.
+            for p in data["pairs"]:
+                if isinstance(p["target"], list):
+                    d = ((tgt.positions - np.asarray(p["target"], float)) ** 2).sum(1)
+                    p["target"] = int(np.argmin(d))
+        pairs = cvp_rs.parse_features(data, rig, tgt, path=str(case.features))
     ssurf, tsurf = rig.surface(), tgt.surface()
     tp = tgt.positions
     diag = tsurf.bbox_diagonal
@@ -677,6 +698,14 @@ def main(argv: list[str] | None = None) -> int:
         "--suggest", action="store_true", help="add a row per pair with cvp_rs.suggest_features' pairs"
     )
     ap.add_argument(
+        "--remesh",
+        type=float,
+        default=None,
+        metavar="F",
+        help="remesh every target first (subdivide x2, decimate to F x its faces): a perturbed copy; "
+        "answer-key cases are left out (they compare vertex by vertex)",
+    )
+    ap.add_argument(
         "--option",
         action="append",
         default=[],
@@ -692,7 +721,10 @@ def main(argv: list[str] | None = None) -> int:
     if pictures is not None:
         pictures.mkdir(parents=True, exist_ok=True)
     rows = []
+    REMESH[0] = args.remesh
     for c in all_cases(args.suggest):
+        if args.remesh is not None and c.answer_key is not None:
+            continue
         t = time.perf_counter()
         try:
             r = run_case(c, pictures)
