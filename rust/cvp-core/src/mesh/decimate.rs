@@ -375,16 +375,7 @@ pub fn decimate(
     locked: &[u32],
 ) -> Result<Decimation> {
     let n = positions.len();
-    if let Some(fi) = faces
-        .iter()
-        .position(|t| t.iter().any(|&v| v as usize >= n))
-    {
-        return Err(CvpError::mesh(
-            mesh,
-            format!("face {fi}"),
-            "vertex index out of range",
-        ));
-    }
+    super::check_face_indices(mesh, faces, n)?;
     if let Some(&v) = locked.iter().find(|&&v| v as usize >= n) {
         return Err(CvpError::Argument {
             item: format!("decimate {mesh}: locked vertex {v}"),

@@ -29,16 +29,7 @@ pub fn lowest_pass(
     b: u32,
 ) -> Result<Option<u32>> {
     let n = height.len();
-    if let Some(fi) = faces
-        .iter()
-        .position(|t| t.iter().any(|&v| v as usize >= n))
-    {
-        return Err(CvpError::mesh(
-            mesh,
-            format!("face {fi}"),
-            "vertex index out of range",
-        ));
-    }
+    super::check_face_indices(mesh, faces, n)?;
     for (what, v) in [("a", a), ("b", b)] {
         if v as usize >= n {
             return Err(CvpError::Argument {
