@@ -26,10 +26,19 @@ KNOWN = {
     "Quaternius_Husky_static.obj": "Quaternius_Husky.glb",
     "Quaternius_ShibaInu_static.obj": "Quaternius_ShibaInu.glb",
 }
+#: Frames read off the files (looked at): (up, forward) in file coordinates. The cow stands on
+#: its hooves +Z up (its floor leans 27° towards +Y), its head towards -Y; the koala +Y up, +Z
+#: forward. The cat is in a play bow (not a standing pose) and has none.
+LOOKED_AT = {
+    "spot_low_resolution.obj": (np.array([0.0, 0.0, 1.0]), np.array([0.0, -1.0, 0.0])),
+    "koala_low_resolution.obj": (np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])),
+}
 
 
 def _truth(target: str) -> tuple[np.ndarray, np.ndarray]:
     """(up, forward) of a target with a known frame, in its file's coordinates."""
+    if target in LOOKED_AT:
+        return LOOKED_AT[target]
     if KNOWN[target] is None:
         return np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
     rig = cvp_rs.load_rig(SOURCES / KNOWN[target])
@@ -70,7 +79,10 @@ def test_suggested_pairs_sit_on_the_right_side(source, target):
     t_pts = {n: tgt.positions[v] for n, v in zip(fp.names, fp.target_vertex)}
     lefts = [n for n in fp.names if n.startswith("l_") and "r_" + n[2:] in t_pts]
     assert lefts
-    if target in KNOWN:
+    if any("not clear" in w for w in fp.warnings):
+        return  # reported (the Fox against the cow and the koala, the bowing cat): not silent
+    assert target != "cat-low-resolution.obj", "the bowing cat has no standing frame: must be reported"
+    if target in KNOWN or target in LOOKED_AT:
         up, fwd = _truth(target)
         left = np.cross(up, fwd)
         for n in lefts:
@@ -168,6 +180,36 @@ def test_cli_features_suggest_then_transfer(tmp_path):
     assert not (tmp_path / "x.json").exists()
 
 
+def test_cli_transfer_with_suggested_pairs(tmp_path):
+    # `transfer --features suggest` finds the pairs first: the same rig as the suggested file
+    # gives, byte for byte; a biped onto a quadruped is refused (exit 2, no output).
+    from cvp_rs import cli
+
+    glb = tmp_path / "out.glb"
+    run = subprocess.run(
+        [sys.executable, "-m", "cvp_rs", "transfer", str(SOURCES / "Quaternius_Husky.glb")]
+        + [str(TARGETS / "koala_low_resolution.obj"), "--features", cli.SUGGEST, "-o", str(glb)],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
+    assert run.returncode == 0, run.stderr
+    assert "suggested the feature pairs: quadruped: 9 landmarks" in run.stderr
+    fp = cvp_rs.suggest_features(SOURCES / "Quaternius_Husky.glb", TARGETS / "koala_low_resolution.obj")
+    same = cvp_rs.transfer(SOURCES / "Quaternius_Husky.glb", TARGETS / "koala_low_resolution.obj", fp)
+    assert glb.read_bytes() == same.save(tmp_path / "api.glb").read_bytes()
+    bad = subprocess.run(
+        [sys.executable, "-m", "cvp_rs", "transfer", str(SOURCES / "CesiumMan.glb")]
+        + [str(TARGETS / "Quaternius_Husky_static.obj"), "--features", "suggest"]
+        + ["-o", str(tmp_path / "b.glb")],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
+    assert bad.returncode == 2 and "looks like a quadruped" in bad.stderr and "Traceback" not in bad.stderr
+    assert not (tmp_path / "b.glb").exists()
+
+
 def _quality_case(source: str, warp: str, strength: str):
     """The quality benchmark's target for (source, warp, strength): (rig, target Mesh, the source
     main vertices' true images on it, the true left direction, the target's diagonal)."""
@@ -204,6 +246,16 @@ def test_landmarks_land_on_their_images_on_a_remeshed_copy(source):
     assert len(fp) == 9
     assert err.max() <= 0.025, dict(zip(fp.names, err.round(4)))
     assert np.median(err) <= 0.01, dict(zip(fp.names, err.round(4)))
+
+
+def test_wrong_quadruped_frames_are_reported():
+    # The fox is a poor likeness of a cow: its best-matching axis had the cow standing on its rump
+    # at confidence 0.69, a wrong file without a word. Stood on its soles first another axis
+    # matches better, and the disagreement is reported; the husky finds the cow's frame clearly.
+    fox = cvp_rs.suggest_features(SOURCES / "Fox.glb", TARGETS / "spot_low_resolution.obj")
+    assert any("up is not clear" in w for w in fox.warnings), fox.warnings
+    husky = cvp_rs.suggest_features(SOURCES / "Quaternius_Husky.glb", TARGETS / "spot_low_resolution.obj")
+    assert not husky.warnings and min(husky.confidence) > 0.5
 
 
 @pytest.mark.parametrize(

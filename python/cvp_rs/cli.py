@@ -23,6 +23,8 @@ if TYPE_CHECKING:
 ENVELOPE_MODES = ("auto", "always", "never")
 PARTS_RULES = ("auto", "nearest", "rigid")
 SUGGEST_KINDS = ("auto", "biped", "quadruped")
+#: `transfer --features` value that finds the pairs first (a file of that name wins).
+SUGGEST = "suggest"
 # cvp_rs.proxy's PROXY_ABOVE and PROXY_VERTICES (tests/test_proxy.py checks they agree).
 PROXY_ABOVE = 30_000
 PROXY_VERTICES = 8_000
@@ -86,10 +88,22 @@ def _run_transfer(
     log = _progress(quiet)
     if preview:
         _check_png(Path(out).with_suffix(".png"))
+    src: Any = source
+    tgt: Any = target
+    pairs: Any = features
+    if str(features) == SUGGEST and not Path(features).exists():
+        from .rig import load_mesh, load_rig
+        from .suggest import suggest_features
+
+        src, tgt = load_rig(source), load_mesh(target)
+        pairs = suggest_features(src, tgt)
+        log(f"suggested the feature pairs: {pairs.notes[0]}")
+        for w in pairs.warnings:
+            print(f"warning: {w}", file=sys.stderr)
     tr = transfer(
-        source,
-        target,
-        features,
+        src,
+        tgt,
+        pairs,
         max_influences=max_influences,
         clips=clips,
         progress=log,
@@ -364,7 +378,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("source", help="rigged, animated glTF (.glb/.gltf)")
     p.add_argument("target", help="static mesh (OBJ, PLY, STL, OFF, glTF)")
-    p.add_argument("--features", required=True, help="cvp-features/1 JSON with the corresponding points")
+    p.add_argument(
+        "--features",
+        required=True,
+        help=f"cvp-features/1 JSON with the corresponding points, or '{SUGGEST}' to find them first "
+        "(as `features suggest` does, for standing bipeds and quadrupeds)",
+    )
     p.add_argument("-o", "--output", required=True, help="output .glb")
     p.add_argument(
         "--max-influences", type=int, choices=(4, 8), default=4, help="joints per vertex (8 uses JOINTS_1)"

@@ -241,6 +241,30 @@ def _sole_normal(v: np.ndarray, f: np.ndarray, up: np.ndarray, line: np.ndarray)
     return up
 
 
+def stand_on_soles(
+    v: np.ndarray, f: np.ndarray, cand: np.ndarray, e1: np.ndarray, e2: np.ndarray, line: np.ndarray
+) -> tuple[np.ndarray, bool, float, float]:
+    """`cand` (a unit direction in the plane of `e1`, `e2`) tilted onto the floor: within 30° of
+    it, the direction with the most flat sole area (:func:`sole_shares`), refined to the soles'
+    mean normal across `line` (:func:`_sole_normal`). Tilted only when the direction misses the
+    floor (a long body's principal axes lean, as the dogs' do by ~20°): a small gain in sole
+    area is no reason to lean an upright character. Returns (up, tilted, degrees, sole share)."""
+
+    def best_angle(angles: np.ndarray) -> tuple[float, float]:
+        shares = sole_shares(v, f, np.cos(angles)[:, None] * e1 + np.sin(angles)[:, None] * e2)
+        k = int(np.argmax(shares))
+        return float(angles[k]), float(shares[k])
+
+    base = float(np.arctan2(cand @ e2, cand @ e1))
+    t, share = best_angle(base + np.radians(np.arange(-30.0, 30.01, 2.0)))
+    t, share = best_angle(t + np.radians(np.arange(-2.0, 2.01, 0.25)))
+    _, share_here = best_angle(np.array([base]))
+    if share >= 0.002 and share > 2.0 * share_here + 0.001:
+        up = _sole_normal(v, f, np.cos(t) * e1 + np.sin(t) * e2, line)
+        return up, True, float(np.degrees(abs(t - base))), share
+    return cand, False, 0.0, share
+
+
 def facing_cue(c: np.ndarray, kind: str) -> float:
     """A signed front/back asymmetry of frame coordinates (x left, y up, z forward), × the
     height: for a biped how far its feet reach forward of its ankles (toes forward), for a
@@ -293,29 +317,27 @@ def target_frame(
     by_up.sort(key=lambda x: (x[0], x[1]))
     up_margin = by_up[1][0] / max(by_up[0][0], 1e-12)
     coarse = by_up[0][2]
-    # Then tilted onto the floor: within 30° of it, the direction with the most flat sole area.
-    base = float(np.arctan2(coarse @ e2, coarse @ e1))
-
-    def best_angle(angles: np.ndarray) -> tuple[float, float]:
-        shares = sole_shares(v, f, np.cos(angles)[:, None] * e1 + np.sin(angles)[:, None] * e2)
-        k = int(np.argmax(shares))
-        return float(angles[k]), float(shares[k])
-
-    t, share = best_angle(base + np.radians(np.arange(-30.0, 30.01, 2.0)))
-    t, share = best_angle(t + np.radians(np.arange(-2.0, 2.01, 0.25)))
-    # Tilted only when the principal axis misses the floor (a long body's axes lean, as the
-    # dogs' do by ~20°): a small gain in sole area is no reason to lean an upright character.
-    _, share_here = best_angle(np.array([base]))
-    tilted = share >= 0.002 and share > 2.0 * share_here + 0.001
+    # A quadruped's principal axes lean with its long body: a direction may match the source's
+    # shape best only once stood on its soles (a cow on its hooves against a fox) or, on a body
+    # bent nose-down, only unstood. When the two disagree the up is not clear (reported).
+    up_agrees = True
+    up, tilted, degrees, share = stand_on_soles(v, f, coarse, e1, e2, line)
+    up_how = f"up by shape against the source ({up_margin:.2f}x closer than the next axis)"
     if tilted:
-        up = _sole_normal(v, f, np.cos(t) * e1 + np.sin(t) * e2, line)
-        up_how = (
-            f"up by shape against the source ({up_margin:.2f}x closer than the next axis), tilted "
-            f"{np.degrees(abs(t - base)):.0f} degrees onto flat soles ({share:.1%} of the area)"
-        )
-    else:
-        up = coarse
-        up_how = f"up by shape against the source ({up_margin:.2f}x closer than the next axis)"
+        up_how += f", tilted {degrees:.0f} degrees onto flat soles ({share:.1%} of the area)"
+    if kind == "quadruped":
+        shape = [
+            min(
+                match.distance(np.stack([np.cross(u, g), u, g]), center)
+                for g in (np.cross(line, u), -np.cross(line, u))
+            )
+            for u in (stand_on_soles(v, f, c, e1, e2, line)[0] for c in (e1, -e1, e2, -e2))
+        ]
+        up_agrees = int(np.argmin(shape)) == by_up[0][1]
+        if not up_agrees:
+            up_how += (
+                ", but stood on its soles first another axis matches the source better: the up is not clear"
+            )
     left = line - (line @ up) * up
     left /= np.linalg.norm(left)
     fwd = np.cross(left, up)
@@ -371,6 +393,7 @@ def target_frame(
         np.clip((sym_margin - 1.0) / 0.3, 0.0, 1.0)
         * np.clip((up_margin - 1.0) / 0.1, 0.0, 1.0)
         * np.clip(abs(vote), 0.0, 1.0)
+        * (1.0 if up_agrees else 0.3)
     )
     how = (
         f"left-right by mirror symmetry (residual {resid[lr]:.2%} of the diagonal, next axis "
