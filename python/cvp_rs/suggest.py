@@ -307,13 +307,13 @@ def target_frame(
     # Up: of the four principal directions across the left-right line, the one whose frame (with
     # either facing) puts the target's shape closest to the source's.
     match = _ShapeMatch(v, reference)
-    by_up: list[tuple[float, int, np.ndarray]] = []
-    for k, cand in enumerate((e1, -e1, e2, -e2)):
-        d = min(
-            match.distance(np.stack([np.cross(cand, g), cand, g]), center)
-            for g in (np.cross(line, cand), -np.cross(line, cand))
-        )
-        by_up.append((d, k, cand))
+
+    def up_distance(u: np.ndarray) -> float:
+        """The shape distance with `u` up, either facing."""
+        ahead = np.cross(line, u)
+        return min(match.distance(np.stack([np.cross(u, g), u, g]), center) for g in (ahead, -ahead))
+
+    by_up = [(up_distance(cand), k, cand) for k, cand in enumerate((e1, -e1, e2, -e2))]
     by_up.sort(key=lambda x: (x[0], x[1]))
     up_margin = by_up[1][0] / max(by_up[0][0], 1e-12)
     coarse = by_up[0][2]
@@ -326,13 +326,7 @@ def target_frame(
     if tilted:
         up_how += f", tilted {degrees:.0f} degrees onto flat soles ({share:.1%} of the area)"
     if kind == "quadruped":
-        shape = [
-            min(
-                match.distance(np.stack([np.cross(u, g), u, g]), center)
-                for g in (np.cross(line, u), -np.cross(line, u))
-            )
-            for u in (stand_on_soles(v, f, c, e1, e2, line)[0] for c in (e1, -e1, e2, -e2))
-        ]
+        shape = [up_distance(stand_on_soles(v, f, c, e1, e2, line)[0]) for c in (e1, -e1, e2, -e2)]
         up_agrees = int(np.argmin(shape)) == by_up[0][1]
         if not up_agrees:
             up_how += (
@@ -377,8 +371,7 @@ def target_frame(
         # No floor to stand it on: lean it (about the left axis, within 24°) to where its shape
         # best matches the source's (a long body's principal axes lean, as the Fox's do by 15°).
         def leaned(a: float) -> np.ndarray:
-            u = np.cos(a) * up + np.sin(a) * fwd
-            return np.stack([left, u, np.cross(left, u)])
+            return lean_rot(np.stack([left, up, fwd]), a)
 
         def best_lean(angles: np.ndarray) -> float:
             d = [match.distance(leaned(a), center) for a in angles]
