@@ -206,19 +206,32 @@ def source_frame(rig: Rig, v: np.ndarray, f: np.ndarray) -> Frame:
     return Frame(area_centroid(v, f), left, up, forward, 1.0, how)
 
 
+class SoleArea:
+    """A surface's faces prepared for :meth:`shares` (their centroids, normals and areas are
+    computed once: the frame search asks for hundreds of directions)."""
+
+    def __init__(self, v: np.ndarray, f: np.ndarray):
+        tri = v[f]
+        self.v = v
+        self.n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        self.area = np.linalg.norm(self.n, axis=1)
+        self.centre = tri.mean(axis=1)
+
+    def shares(self, ups: np.ndarray) -> np.ndarray:
+        """Per direction in `ups` (A, 3): the share of the surface area in faces within 2 % of
+        the height of the lowest point along it whose outward normal points down (within 30°):
+        flat soles on the floor."""
+        h = self.centre @ ups.T  # (F, A)
+        pv = self.v @ ups.T
+        lo, span = pv.min(axis=0), np.ptp(pv, axis=0)
+        low = h <= lo + 0.02 * span
+        down = -(self.n @ ups.T) > np.cos(np.radians(30.0)) * self.area[:, None]
+        return (self.area[:, None] * (low & down)).sum(axis=0) / self.area.sum()
+
+
 def sole_shares(v: np.ndarray, f: np.ndarray, ups: np.ndarray) -> np.ndarray:
-    """Per direction in `ups` (A, 3): the share of the surface area in faces within 2 % of the
-    height of the lowest point along it whose outward normal points down (within 30°): flat
-    soles on the floor."""
-    tri = v[f]
-    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    area = np.linalg.norm(n, axis=1)
-    h = tri.mean(axis=1) @ ups.T  # (F, A)
-    pv = v @ ups.T
-    lo, span = pv.min(axis=0), np.ptp(pv, axis=0)
-    low = h <= lo + 0.02 * span
-    down = -(n @ ups.T) > np.cos(np.radians(30.0)) * area[:, None]
-    return (area[:, None] * (low & down)).sum(axis=0) / area.sum()
+    """:meth:`SoleArea.shares` of the surface (`v`, `f`)."""
+    return SoleArea(v, f).shares(ups)
 
 
 def _sole_normal(v: np.ndarray, f: np.ndarray, up: np.ndarray, line: np.ndarray) -> np.ndarray:
@@ -242,25 +255,34 @@ def _sole_normal(v: np.ndarray, f: np.ndarray, up: np.ndarray, line: np.ndarray)
 
 
 def stand_on_soles(
-    v: np.ndarray, f: np.ndarray, cand: np.ndarray, e1: np.ndarray, e2: np.ndarray, line: np.ndarray
+    soles: SoleArea,
+    f: np.ndarray,
+    cand: np.ndarray,
+    e1: np.ndarray,
+    e2: np.ndarray,
+    line: np.ndarray,
 ) -> tuple[np.ndarray, bool, float, float]:
     """`cand` (a unit direction in the plane of `e1`, `e2`) tilted onto the floor: within 30° of
-    it, the direction with the most flat sole area (:func:`sole_shares`), refined to the soles'
-    mean normal across `line` (:func:`_sole_normal`). Tilted only when the direction misses the
-    floor (a long body's principal axes lean, as the dogs' do by ~20°): a small gain in sole
-    area is no reason to lean an upright character. Returns (up, tilted, degrees, sole share)."""
+    it, the direction with the most flat sole area (:meth:`SoleArea.shares` of the surface
+    `soles`, faces `f`), refined to the soles' mean normal across `line` (:func:`_sole_normal`).
+    Tilted only when the direction misses the floor (a long body's principal axes lean, as the dogs' do by
+    ~20°): a small gain in sole area is no reason to lean an upright character. Returns (up,
+    tilted, degrees, sole share)."""
 
-    def best_angle(angles: np.ndarray) -> tuple[float, float]:
-        shares = sole_shares(v, f, np.cos(angles)[:, None] * e1 + np.sin(angles)[:, None] * e2)
-        k = int(np.argmax(shares))
-        return float(angles[k]), float(shares[k])
+    def direction(a: float) -> np.ndarray:
+        return np.cos(a) * e1 + np.sin(a) * e2
 
     base = float(np.arctan2(cand @ e2, cand @ e1))
-    t, share = best_angle(base + np.radians(np.arange(-30.0, 30.01, 2.0)))
-    t, share = best_angle(t + np.radians(np.arange(-2.0, 2.01, 0.25)))
-    _, share_here = best_angle(np.array([base]))
+    grid = base + np.radians(np.arange(-30.0, 30.01, 2.0))
+    shares = soles.shares(np.cos(grid)[:, None] * e1 + np.sin(grid)[:, None] * e2)
+    k = int(np.argmax(shares))
+    t, share, share_here = float(grid[k]), float(shares[k]), float(shares[len(grid) // 2])
+    fine = t + np.radians(np.arange(-2.0, 2.01, 0.25))
+    fine_shares = soles.shares(np.cos(fine)[:, None] * e1 + np.sin(fine)[:, None] * e2)
+    k = int(np.argmax(fine_shares))
+    t, share = float(fine[k]), float(fine_shares[k])
     if share >= 0.002 and share > 2.0 * share_here + 0.001:
-        up = _sole_normal(v, f, np.cos(t) * e1 + np.sin(t) * e2, line)
+        up = _sole_normal(soles.v, f, direction(t), line)
         return up, True, float(np.degrees(abs(t - base))), share
     return cand, False, 0.0, share
 
@@ -321,12 +343,13 @@ def target_frame(
     # shape best only once stood on its soles (a cow on its hooves against a fox) or, on a body
     # bent nose-down, only unstood. When the two disagree the up is not clear (reported).
     up_agrees = True
-    up, tilted, degrees, share = stand_on_soles(v, f, coarse, e1, e2, line)
+    soles = SoleArea(v, f)
+    up, tilted, degrees, share = stand_on_soles(soles, f, coarse, e1, e2, line)
     up_how = f"up by shape against the source ({up_margin:.2f}x closer than the next axis)"
     if tilted:
         up_how += f", tilted {degrees:.0f} degrees onto flat soles ({share:.1%} of the area)"
     if kind == "quadruped":
-        shape = [up_distance(stand_on_soles(v, f, c, e1, e2, line)[0]) for c in (e1, -e1, e2, -e2)]
+        shape = [up_distance(stand_on_soles(soles, f, c, e1, e2, line)[0]) for c in (e1, -e1, e2, -e2)]
         up_agrees = int(np.argmin(shape)) == by_up[0][1]
         if not up_agrees:
             up_how += (
