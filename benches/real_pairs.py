@@ -509,7 +509,8 @@ def rig_name(path: Path) -> str:
 
 
 def _slug(case: Case) -> str:
-    base = f"{case.source.stem}__{case.target.stem}__{'full' if case.subset is None else 'sparse'}"
+    kind = "suggested" if case.suggest else "full" if case.subset is None else "sparse"
+    base = f"{case.source.stem}__{case.target.stem}__{kind}"
     if case.features == DEMO:
         return base + "__demo"
     return base + ("__corrected" if case.features == KNIGHT_CORRECTED else "")
