@@ -229,14 +229,9 @@ class SoleArea:
         return (self.area[:, None] * (low & down)).sum(axis=0) / self.area.sum()
 
 
-def sole_shares(v: np.ndarray, f: np.ndarray, ups: np.ndarray) -> np.ndarray:
-    """:meth:`SoleArea.shares` of the surface (`v`, `f`)."""
-    return SoleArea(v, f).shares(ups)
-
-
 def _sole_normal(v: np.ndarray, f: np.ndarray, up: np.ndarray, line: np.ndarray) -> np.ndarray:
     """`up` refined to the floor the soles stand on: minus the area-weighted mean normal of the
-    sole faces (as :func:`sole_shares` picks them), across `line`, twice. A continuous function
+    sole faces (as :meth:`SoleArea.shares` picks them), across `line`, twice. A continuous function
     of the surface, so a turned copy gets the same frame, not one a grid step away."""
     tri = v[f]
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
