@@ -199,6 +199,9 @@ class _TransferDict(TypedDict):
     joint_distance: _F64  # (J,)
     joints_moved_inside: _I64  # joints moved back inside the target, ascending
     bind: _F64  # (J, 4, 4) row-major
+    rest_correction: _F64  # (J, 4) xyzw quaternions, armature frame
+    rest_correction_kind: list[str]  # (J,) bone | bone_no_ring | ring | parent
+    rest_correction_ring: _I64  # (J,) ring vertices read
     weight_joints: _U16  # (N + S, max_influences)
     weights: _F32  # (N + S, max_influences)
     uv: _F32 | None  # (N + S, 2)
@@ -359,8 +362,12 @@ def transfer(
     s2t_face: _I64,
     s2t_bary: _F64,
     max_influences: int = 4,
+    *,
+    joint_parents: _I64,
+    rest_correction: bool = True,
 ) -> _TransferDict:
-    """Transfers joints, weights and UVs; plain arrays in and out."""
+    """Transfers joints, weights and UVs, with each joint's rest-pose correction; plain arrays in
+    and out."""
 
 def mvc_weights(vertices: _F64, faces: _I64, points: _F64) -> _F64:
     """(P, V) mean value coordinates of points (P,3) w.r.t. the closed cage (V,3)/(F,3)."""

@@ -6,7 +6,9 @@ target's own coordinates), then one node per joint in the source's joint order, 
 (``Transfer.armature``) with the root joints as its children, as Blender's exporter lays out a
 rig. Joint TRS and keys stay in the source's armature frame (root translations scaled to the
 target's size); the IBMs are written against the mesh's (world) frame, so glTF skinning puts the
-bind pose exactly on the target. Everything is written deterministically (same inputs → same
+bind pose exactly on the target. Which pose the nodes hold by default, and the one-key channels
+that make every clip pose the joints it does not animate as the source does, follow
+:mod:`cvp_rs.rest_pose`. Everything is written deterministically (same inputs → same
 bytes).
 """
 
@@ -181,32 +183,9 @@ def _copy_material(doc: gl.GLTF2, blob: _Blob, tr: Transfer) -> int | None:
     return len(doc.materials) - 1
 
 
-def _map_values(
-    tr: Transfer,
-    joint: int,
-    path: str,
-    v: np.ndarray,
-    cubic: bool,
-    local_t: np.ndarray,
-    src_bind_t: np.ndarray,
-    rho: float,
-) -> np.ndarray:
-    """Maps source local values of one joint (keys, or the rest pose as a single key) to the
-    output. Non-root translations keep their offset from the bind pose; root translations scale
-    by `rho` (the armature node above the roots applies the aligning similarity)."""
-    v = v.astype(np.float64)
-    root = tr.source.joint_parents[joint] < 0
-    if path == "translation":
-        factor = rho if root else 1.0
-        out = v * factor if cubic else np.empty_like(v)
-        vals = slice(1, None, 3) if cubic else slice(None)
-        out[vals] = local_t[joint] + (v[vals] - src_bind_t[joint]) * factor
-        v = out
-    return v
-
-
 def write_transfer(tr: Transfer) -> bytes:
-    from .geometry import local_bind_trs, matrix_to_quat
+    from .geometry import matrix_to_quat
+    from .rest_pose import fill_channels, map_values, node_pose, root_translation_scale
 
     src, tgt = tr.source, tr.target
     doc = gl.GLTF2(asset=gl.Asset(generator="cvp-rs", version="2.0"))
@@ -241,32 +220,22 @@ def write_transfer(tr: Transfer) -> bytes:
 
     parents = src.joint_parents
     world_bind = tr.armature[None] @ tr.bind
-    # Offsets are taken in the armature frame (before the similarity), against the source's
-    # bind pose; the nodes get the source's rest (default) pose mapped like a key, so joints no
-    # clip animates stand as they do in the source.
-    t_arm, _, _ = local_bind_trs(tr.bind, parents)
-    src_t, _, _ = src.bind_local_trs()
-    ext = lambda b: float(np.linalg.norm(b.max(0) - b.min(0))) or 1.0  # noqa: E731
-    rho = ext(tr.bind[:, :3, 3]) / ext(src.bind_positions)
+    # The nodes' default pose is the bind pose or the source's rest pose (cvp_rs.rest_pose); keys
+    # map against the bind offsets in the armature frame (before the similarity).
+    t_node, q_node, s_node = node_pose(tr)
+    rho = root_translation_scale(tr)
+    src_t = src.bind_local_trs()[0]
     first = 1
     doc.nodes.append(gl.Node(name=doc.meshes[0].name, mesh=0, skin=0))
     for j in range(src.joint_count):
         kids = [first + c for c in range(src.joint_count) if parents[c] == j]
-        rest = {
-            path: _map_values(tr, j, path, val[j][None], False, t_arm, src_t, rho)[0]
-            for path, val in (
-                ("translation", src.rest_translation),
-                ("rotation", src.rest_rotation),
-                ("scale", src.rest_scale),
-            )
-        }
-        q = rest["rotation"] / np.linalg.norm(rest["rotation"])
+        q = q_node[j] / np.linalg.norm(q_node[j])
         doc.nodes.append(
             gl.Node(
                 name=src.joint_names[j],
-                translation=rest["translation"].tolist(),
+                translation=t_node[j].tolist(),
                 rotation=q.tolist(),
-                scale=rest["scale"].tolist(),
+                scale=s_node[j].tolist(),
                 children=kids or None,
             )
         )
@@ -298,40 +267,42 @@ def write_transfer(tr: Transfer) -> bytes:
     doc.scenes.append(gl.Scene(nodes=[0, len(doc.nodes) - 1]))
     doc.scene = 0
 
-    skipped = 0
+    skipped = filled = 0
     for clip in src.clips:
         if clip.name not in tr.clips:
             continue
         anim = gl.Animation(name=clip.name)
+
+        def channel(joint: int, path: str, times: np.ndarray, vals: np.ndarray, interpolation: str) -> None:
+            inp = blob.accessor(times.astype(np.float32), gl.SCALAR, minmax=True)
+            kind = gl.VEC4 if path == "rotation" else gl.VEC3
+            out = blob.accessor(vals.astype(np.float32), kind)
+            anim.samplers.append(gl.AnimationSampler(input=inp, output=out, interpolation=interpolation))
+            anim.channels.append(
+                gl.AnimationChannel(
+                    sampler=len(anim.samplers) - 1,
+                    target=gl.AnimationChannelTarget(node=first + joint, path=path),
+                )
+            )
+
         for ch in clip.channels:
             if ch.joint < 0 or ch.path == "weights":
                 skipped += 1
                 continue
-            inp = blob.accessor(ch.times.astype(np.float32), gl.SCALAR, minmax=True)
-            kind = gl.VEC4 if ch.path == "rotation" else gl.VEC3
-            vals = _map_values(
-                tr,
-                ch.joint,
-                ch.path,
-                ch.values,
-                ch.interpolation == "CUBICSPLINE",
-                t_arm,
-                src_t,
-                rho,
-            )
-            if ch.path == "rotation" and ch.interpolation != "CUBICSPLINE":
+            cubic = ch.interpolation == "CUBICSPLINE"
+            vals = map_values(tr, ch.joint, ch.path, ch.values, cubic, t_node, src_t, rho)
+            if ch.path == "rotation" and not cubic:
                 vals = vals / np.linalg.norm(vals, axis=1, keepdims=True)
-            out = blob.accessor(vals.astype(np.float32), kind)
-            anim.samplers.append(gl.AnimationSampler(input=inp, output=out, interpolation=ch.interpolation))
-            anim.channels.append(
-                gl.AnimationChannel(
-                    sampler=len(anim.samplers) - 1,
-                    target=gl.AnimationChannelTarget(node=first + ch.joint, path=ch.path),
-                )
-            )
+            channel(ch.joint, ch.path, ch.times, vals, ch.interpolation)
         if anim.channels:
+            starts = [float(ch.times[0]) for ch in clip.channels if ch.joint >= 0 and len(ch.times)]
+            t0 = np.array([min(starts) if starts else 0.0])
+            for joint, path, value in fill_channels(tr, clip, rho):
+                channel(joint, path, t0, value[None], "LINEAR")
+                filled += 1
             doc.animations.append(anim)
     tr.report["channels_skipped"] = skipped
+    tr.report["channels_filled"] = filled
     tr.report["root_translation_scale"] = rho
 
     doc.buffers[0].byteLength = len(blob.data)

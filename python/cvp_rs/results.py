@@ -264,6 +264,35 @@ class PartRule(_PartRuleAlways, total=False):
     joint: int
 
 
+class RestCorrectionEntry(TypedDict):
+    """One joint's rest-pose correction (``report["rest_pose"]["corrections"]``)."""
+
+    joint: str
+    #: The rotation angle taking the source's rest frame of the bone onto the target's.
+    degrees: float
+    #: How it was found (``cvp_core::transfer::CorrectionKind``): ``bone`` (swing onto the mapped
+    #: bone, twist from the ring), ``bone_no_ring`` (twist from the parent), ``ring`` (best
+    #: rotation of the ring and child bones), ``parent`` (the parent's; identity at a root).
+    kind: str
+    #: Source vertices the joint drives by more than half that were read.
+    ring_vertices: int
+
+
+class RestPoseSummary(TypedDict):
+    """``report["rest_pose"]``: which rest pose the file shows and every joint's correction."""
+
+    #: ``target`` (the default pose is the target as modelled) or ``source`` (the source's rest pose).
+    rest: str
+    #: Whether the bind mesh was re-posed into the source's rest pose (``normalize_pose``).
+    normalized: bool
+    #: Whether the corrections were computed (``rest_correction``); all identity otherwise.
+    corrected: bool
+    #: Every joint, largest correction first.
+    corrections: list[RestCorrectionEntry]
+    #: Joints whose large correction was not read off their own ring, one sentence each.
+    notes: list[str]
+
+
 class _TransferReportAlways(TypedDict):
     source: str
     target: str
@@ -297,6 +326,7 @@ class _TransferReportAlways(TypedDict):
     proxy: dict[str, ProxySummary]
     #: Every target part off the mapped surface and the rule that gave it weights.
     parts: list[PartRule]
+    rest_pose: RestPoseSummary
 
 
 class TransferReport(_TransferReportAlways, total=False):
@@ -307,6 +337,9 @@ class TransferReport(_TransferReportAlways, total=False):
     channels_skipped: int
     #: Factor applied to root translation keys: target size / source size at bind.
     root_translation_scale: float
+    #: One-key channels added so that joints a clip does not animate stand as in the source
+    #: (``cvp_rs.rest_pose.fill_channels``).
+    channels_filled: int
 
 
 class RegistrationStats(TypedDict):
@@ -340,6 +373,8 @@ __all__ = [
     "PartRule",
     "PatchMismatch",
     "RegistrationStats",
+    "RestCorrectionEntry",
+    "RestPoseSummary",
     "Reprojection",
     "RigInfo",
     "SourceToTargetReprojection",

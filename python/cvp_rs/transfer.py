@@ -39,6 +39,7 @@ from .errors import ArgumentError, FileFormatError
 from .features import FORMAT, FeaturePairs, load_features, parse_features
 from .gltf_writer import write_transfer
 from .proxy import PROXY_ABOVE, PROXY_VERTICES, lift_cross_map, lift_pairs, with_proxies
+from .rest_pose import RestMode, check_rest_mode, correction_report, normalized
 from .results import FeatureEntry, MaxInfluences, PartRule, TransferReport, TransferTimes
 from .rig import Mesh, Rig, load_mesh, load_rig
 
@@ -69,6 +70,11 @@ class Transfer:
     faces: np.ndarray
     vertex_of_output: np.ndarray
     report: TransferReport
+    # (J, 4) xyzw: per joint the rotation taking the source's rest frame onto the target's
+    # (armature frame); `bind` carries it. See cvp_rs.rest_pose for `rest` and `normalized`.
+    rest_correction: np.ndarray
+    rest: RestMode = "target"
+    normalized: bool = False
 
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Writes a binary glTF atomically (temporary file + rename): a failure leaves nothing."""
@@ -94,6 +100,9 @@ def transfer(
     parts: PartsMode = "auto",
     proxy_above: int | None = PROXY_ABOVE,
     proxy_vertices: int = PROXY_VERTICES,
+    rest: RestMode = "target",
+    normalize_pose: bool = False,
+    rest_correction: bool = True,
 ) -> Transfer:
     """Gives `target` the skeleton, weights, UVs and clips of `source` (see the module docs).
 
@@ -113,9 +122,17 @@ def transfer(
     completed and cross-parameterized through a decimated proxy of `proxy_vertices` vertices
     (:mod:`cvp_rs.proxy`); the maps are lifted to its full mesh, and the volume map, weights and
     UVs are computed there. The report's ``proxy`` says which side used one.
+
+    Whatever pose the target was modelled in, the output moves like the source: each joint's bind
+    frame is turned by its rest-pose correction (``report["rest_pose"]``, :mod:`cvp_rs.rest_pose`;
+    ``rest_correction=False`` keeps the source's bind orientations, right only for a target in
+    the source's rest pose). `rest` says which pose the file shows when no clip plays:
+    ``"target"`` (as modelled) or ``"source"`` (the source's rest pose); ``normalize_pose=True``
+    re-poses the target's vertices into the source's rest pose and writes that as the bind mesh.
     """
     if max_influences not in (4, 8):
         raise ArgumentError(f"max_influences: must be 4 or 8, not {max_influences}")
+    check_rest_mode(rest)
     check_modes(envelope, parts)
     log = progress or (lambda _msg: None)
     times: dict[str, float] = {}
@@ -188,6 +205,8 @@ def transfer(
         np.ascontiguousarray(s2t.face, dtype=np.int64),
         np.ascontiguousarray(s2t.bary, dtype=np.float64),
         max_influences,
+        joint_parents=np.ascontiguousarray(src.joint_parents, dtype=np.int64),
+        rest_correction=rest_correction,
     )
     if enveloped(tgt) is not None:
         r, part_list = _back_to_parts(r, tgt0, tgt, parts)
@@ -205,6 +224,12 @@ def transfer(
         f"UVs {'copied' if r['uv'] is not None else 'none'}"
     )
 
+    corrections, rest_notes = correction_report(
+        src.joint_names, r["rest_correction"], r["rest_correction_kind"], r["rest_correction_ring"]
+    )
+    if corrections:
+        top = corrections[0]
+        log(f"rest pose: largest correction {top['degrees']:.1f} deg ({top['joint']})")
     report: TransferReport = {
         "source": src.path,
         "target": tgt.path,
@@ -235,12 +260,21 @@ def transfer(
         "envelope": envelopes,
         "proxy": proxies,
         "parts": part_list,
+        "rest_pose": {
+            "rest": rest,
+            "normalized": normalize_pose,
+            "corrected": rest_correction,
+            "corrections": corrections,
+            "notes": rest_notes,
+        },
     }
     for w in report["warnings"]:
         log(f"warning: {w}")
     for rule in part_list:
         log(f"part {rule['part']} ({rule['vertices']} vertices): {rule['rule']}, {rule['why']}")
-    return Transfer(
+    for note in rest_notes:
+        log(f"note: {note}")
+    out = Transfer(
         source=src0,
         target=tgt0,
         pairs=pairs,
@@ -257,7 +291,10 @@ def transfer(
         report=report,
         faces=r["faces"],
         vertex_of_output=r["vertex_of_output"],
+        rest_correction=r["rest_correction"],
+        rest=rest,
     )
+    return normalized(out) if normalize_pose else out
 
 
 def _onto_envelopes(pairs: FeaturePairs, src: Rig, tgt: Mesh) -> FeaturePairs:

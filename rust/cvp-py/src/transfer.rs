@@ -141,7 +141,8 @@ fn rows<T: numpy::Element + Copy + Default, const K: usize>(
 #[pyfunction]
 #[pyo3(signature = (source_positions, source_faces, joints, weights, inverse_bind_matrices, uv0,
     source_surface, target_positions, target_faces, target_surface, source_features,
-    target_features, t2s_face, t2s_bary, s2t_face, s2t_bary, max_influences=4))]
+    target_features, t2s_face, t2s_bary, s2t_face, s2t_bary, max_influences=4, *,
+    joint_parents, rest_correction=true))]
 #[allow(clippy::too_many_arguments)]
 pub fn transfer<'py>(
     py: Python<'py>,
@@ -162,6 +163,8 @@ pub fn transfer<'py>(
     s2t_face: PyReadonlyArray1<'py, i64>,
     s2t_bary: PyReadonlyArray2<'py, f64>,
     max_influences: usize,
+    joint_parents: PyReadonlyArray1<'py, i64>,
+    rest_correction: bool,
 ) -> PyResult<Py<PyDict>> {
     let sp = points_from_numpy("source_positions", "positions", &source_positions)?;
     let sf = faces_from_numpy("source_faces", &source_faces, sp.len())?;
@@ -179,6 +182,11 @@ pub fn transfer<'py>(
     let ibm_arr = inverse_bind_matrices.as_array();
     let ibm: Vec<DMat4> = (0..ibm_shape[0])
         .map(|j| DMat4::from_cols_array(&std::array::from_fn(|i| ibm_arr[[j, i % 4, i / 4]])))
+        .collect();
+    let parents: Vec<Option<usize>> = joint_parents
+        .as_array()
+        .iter()
+        .map(|&p| usize::try_from(p).ok())
         .collect();
     let feature = |name: &str, a: &PyReadonlyArray1<'_, i64>, n: usize| -> PyResult<Vec<u32>> {
         a.as_array()
@@ -212,6 +220,7 @@ pub fn transfer<'py>(
             joints: &js,
             weights: &ws,
             inverse_bind_matrices: &ibm,
+            parents: &parents,
             uv0: uv.as_deref(),
             surface: &ss,
         };
@@ -229,7 +238,10 @@ pub fn transfer<'py>(
             &target,
             &pairs,
             maps,
-            &TransferOptions { max_influences },
+            &TransferOptions {
+                max_influences,
+                rest_correction,
+            },
         )
     })?;
     let d = PyDict::new(py);
@@ -248,6 +260,23 @@ pub fn transfer<'py>(
     d.set_item(
         "bind",
         crate::convert::arr3(py, r.bind.iter().flat_map(row_major).collect(), 4, 4)?,
+    )?;
+    let rc = &r.rest_correction;
+    d.set_item(
+        "rest_correction",
+        arr2(
+            py,
+            rc.rotation.iter().flat_map(|q| q.to_array()).collect(),
+            4,
+        )?,
+    )?;
+    d.set_item(
+        "rest_correction_kind",
+        rc.kind.iter().map(|k| k.name()).collect::<Vec<_>>(),
+    )?;
+    d.set_item(
+        "rest_correction_ring",
+        arr1(py, rc.ring_vertices.iter().map(|&v| v as i64).collect()),
     )?;
     d.set_item(
         "weight_joints",

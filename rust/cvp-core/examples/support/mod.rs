@@ -220,8 +220,9 @@ pub fn run(source: &Path, target: &Path, features: &Path) -> Result<Run> {
 
     let t = Instant::now();
     let ibm: Vec<DMat4> = rig.skeleton.iter().map(|j| j.inverse_bind).collect();
+    let parents: Vec<Option<usize>> = rig.skeleton.iter().map(|j| j.parent).collect();
     let result = transfer(
-        &TransferSource::from_rig(&rig, &ibm, &ss),
+        &TransferSource::from_rig(&rig, &ibm, &parents, &ss),
         &TransferTarget {
             positions: &tgt.positions,
             faces: &tgt.faces,

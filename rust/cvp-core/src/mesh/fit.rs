@@ -41,6 +41,32 @@ pub fn similarity_fit(src: &[DVec3], dst: &[DVec3]) -> DMat4 {
     DMat4::from_mat3_translation(linear, md - linear * ms)
 }
 
+/// The proper rotation `R` minimizing Σ w·|R·from − to|² (Kabsch, about the origin: the caller
+/// centres the offsets), or `None` when the weighted cross-covariance has rank < 2 (all offsets
+/// on one line, or no weight), where a rotation is not determined.
+pub fn rotation_fit_weighted(from: &[DVec3], to: &[DVec3], weight: &[f64]) -> Option<DMat3> {
+    // Cross-covariance Σ w · to · fromᵀ.
+    let cov = Mat::<f64>::from_fn(3, 3, |r, c| {
+        from.iter()
+            .zip(to)
+            .zip(weight)
+            .map(|((a, b), &w)| w * b[r] * a[c])
+            .sum::<f64>()
+    });
+    let svd = cov.svd().ok()?;
+    let s = svd.S().column_vector();
+    if !(s[0] > 0.0 && s[0].is_finite()) || s[1] <= 1e-6 * s[0] {
+        return None;
+    }
+    let to_glam = |m: faer::MatRef<'_, f64>| {
+        DMat3::from_cols_array_2d(&[0, 1, 2].map(|c| [0, 1, 2].map(|r| m[(r, c)])))
+    };
+    let (u, v) = (to_glam(svd.U()), to_glam(svd.V()));
+    let sign = (u * v.transpose()).determinant().signum();
+    let d = DVec3::new(1.0, 1.0, if sign == 0.0 { 1.0 } else { sign });
+    Some(u * DMat3::from_diagonal(d) * v.transpose())
+}
+
 /// Least-squares affine map `x ↦ M·x + t` taking `from` onto `to` (identity when degenerate).
 pub fn affine_fit(from: &[DVec3], to: &[DVec3]) -> glam::DAffine3 {
     affine_fit_weighted(from, to, &vec![1.0; from.len()])

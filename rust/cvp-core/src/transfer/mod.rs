@@ -2,19 +2,23 @@
 //! target through a [`CrossMap`].
 //!
 //! The output skeleton lives under one *armature* frame: the similarity that best aligns the
-//! source's features with the target's ([`similarity_fit`]). Inside it every joint keeps the
-//! source's bind orientation and takes its bind position from the volume map, so rotation keys
-//! copy unchanged and the character still stands the way the target stands.
+//! source's features with the target's ([`similarity_fit`]). Inside it every joint takes its bind
+//! position from the volume map and its bind orientation from the source's, turned by the joint's
+//! rest-pose correction ([`rest_pose`]: the rotation taking the source bone's rest frame onto the
+//! target's), so that the source's rotation keys, copied unchanged, give every bone the source's
+//! world orientation at every key whatever pose the target was modelled in.
 
 mod joints_inside;
+pub mod rest_pose;
 mod uv_seams;
 mod weights;
 
 pub use crate::mesh::fit::similarity_fit;
+pub use rest_pose::{rest_corrections, CorrectionKind, RestCorrection, RestPoseInput};
 pub use uv_seams::{split_uv_seams, uv_charts, SeamSplit};
 pub use weights::{interpolate_weights, source_weights, top_k, SparseWeights};
 
-use glam::{DMat4, DVec2, DVec3};
+use glam::{DMat3, DMat4, DVec2, DVec3};
 
 use crate::cross::{CrossMap, SurfacePoints};
 use crate::error::{CvpError, Result};
@@ -34,6 +38,8 @@ pub struct TransferSource<'a> {
     pub weights: &'a [[f32; 8]],
     /// Per joint: skin space → joint space at bind.
     pub inverse_bind_matrices: &'a [DMat4],
+    /// Per joint its parent joint, `None` at roots.
+    pub parents: &'a [Option<usize>],
     /// TEXCOORD_0 per vertex, or `None` when no part has UVs.
     pub uv0: Option<&'a [[f32; 2]]>,
     /// The surface the cross map was built on.
@@ -41,14 +47,16 @@ pub struct TransferSource<'a> {
 }
 
 impl<'a> TransferSource<'a> {
-    /// The view of a loaded rig (`inverse_bind_matrices` collected from its skeleton by the
-    /// caller, who owns them).
+    /// The view of a loaded rig (`inverse_bind_matrices` and `parents` collected from its
+    /// skeleton by the caller, who owns them).
     pub fn from_rig(
         rig: &'a Rig,
         inverse_bind_matrices: &'a [DMat4],
+        parents: &'a [Option<usize>],
         surface: &'a PreparedSurface,
     ) -> Self {
         TransferSource {
+            parents,
             positions: &rig.positions,
             faces: &rig.faces,
             joints: &rig.joints,
@@ -97,11 +105,17 @@ pub struct TransferTarget<'a> {
 pub struct TransferOptions {
     /// Influences kept per vertex: 4 (one JOINTS_0/WEIGHTS_0 set) or 8 (two sets).
     pub max_influences: usize,
+    /// Turn each bind frame by its rest-pose correction ([`rest_pose`]); `false` keeps the
+    /// source's bind orientations (right only for a target in the source's rest pose).
+    pub rest_correction: bool,
 }
 
 impl Default for TransferOptions {
     fn default() -> Self {
-        TransferOptions { max_influences: 4 }
+        TransferOptions {
+            max_influences: 4,
+            rest_correction: true,
+        }
     }
 }
 
@@ -119,9 +133,12 @@ pub struct TransferResult {
     /// Joints inside the source that the volume map put outside the target, moved inside
     /// (to their own depth in the source below the target's closest surface point), ascending.
     pub joints_moved_inside: Vec<u32>,
-    /// Joint bind matrices in armature space: the source's bind rotation and scale, the mapped
-    /// position.
+    /// Joint bind matrices in armature space: the source's bind rotation and scale turned by the
+    /// rest-pose correction (`C_j · B_j`), at the mapped position.
     pub bind: Vec<DMat4>,
+    /// Per joint, the rotation taking the source's rest frame onto the target's (armature
+    /// frame), and how it was found.
+    pub rest_correction: RestCorrection,
     /// `max_influences` joints and weights per target vertex, row-major (a seam copy takes its
     /// vertex's: see `vertex_of_output`).
     pub weight_joints: Vec<u16>,
@@ -158,6 +175,13 @@ fn check_lengths(
     }
     if source.weights.len() != n {
         return bad("source weights", source.weights.len(), n);
+    }
+    if source.parents.len() != source.inverse_bind_matrices.len() {
+        return bad(
+            "source joint parents",
+            source.parents.len(),
+            source.inverse_bind_matrices.len(),
+        );
     }
     if let Some(uv) = source.uv0 {
         if uv.len() != n {
@@ -310,11 +334,11 @@ fn cage_of(
 /// let names: Vec<String> = (0..6).map(|i| format!("f{i}")).collect();
 /// let cross = cross_parameterize(&ss, &ts, &features, &features, &names, &CrossParamOptions::default())?;
 /// // One joint at the centre, every vertex bound to it.
-/// let ibm = [DMat4::IDENTITY];
+/// let (ibm, parents) = ([DMat4::IDENTITY], [None]);
 /// let (joints, weights) = (vec![[0u16; 8]; 6], vec![[1.0f32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]; 6]);
 /// let source = TransferSource {
 ///     positions: &positions, faces: &faces, joints: &joints, weights: &weights,
-///     inverse_bind_matrices: &ibm, uv0: None, surface: &ss,
+///     inverse_bind_matrices: &ibm, parents: &parents, uv0: None, surface: &ss,
 /// };
 /// let target = TransferTarget { positions: &shifted, faces: &faces, surface: &ts };
 /// let pairs = FeaturePairs { names, raw_vertex: [features.clone(), features.clone()], ..Default::default() };
@@ -367,17 +391,39 @@ pub fn transfer(
         &mut vm.distance,
     )?;
     let inv_arm = armature.inverse();
+    let target_joints: Vec<DVec3> = vm
+        .positions
+        .iter()
+        .map(|&p| inv_arm.transform_point3(p))
+        .collect();
+    let dense = source_weights(source.joints, source.weights);
+    let rest_correction = if opts.rest_correction {
+        let images: Vec<Option<DVec3>> =
+            image_positions(maps.source_to_target, target.positions, target.faces)
+                .into_iter()
+                .map(|p| p.map(|p| inv_arm.transform_point3(p)))
+                .collect();
+        rest_corrections(&RestPoseInput {
+            parents: source.parents,
+            source_joints: &bind_positions,
+            target_joints: &target_joints,
+            points: source.positions,
+            images: &images,
+            weights: &dense,
+        })?
+    } else {
+        RestCorrection::identity(bind_src.len())
+    };
     let bind = bind_src
         .iter()
-        .zip(&vm.positions)
-        .map(|(m, &p)| {
-            let mut b = *m;
-            b.w_axis = inv_arm.transform_point3(p).extend(1.0);
-            b
+        .zip(&target_joints)
+        .zip(&rest_correction.rotation)
+        .map(|((m, &p), &c)| {
+            let linear = DMat3::from_quat(c) * DMat3::from_mat4(*m);
+            DMat4::from_mat3_translation(linear, p)
         })
         .collect();
 
-    let dense = source_weights(source.joints, source.weights);
     let t2s = maps.target_to_source;
     let (target_weights, off_main) =
         interpolate_weights(&dense, source.faces, t2s, target.positions);
@@ -421,6 +467,7 @@ pub fn transfer(
         joint_distance: vm.distance,
         joints_moved_inside,
         bind,
+        rest_correction,
         weight_joints,
         weights,
         max_influences: opts.max_influences,

@@ -1,0 +1,185 @@
+"""Which rest pose the output shows, and pose normalization (docs/method.md §6.1).
+
+The core turns every joint's bind frame by its rest-pose correction (``C_j · B_j``), so the
+source's rotation keys, copied unchanged, give every bone the source's world orientation at every
+key. What is left is what the file shows when no clip plays, the one place these rules live:
+
+- ``rest="target"`` (the default): the nodes' default pose is the bind pose, i.e. the target as it
+  was modelled.
+- ``rest="source"``: the nodes' default pose is the source's rest pose, so a viewer shows the
+  target re-posed into the source's T-/A-pose.
+- ``normalize_pose=True``: the target's vertices are re-posed into the source's rest pose and
+  written as the bind mesh (same weights, topology and UVs); bind pose and default pose are then
+  both the source's rest pose.
+
+The source's **rest pose** is its bind pose (the pose its mesh was modelled and bound in, given by
+its inverse bind matrices), not the pose its nodes store: the knight's nodes hold its arms down
+while it is bound in a T-pose.
+
+Joints a clip does not animate take, in the source, the source's stored node pose; so that the
+output moves like the source in every clip, each clip gets a one-key channel for every such joint
+whose mapped stored pose differs from the output's default (:func:`fill_channels`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import TYPE_CHECKING, Literal
+
+import numpy as np
+
+from .errors import ArgumentError
+from .geometry import forward_kinematics, linear_blend_skinning, local_bind_trs, trs_to_matrix
+
+from .results import RestCorrectionEntry
+
+if TYPE_CHECKING:
+    from .rig import Clip
+    from .transfer import Transfer
+
+RestMode = Literal["target", "source"]
+REST_MODES: tuple[RestMode, ...] = ("target", "source")
+
+#: A correction above this many degrees whose joint's ring was degenerate is named in the report.
+LARGE_CORRECTION_DEGREES = 20.0
+
+#: A default-pose value closer than this to a clip's value needs no fill channel (radians for
+#: rotations, relative to the skeleton's size for translations, absolute for scales).
+FILL_TOLERANCE = 1e-6
+
+
+def check_rest_mode(rest: str) -> None:
+    if rest not in REST_MODES:
+        raise ArgumentError(f"rest: must be one of {', '.join(REST_MODES)}, not {rest!r}")
+
+
+def node_pose(tr: Transfer) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The output nodes' default local TRS (translations, xyzw quaternions, scales) per joint."""
+    t, q, s = local_bind_trs(tr.bind, tr.source.joint_parents)
+    if tr.rest == "source" and not tr.normalized:
+        _, q, s = tr.source.bind_local_trs()
+    return t, q, s
+
+
+def root_translation_scale(tr: Transfer) -> float:
+    """How much larger the output skeleton is than the source's (root translation keys scale by it)."""
+
+    def ext(b: np.ndarray) -> float:
+        return float(np.linalg.norm(b.max(0) - b.min(0))) or 1.0
+
+    return ext(tr.bind[:, :3, 3]) / ext(tr.source.bind_positions)
+
+
+def map_values(
+    tr: Transfer,
+    joint: int,
+    path: str,
+    v: np.ndarray,
+    cubic: bool,
+    local_t: np.ndarray,
+    src_t: np.ndarray,
+    rho: float,
+) -> np.ndarray:
+    """Source local values of one joint (keys, or the stored pose as a single key) for the output.
+
+    Rotations and scales copy: every joint's bind frame carries its rest-pose correction, so an
+    unchanged local rotation gives the source's world orientation. Non-root translations keep
+    their offset from the source's bind pose (`src_t`, the source's bind-local translations);
+    root translations scale by `rho` (the armature node above the roots applies the aligning
+    similarity). CUBICSPLINE tangents scale like the values.
+    """
+    v = v.astype(np.float64)
+    if path != "translation":
+        return v
+    root = tr.source.joint_parents[joint] < 0
+    factor = rho if root else 1.0
+    out = v * factor if cubic else np.empty_like(v)
+    vals = slice(1, None, 3) if cubic else slice(None)
+    out[vals] = local_t[joint] + (v[vals] - src_t[joint]) * factor
+    return out
+
+
+def fill_channels(tr: Transfer, clip: Clip, rho: float) -> list[tuple[int, str, np.ndarray]]:
+    """(joint, path, value) of the one-key channels `clip` needs so that the joints it does not
+    animate stand as the source's stored pose puts them (see the module docs)."""
+    src = tr.source
+    t_node, q_node, s_node = node_pose(tr)
+    animated = {(ch.joint, ch.path) for ch in clip.channels if ch.joint >= 0}
+    src_t = src.bind_local_trs()[0]
+    size = float(np.linalg.norm(tr.bind[:, :3, 3].max(0) - tr.bind[:, :3, 3].min(0))) or 1.0
+    out: list[tuple[int, str, np.ndarray]] = []
+    for j in range(src.joint_count):
+        if (j, "translation") not in animated:
+            v = map_values(tr, j, "translation", src.rest_translation[j][None], False, t_node, src_t, rho)[0]
+            if np.linalg.norm(v - t_node[j]) > FILL_TOLERANCE * size:
+                out.append((j, "translation", v))
+        if (j, "rotation") not in animated:
+            q = src.rest_rotation[j] / np.linalg.norm(src.rest_rotation[j])
+            if 2 * np.arcsin(min(1.0, float(np.linalg.norm(_rel(q, q_node[j]))))) > FILL_TOLERANCE:
+                out.append((j, "rotation", q))
+        if (j, "scale") not in animated:
+            if np.abs(src.rest_scale[j] - s_node[j]).max() > FILL_TOLERANCE:
+                out.append((j, "scale", src.rest_scale[j].astype(np.float64)))
+    return out
+
+
+def _rel(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The vector part of conj(a)·b (xyzw): the sine of half the angle between a and b."""
+    ax, ay, az, aw = -a[0], -a[1], -a[2], a[3]
+    bx, by, bz, bw = b
+    return np.array(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ]
+    )
+
+
+def normalized(tr: Transfer) -> Transfer:
+    """`tr` with its target re-posed into the source's rest pose as the bind mesh (module docs).
+
+    Every joint takes the source's bind orientation (the correction undone) and keeps its bone
+    offsets; the vertices follow by the transferred skin (linear blend skinning, the output's own
+    weights), so weights, faces and UVs are unchanged.
+    """
+    src = tr.source
+    t_node, _, _ = local_bind_trs(tr.bind, src.joint_parents)
+    _, q_src, s_src = src.bind_local_trs()
+    posed = forward_kinematics(trs_to_matrix(t_node, q_src, s_src), src.joint_parents)
+    a = tr.armature
+    n = len(tr.target.positions)
+    skin = a[None] @ posed @ np.linalg.inv(a[None] @ tr.bind)
+    positions = linear_blend_skinning(
+        np.asarray(tr.target.positions, dtype=np.float64),
+        tr.weight_joints[:n].astype(np.int64),
+        tr.weights[:n],
+        skin,
+        np.broadcast_to(np.eye(4), skin.shape),
+    )
+    target = dataclasses.replace(tr.target, positions=positions)
+    joints = (a[None] @ posed)[:, :3, 3]
+    return dataclasses.replace(tr, target=target, bind=posed, joints=joints, normalized=True)
+
+
+def correction_report(
+    names: list[str], rotation: np.ndarray, kind: list[str], ring: np.ndarray
+) -> tuple[list[RestCorrectionEntry], list[str]]:
+    """(per-joint entries, largest correction first; notes) for the report's ``rest_pose``: a
+    note names each joint that drives vertices but whose large correction was not read off its
+    own ring (a degenerate ring: twist, or all of it, taken from the parent)."""
+    vec = np.linalg.norm(np.asarray(rotation, dtype=np.float64)[:, :3], axis=1)
+    degrees = np.degrees(2 * np.arcsin(np.clip(vec, 0.0, 1.0)))
+    order = np.argsort(-degrees, kind="stable")
+    entries = [
+        RestCorrectionEntry(joint=names[j], degrees=float(degrees[j]), kind=kind[j], ring_vertices=int(ring[j]))
+        for j in order
+    ]
+    notes = [
+        f"{names[j]}: corrected by {degrees[j]:.1f} deg without a usable ring of vertices "
+        f"({'taken from its parent' if kind[j] == 'parent' else 'swing onto the bone, twist from its parent'}): "
+        "check its twist in the preview"
+        for j in order
+        if degrees[j] > LARGE_CORRECTION_DEGREES and kind[j] in ("parent", "bone_no_ring") and ring[j] > 0
+    ]
+    return entries, notes
