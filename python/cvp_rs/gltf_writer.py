@@ -273,7 +273,14 @@ def write_transfer(tr: Transfer) -> bytes:
             continue
         anim = gl.Animation(name=clip.name)
 
-        def channel(joint: int, path: str, times: np.ndarray, vals: np.ndarray, interpolation: str) -> None:
+        def channel(
+            joint: int,
+            path: str,
+            times: np.ndarray,
+            vals: np.ndarray,
+            interpolation: str,
+            anim: gl.Animation = anim,
+        ) -> None:
             inp = blob.accessor(times.astype(np.float32), gl.SCALAR, minmax=True)
             kind = gl.VEC4 if path == "rotation" else gl.VEC3
             out = blob.accessor(vals.astype(np.float32), kind)

@@ -30,7 +30,6 @@ import numpy as np
 
 from .errors import ArgumentError
 from .geometry import forward_kinematics, linear_blend_skinning, local_bind_trs, trs_to_matrix
-
 from .results import RestCorrectionEntry
 
 if TYPE_CHECKING:
@@ -117,9 +116,8 @@ def fill_channels(tr: Transfer, clip: Clip, rho: float) -> list[tuple[int, str, 
             q = src.rest_rotation[j] / np.linalg.norm(src.rest_rotation[j])
             if 2 * np.arcsin(min(1.0, float(np.linalg.norm(_rel(q, q_node[j]))))) > FILL_TOLERANCE:
                 out.append((j, "rotation", q))
-        if (j, "scale") not in animated:
-            if np.abs(src.rest_scale[j] - s_node[j]).max() > FILL_TOLERANCE:
-                out.append((j, "scale", src.rest_scale[j].astype(np.float64)))
+        if (j, "scale") not in animated and np.abs(src.rest_scale[j] - s_node[j]).max() > FILL_TOLERANCE:
+            out.append((j, "scale", src.rest_scale[j].astype(np.float64)))
     return out
 
 
@@ -172,13 +170,15 @@ def correction_report(
     degrees = np.degrees(2 * np.arcsin(np.clip(vec, 0.0, 1.0)))
     order = np.argsort(-degrees, kind="stable")
     entries = [
-        RestCorrectionEntry(joint=names[j], degrees=float(degrees[j]), kind=kind[j], ring_vertices=int(ring[j]))
+        RestCorrectionEntry(
+            joint=names[j], degrees=float(degrees[j]), kind=kind[j], ring_vertices=int(ring[j])
+        )
         for j in order
     ]
+    how = {"parent": "taken from its parent", "bone_no_ring": "swing onto the bone, twist from its parent"}
     notes = [
         f"{names[j]}: corrected by {degrees[j]:.1f} deg without a usable ring of vertices "
-        f"({'taken from its parent' if kind[j] == 'parent' else 'swing onto the bone, twist from its parent'}): "
-        "check its twist in the preview"
+        f"({how[kind[j]]}): check its twist in the preview"
         for j in order
         if degrees[j] > LARGE_CORRECTION_DEGREES and kind[j] in ("parent", "bone_no_ring") and ring[j] > 0
     ]

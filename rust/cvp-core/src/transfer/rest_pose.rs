@@ -226,8 +226,8 @@ pub fn rest_corrections(input: &RestPoseInput<'_>) -> Result<RestCorrection> {
     };
     let min_length = 1e-9 * extent.max(f64::MIN_POSITIVE);
     let mut children: Vec<Vec<usize>> = vec![Vec::new(); n];
-    for j in 0..n {
-        if let Some(p) = input.parents[j] {
+    for (j, &parent) in input.parents.iter().enumerate() {
+        if let Some(p) = parent {
             let ls = (input.source_joints[j] - input.source_joints[p]).length();
             let lt = (input.target_joints[j] - input.target_joints[p]).length();
             if deforms[j] && ls > min_length && lt > min_length {
