@@ -175,11 +175,15 @@ def correction_report(
         )
         for j in order
     ]
-    how = {"parent": "taken from its parent", "bone_no_ring": "swing onto the bone, twist from its parent"}
+    how = {
+        "parent": "taken from its parent",
+        "bone": "swing onto the bone, twist from its parent",
+        "children": "from its child bones' directions",
+    }
     notes = [
         f"{names[j]}: corrected by {degrees[j]:.1f} deg without a usable ring of vertices "
         f"({how[kind[j]]}): check its twist in the preview"
         for j in order
-        if degrees[j] > LARGE_CORRECTION_DEGREES and kind[j] in ("parent", "bone_no_ring") and ring[j] > 0
+        if degrees[j] > LARGE_CORRECTION_DEGREES and kind[j] in how and ring[j] > 0
     ]
     return entries, notes

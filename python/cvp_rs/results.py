@@ -270,9 +270,10 @@ class RestCorrectionEntry(TypedDict):
     joint: str
     #: The rotation angle taking the source's rest frame of the bone onto the target's.
     degrees: float
-    #: How it was found (``cvp_core::transfer::CorrectionKind``): ``bone`` (swing onto the mapped
-    #: bone, twist from the ring), ``bone_no_ring`` (twist from the parent), ``ring`` (best
-    #: rotation of the ring and child bones), ``parent`` (the parent's; identity at a root).
+    #: How it was found (``cvp_core::transfer::CorrectionKind``): ``ring`` (best rotation of the
+    #: vertices it drives onto their images), else ``bone`` (swing onto the mapped bone, twist
+    #: from the parent), ``children`` (best rotation of the child bones), ``parent`` (the
+    #: parent's; identity at a root).
     kind: str
     #: Source vertices the joint drives by more than half that were read.
     ring_vertices: int

@@ -45,6 +45,17 @@ pub fn similarity_fit(src: &[DVec3], dst: &[DVec3]) -> DMat4 {
 /// centres the offsets), or `None` when the weighted cross-covariance has rank < 2 (all offsets
 /// on one line, or no weight), where a rotation is not determined.
 pub fn rotation_fit_weighted(from: &[DVec3], to: &[DVec3], weight: &[f64]) -> Option<DMat3> {
+    rotation_fit_weighted_spread(from, to, weight, 1e-6)
+}
+
+/// [`rotation_fit_weighted`], `None` already when the cross-covariance's second singular value is
+/// below `min_spread` times its first (offsets close to one line).
+pub fn rotation_fit_weighted_spread(
+    from: &[DVec3],
+    to: &[DVec3],
+    weight: &[f64],
+    min_spread: f64,
+) -> Option<DMat3> {
     // Cross-covariance Σ w · to · fromᵀ.
     let cov = Mat::<f64>::from_fn(3, 3, |r, c| {
         from.iter()
@@ -55,7 +66,7 @@ pub fn rotation_fit_weighted(from: &[DVec3], to: &[DVec3], weight: &[f64]) -> Op
     });
     let svd = cov.svd().ok()?;
     let s = svd.S().column_vector();
-    if !(s[0] > 0.0 && s[0].is_finite()) || s[1] <= 1e-6 * s[0] {
+    if !(s[0] > 0.0 && s[0].is_finite()) || s[1] <= min_spread * s[0] {
         return None;
     }
     let to_glam = |m: faer::MatRef<'_, f64>| {

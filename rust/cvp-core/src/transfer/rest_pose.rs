@@ -6,15 +6,18 @@
 //! Everything here is in the *armature frame* (the source's skin space; the target mapped back by
 //! the inverse of the armature similarity). A joint's correction is found, in this order:
 //!
-//! 1. **One deforming child** ([`CorrectionKind::Bone`]): the minimal swing taking the parent's
-//!    corrected bone direction onto the mapped one (exact bone directions), then the twist about
-//!    that direction that best aligns the joint's *ring* (the source vertices it drives, offsets
-//!    from the joint, against their surface-map images, offsets from the mapped joint). Without a
-//!    usable ring (no vertices, or all of them on the bone axis) the twist is the parent's
-//!    ([`CorrectionKind::BoneNoRing`]).
-//! 2. **No or several deforming children** ([`CorrectionKind::Ring`]): the best rotation (Kabsch)
-//!    of the ring and the child bone directions together, each set normalized to equal weight.
-//! 3. **Nothing to read** ([`CorrectionKind::Parent`]): the parent's correction (identity at the
+//! 1. **Its ring** ([`CorrectionKind::Ring`]): the best rotation (Kabsch) of the source vertices
+//!    the joint drives (by more than [`RING_MIN_WEIGHT`]) onto their surface-map images, each set
+//!    about its own centroid. This reads swing *and* twist straight off the surface map, and does
+//!    not depend on where the volume map put the joints (on a posed target the volume map moves a
+//!    short bone's ends by a few percent of the diagonal: a neck's direction would be off by tens
+//!    of degrees, its ring's rotation is not).
+//! 2. **No usable ring** (no or too few vertices, or all on one line), **one deforming child**
+//!    ([`CorrectionKind::Bone`]): the minimal swing from the parent's correction onto the child's
+//!    mapped direction; the twist is the parent's.
+//! 3. **No usable ring, several deforming children** ([`CorrectionKind::Children`]): the best
+//!    rotation of the child directions.
+//! 4. **Nothing to read** ([`CorrectionKind::Parent`]): the parent's correction (identity at the
 //!    roots): leaf bones, IK targets and helper bones that drive no vertex.
 //!
 //! A "deforming child" is a child whose subtree drives some vertex and which lies away from the
@@ -24,26 +27,27 @@
 use glam::{DQuat, DVec3};
 
 use crate::error::{CvpError, Result};
-use crate::mesh::fit::rotation_fit_weighted;
+use crate::mesh::fit::{rotation_fit_weighted, rotation_fit_weighted_spread};
 
 /// A ring vertex counts with weight `((w − RING_MIN_WEIGHT) / (1 − RING_MIN_WEIGHT))²` for its
 /// weight `w` on the joint: vertices the joint drives alone count fully, those it shares half or
 /// less with other joints not at all (they move with a blend of rotations).
 pub const RING_MIN_WEIGHT: f64 = 0.5;
 
-/// A twist is read off the ring only where the ring's spread about the bone axis is at least this
-/// share of its spread overall (rings all on the axis say nothing about twist).
-pub const TWIST_MIN_SPREAD: f64 = 0.01;
+/// A ring gives a rotation only where its second principal spread is at least this share of its
+/// first (a ring on one line says nothing about the turn about that line).
+pub const RING_MIN_SPREAD: f64 = 1e-3;
 
 /// How one joint's correction was found (see the module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum CorrectionKind {
-    /// Swing onto the one deforming child's mapped direction, twist from the ring.
-    Bone,
-    /// Swing onto the child's mapped direction, twist from the parent (the ring was degenerate).
-    BoneNoRing,
-    /// Best rotation of the ring and the child directions.
+    /// The best rotation of the joint's ring of vertices onto its image.
     Ring,
+    /// No usable ring, one deforming child: the minimal swing from the parent's correction onto
+    /// the child's mapped direction (the twist is the parent's).
+    Bone,
+    /// No usable ring, several deforming children: the best rotation of their directions.
+    Children,
     /// The parent's correction (identity at a root): nothing to read off the maps.
     Parent,
 }
@@ -52,9 +56,9 @@ impl CorrectionKind {
     /// The name the façade reports.
     pub fn name(self) -> &'static str {
         match self {
-            CorrectionKind::Bone => "bone",
-            CorrectionKind::BoneNoRing => "bone_no_ring",
             CorrectionKind::Ring => "ring",
+            CorrectionKind::Bone => "bone",
+            CorrectionKind::Children => "children",
             CorrectionKind::Parent => "parent",
         }
     }
@@ -145,21 +149,28 @@ fn parents_first(parents: &[Option<usize>]) -> Result<Vec<usize>> {
     Ok(order)
 }
 
-/// The rotation about unit `axis` that best turns the `from` offsets onto the `to` offsets
-/// (weighted, both projected onto the plane normal to `axis`), or `None` where their spread about
-/// the axis is below [`TWIST_MIN_SPREAD`] of their spread overall.
-fn best_twist(axis: DVec3, from: &[DVec3], to: &[DVec3], weight: &[f64]) -> Option<DQuat> {
-    let (mut c, mut s, mut spread, mut total) = (0.0, 0.0, 0.0, 0.0);
-    for ((a, b), &w) in from.iter().zip(to).zip(weight) {
-        let pa = *a - axis * a.dot(axis);
-        let pb = *b - axis * b.dot(axis);
-        c += w * pa.dot(pb);
-        s += w * pa.cross(pb).dot(axis);
-        spread += w * pa.length() * pb.length();
-        total += w * a.length() * b.length();
+/// The best rotation (Kabsch) of a joint's ring, each set about its own weighted centroid (so it
+/// does not depend on where the volume map put the joint), or `None` for fewer than three points
+/// or a ring on one line.
+fn ring_rotation(input: &RestPoseInput<'_>, ring: &[(usize, f64)]) -> Option<DQuat> {
+    if ring.len() < 3 {
+        return None;
     }
-    (total > 0.0 && spread > TWIST_MIN_SPREAD * total && (c != 0.0 || s != 0.0))
-        .then(|| DQuat::from_axis_angle(axis, s.atan2(c)))
+    let total: f64 = ring.iter().map(|e| e.1).sum();
+    if total <= 0.0 {
+        return None;
+    }
+    let image = |i: usize| input.images[i].unwrap_or(DVec3::ZERO);
+    let cs = ring
+        .iter()
+        .map(|&(i, w)| input.points[i] * w)
+        .sum::<DVec3>()
+        / total;
+    let ct = ring.iter().map(|&(i, w)| image(i) * w).sum::<DVec3>() / total;
+    let from: Vec<DVec3> = ring.iter().map(|&(i, _)| input.points[i] - cs).collect();
+    let to: Vec<DVec3> = ring.iter().map(|&(i, _)| image(i) - ct).collect();
+    let weight: Vec<f64> = ring.iter().map(|e| e.1).collect();
+    rotation_fit_weighted_spread(&from, &to, &weight, RING_MIN_SPREAD).map(|r| DQuat::from_mat3(&r))
 }
 
 /// Every joint's rest-pose correction (see the module docs). Errors: inputs of unequal lengths,
@@ -241,45 +252,24 @@ pub fn rest_corrections(input: &RestPoseInput<'_>) -> Result<RestCorrection> {
         let base = input.parents[j].map_or(DQuat::IDENTITY, |p| out.rotation[p]);
         let (sj, tj) = (input.source_joints[j], input.target_joints[j]);
         let ring = &rings[j];
-        let from: Vec<DVec3> = ring.iter().map(|&(i, _)| input.points[i] - sj).collect();
-        let to: Vec<DVec3> = ring
-            .iter()
-            .map(|&(i, _)| input.images[i].unwrap_or(tj) - tj)
-            .collect();
-        let weight: Vec<f64> = ring.iter().map(|e| e.1).collect();
         out.ring_vertices[j] = ring.len();
-        let (rotation, kind) = if let [c] = children[j][..] {
+        let (rotation, kind) = if let Some(r) = ring_rotation(input, ring) {
+            (r, CorrectionKind::Ring)
+        } else if let [c] = children[j][..] {
             let ds = (input.source_joints[c] - sj).normalize();
             let dt = (input.target_joints[c] - tj).normalize();
             let swung = DQuat::from_rotation_arc((base * ds).normalize(), dt) * base;
-            let turned: Vec<DVec3> = from.iter().map(|a| swung * *a).collect();
-            match best_twist(dt, &turned, &to, &weight) {
-                Some(twist) => (twist * swung, CorrectionKind::Bone),
-                None => (swung, CorrectionKind::BoneNoRing),
-            }
+            (swung, CorrectionKind::Bone)
         } else {
-            let mut f = Vec::with_capacity(from.len() + children[j].len());
-            let mut t = Vec::with_capacity(f.capacity());
-            let mut w = Vec::with_capacity(f.capacity());
-            let ring_mass: f64 = from
+            let (f, t): (Vec<DVec3>, Vec<DVec3>) = children[j]
                 .iter()
-                .zip(&to)
-                .zip(&weight)
-                .map(|((a, b), &x)| x * a.length() * b.length())
-                .sum();
-            if ring_mass > 0.0 {
-                f.extend_from_slice(&from);
-                t.extend_from_slice(&to);
-                w.extend(weight.iter().map(|x| x / ring_mass));
-            }
-            for &c in &children[j] {
-                let (a, b) = (input.source_joints[c] - sj, input.target_joints[c] - tj);
-                f.push(a);
-                t.push(b);
-                w.push(1.0 / (children[j].len() as f64 * a.length() * b.length()));
-            }
-            match rotation_fit_weighted(&f, &t, &w) {
-                Some(r) => (DQuat::from_mat3(&r).normalize(), CorrectionKind::Ring),
+                .map(|&c| {
+                    let (a, b) = (input.source_joints[c] - sj, input.target_joints[c] - tj);
+                    (a.normalize(), b.normalize())
+                })
+                .unzip();
+            match rotation_fit_weighted(&f, &t, &vec![1.0; f.len()]) {
+                Some(r) => (DQuat::from_mat3(&r), CorrectionKind::Children),
                 None => (base, CorrectionKind::Parent),
             }
         };
@@ -377,14 +367,7 @@ mod tests {
                 c.rotation[j]
             );
         }
-        assert_eq!(
-            c.kind,
-            [
-                CorrectionKind::Bone,
-                CorrectionKind::Bone,
-                CorrectionKind::Ring
-            ]
-        );
+        assert_eq!(c.kind, [CorrectionKind::Ring; 3]);
     }
 
     #[test]
@@ -419,8 +402,8 @@ mod tests {
         assert_eq!(
             c.kind,
             [
-                CorrectionKind::BoneNoRing,
-                CorrectionKind::BoneNoRing,
+                CorrectionKind::Bone,
+                CorrectionKind::Bone,
                 CorrectionKind::Parent,
                 CorrectionKind::Parent
             ]
