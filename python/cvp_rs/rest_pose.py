@@ -42,6 +42,11 @@ REST_MODES: tuple[RestMode, ...] = ("target", "source")
 #: A correction above this many degrees whose joint's ring was degenerate is named in the report.
 LARGE_CORRECTION_DEGREES = 20.0
 
+#: ``refine_pose="auto"`` maps a second time, against the target re-posed into the source's rest
+#: pose, when the source's vertices are corrected by more than this many degrees on average (each
+#: by its dominant joint's correction): a pose difference of the body, not of a tail or an ear.
+REFINE_ABOVE_DEGREES = 15.0
+
 #: A default-pose value closer than this to a clip's value needs no fill channel (radians for
 #: rotations, relative to the skeleton's size for translations, absolute for scales).
 FILL_TOLERANCE = 1e-6
@@ -158,6 +163,46 @@ def normalized(tr: Transfer) -> Transfer:
     target = dataclasses.replace(tr.target, positions=positions)
     joints = (a[None] @ posed)[:, :3, 3]
     return dataclasses.replace(tr, target=target, bind=posed, joints=joints, normalized=True)
+
+
+def mean_correction_degrees(tr: Transfer) -> float:
+    """The source's vertices' mean correction: each vertex's dominant joint's angle, in degrees."""
+    src = tr.source
+    vec = np.linalg.norm(np.asarray(tr.rest_correction, dtype=np.float64)[:, :3], axis=1)
+    degrees = np.degrees(2 * np.arcsin(np.clip(vec, 0.0, 1.0)))
+    dominant = src.joints[np.arange(len(src.joints)), np.argmax(src.weights, axis=1)]
+    return float(degrees[dominant].mean()) if len(dominant) else 0.0
+
+
+def needs_refinement(tr: Transfer) -> bool:
+    """Whether `tr`'s target stands in another pose than the source's rest pose: a mean
+    correction (:func:`mean_correction_degrees`) above :data:`REFINE_ABOVE_DEGREES`."""
+    return mean_correction_degrees(tr) > REFINE_ABOVE_DEGREES
+
+
+def to_posed(normalized_tr: Transfer, first: Transfer, refined: Transfer) -> Transfer:
+    """The second pass's rig (`refined`, mapped onto `normalized_tr`'s target: `first`'s target
+    re-posed into the source's rest pose) carried back onto `first`'s target as modelled.
+
+    Per joint, the first pass's re-posing is a rigid motion M_j (its bone's skinning transform,
+    target space): the refined bind frame is taken back by M_j⁻¹. Weights, UVs and faces carry
+    over unchanged (the re-posed target has the same vertices and faces)."""
+    a1, a2 = first.armature, refined.armature
+    back = np.linalg.inv(a1[None] @ normalized_tr.bind @ np.linalg.inv(a1[None] @ first.bind))
+    world = back @ (a2[None] @ refined.bind)
+    bind = np.linalg.inv(a2)[None] @ world
+    src_linear = first.source.bind_matrices[:, :3, :3]
+    c = bind[:, :3, :3] @ np.linalg.inv(src_linear)
+    c /= np.cbrt(np.linalg.det(c))[:, None, None]
+    from .geometry import matrix_to_quat
+
+    return dataclasses.replace(
+        refined,
+        target=first.target,
+        bind=bind,
+        joints=world[:, :3, 3],
+        rest_correction=matrix_to_quat(c),
+    )
 
 
 def correction_report(

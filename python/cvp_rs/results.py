@@ -226,9 +226,7 @@ class PatchNormalMismatch(TypedDict):
     target_share: float
 
 
-class TransferTimes(TypedDict):
-    """Seconds per stage of :func:`cvp_rs.transfer`."""
-
+class _TransferTimesAlways(TypedDict):
     load: float
     #: Decimating the characters above ``proxy_above`` vertices (0 when none is).
     proxy: float
@@ -236,6 +234,14 @@ class TransferTimes(TypedDict):
     complete: float
     cross_parameterize: float
     transfer: float
+
+
+class TransferTimes(_TransferTimesAlways, total=False):
+    """Seconds per stage of :func:`cvp_rs.transfer` (with a second pass in the source's rest
+    pose, each stage's time is the sum of both passes')."""
+
+    #: The second pass, all its stages (``refine_pose``; absent with one pass).
+    refine_pose: float
 
 
 class FeatureEntry(TypedDict):
@@ -279,7 +285,7 @@ class RestCorrectionEntry(TypedDict):
     ring_vertices: int
 
 
-class RestPoseSummary(TypedDict):
+class RestPoseSummary(TypedDict, total=False):
     """``report["rest_pose"]``: which rest pose the file shows and every joint's correction."""
 
     #: ``target`` (the default pose is the target as modelled) or ``source`` (the source's rest pose).
@@ -292,6 +298,10 @@ class RestPoseSummary(TypedDict):
     corrections: list[RestCorrectionEntry]
     #: Joints whose large correction was not read off their own ring, one sentence each.
     notes: list[str]
+    #: 1, or 2 when the target was mapped again re-posed into the source's rest pose.
+    passes: int
+    #: With two passes: the first pass's largest correction.
+    first_pass_largest_degrees: float
 
 
 class _TransferReportAlways(TypedDict):

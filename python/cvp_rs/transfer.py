@@ -10,13 +10,14 @@ the scene root without a transform of its own.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
@@ -39,7 +40,7 @@ from .errors import ArgumentError, FileFormatError
 from .features import FORMAT, FeaturePairs, load_features, parse_features
 from .gltf_writer import write_transfer
 from .proxy import PROXY_ABOVE, PROXY_VERTICES, lift_cross_map, lift_pairs, with_proxies
-from .rest_pose import RestMode, check_rest_mode, correction_report, normalized
+from .rest_pose import RestMode, check_rest_mode, correction_report, needs_refinement, normalized, to_posed
 from .results import FeatureEntry, MaxInfluences, PartRule, TransferReport, TransferTimes
 from .rig import Mesh, Rig, load_mesh, load_rig
 
@@ -47,6 +48,7 @@ if TYPE_CHECKING:
     from ._core import _TransferDict
 
 Progress = Callable[[str], None]
+RefineMode = Literal["auto", "always", "never"]
 
 
 @dataclass(eq=False)
@@ -103,6 +105,7 @@ def transfer(
     rest: RestMode = "target",
     normalize_pose: bool = False,
     rest_correction: bool = True,
+    refine_pose: RefineMode = "never",
 ) -> Transfer:
     """Gives `target` the skeleton, weights, UVs and clips of `source` (see the module docs).
 
@@ -129,10 +132,18 @@ def transfer(
     the source's rest pose). `rest` says which pose the file shows when no clip plays:
     ``"target"`` (as modelled) or ``"source"`` (the source's rest pose); ``normalize_pose=True``
     re-poses the target's vertices into the source's rest pose and writes that as the bind mesh.
+    A target in another pose is mapped a second time against itself re-posed into the source's
+    rest pose (where the path guides and the reprojection see two characters in one pose), and
+    the result carried back (:func:`cvp_rs.rest_pose.to_posed`): ``refine_pose="auto"`` does so
+    when the mean correction exceeds ``REFINE_ABOVE_DEGREES`` (:func:`cvp_rs.rest_pose.
+    needs_refinement`), ``"always"`` always; the default ``"never"`` maps once (about twice as
+    fast: the second pass is a whole transfer again).
     """
     if max_influences not in (4, 8):
         raise ArgumentError(f"max_influences: must be 4 or 8, not {max_influences}")
     check_rest_mode(rest)
+    if refine_pose not in ("auto", "always", "never"):
+        raise ArgumentError(f"refine_pose: must be auto, always or never, not {refine_pose!r}")
     check_modes(envelope, parts)
     log = progress or (lambda _msg: None)
     times: dict[str, float] = {}
@@ -266,6 +277,7 @@ def transfer(
             "corrected": rest_correction,
             "corrections": corrections,
             "notes": rest_notes,
+            "passes": 1,
         },
     }
     for w in report["warnings"]:
@@ -294,7 +306,81 @@ def transfer(
         rest_correction=r["rest_correction"],
         rest=rest,
     )
+    refine = rest_correction and (
+        refine_pose == "always" or (refine_pose == "auto" and needs_refinement(out))
+    )
+    if refine and (envelopes or proxies):
+        # The re-posed stand-in would need its envelope or proxy rebuilt: one pass only.
+        report["rest_pose"]["notes"].append(
+            "not mapped a second time in the source's rest pose: the "
+            + ("envelope" if envelopes else "proxy")
+            + " of a posed character is not re-posed"
+        )
+        refine = False
+    if refine:
+        log("mapping again against the target re-posed into the source's rest pose")
+        t = time.perf_counter()
+        flat = normalized(out)
+        flat_pairs = _on_same_vertices(given_pairs, src0, flat.target)
+        second = transfer(
+            src0,
+            flat.target,
+            flat_pairs,
+            max_influences=max_influences,
+            clips=clips,
+            complete=complete,
+            envelope="never",
+            parts=parts,
+            proxy_above=None,
+            rest=rest,
+            refine_pose="never",
+        )
+        out = to_posed(flat, out, second)
+        first_degrees = report["rest_pose"]["corrections"][0]["degrees"]
+        rep = second.report
+        rep["target"] = tgt0.path
+        rep["features_file"] = report["features_file"]
+        entries, notes = correction_report(
+            src.joint_names, out.rest_correction, second_kinds(second), second_rings(second)
+        )
+        rep["rest_pose"] = {
+            "rest": rest,
+            "normalized": normalize_pose,
+            "corrected": True,
+            "corrections": entries,
+            "notes": notes,
+            "passes": 2,
+            "first_pass_largest_degrees": first_degrees,
+        }
+        rep["times"]["refine_pose"] = time.perf_counter() - t
+        for key in ("load", "proxy", "complete", "cross_parameterize", "transfer"):
+            rep["times"][key] += report["times"][key]
+        rep["warnings"] = report["warnings"]
+        out = dataclasses.replace(out, report=rep)
     return normalized(out) if normalize_pose else out
+
+
+def second_kinds(tr: Transfer) -> list[str]:
+    """Per joint (joint order), how the refined pass found its correction."""
+    by = {e["joint"]: e["kind"] for e in tr.report["rest_pose"]["corrections"]}
+    return [by[n] for n in tr.source.joint_names]
+
+
+def second_rings(tr: Transfer) -> np.ndarray:
+    by = {e["joint"]: e["ring_vertices"] for e in tr.report["rest_pose"]["corrections"]}
+    return np.array([by[n] for n in tr.source.joint_names])
+
+
+def _on_same_vertices(pairs: FeaturePairs, src: Rig, tgt: Mesh) -> FeaturePairs:
+    """The given pairs on `tgt`, a re-posed copy of the target with the same vertices."""
+    data = {
+        "format": FORMAT,
+        "pairs": [
+            {"name": n, "source": int(a), "target": int(b)}
+            for n, a, b in zip(pairs.names, pairs.source_vertex, pairs.target_vertex)
+        ],
+    }
+    return parse_features(data, src, tgt, pairs.path)
 
 
 def _onto_envelopes(pairs: FeaturePairs, src: Rig, tgt: Mesh) -> FeaturePairs:
