@@ -81,12 +81,12 @@ def test_png_reads_back_with_its_size_and_pixels(strip, tmp_path):
         back = np.asarray(im.convert("RGB"))
     assert back.shape == strip.image.shape
     assert np.array_equal(back, strip.image)
-    # Bind row (front, side), three target frames, three source frames.
-    assert [p.view for p in strip.panels] == ["front", "side"] + ["front"] * 6
-    assert [p.time for p in strip.panels[2:5]] == [p.time for p in strip.panels[5:]]
+    # Bind row (target and source rest, front, then side), three target frames, three source frames.
+    assert [p.view for p in strip.panels] == ["front", "front", "side", "side"] + ["front"] * 6
+    assert [p.time for p in strip.panels[4:7]] == [p.time for p in strip.panels[7:]]
 
 
-@pytest.mark.parametrize("index", [0, 1, 2, 6])
+@pytest.mark.parametrize("index", [0, 1, 2, 3, 4, 8])
 def test_silhouette_is_where_the_projected_mesh_is(strip, index):
     panel = strip.panels[index]
     c0, r0, c1, r1 = panel.rect
@@ -103,19 +103,33 @@ def test_silhouette_is_where_the_projected_mesh_is(strip, index):
         & (rows[:, None] >= lo[1])
         & (rows[:, None] <= hi[1])
     )
-    assert expected.sum() > 2000, "the mesh covers a real part of the panel"
+    # The bind row's four panels are small: a T-posed body from its side covers ~4 % of one.
+    assert expected.sum() > 400 and expected[in_panel].mean() > 0.02, (
+        "the mesh covers a real part of the panel"
+    )
     assert not (drawn & in_panel & ~in_box).any(), "paint outside the projected mesh"
     assert not (expected & ~in_panel).any(), "the projection stays inside its panel"
-    # Disagreement is only the rim: anti-aliased bone strokes and face-coloured edge strokes.
-    agree = (expected == drawn)[in_panel].mean()
-    assert agree >= 0.99, f"silhouette agreement {agree:.4f}"
-    # Bones and joint dots are outlined in white (the background colour): leave their strokes out.
+    # Bones and joint dots are drawn on top, outlined in white (the background colour): leave their
+    # strokes out. Disagreement is then only the rim (face-coloured edge strokes): paint off the
+    # projection lies next to it, within one grid step (3 px), and is a small share.
     near_bone = _near_segments(panel, rows, cols, radius=6.0)
+    away = in_panel & ~near_bone
+    grown = np.pad(expected, 1)
+    grown = np.logical_or.reduce(
+        [
+            grown[1 + dr : grown.shape[0] - 1 + dr, 1 + dc : grown.shape[1] - 1 + dc]
+            for dr in (-1, 0, 1)
+            for dc in (-1, 0, 1)
+        ]
+    )
+    assert not (drawn & ~grown & away).any(), "paint away from the projected mesh"
+    agree = (expected == drawn)[away].mean()
+    assert agree >= 0.985, f"silhouette agreement {agree:.4f}"
     assert drawn[expected & ~near_bone].mean() >= 0.999, "every covered pixel centre is painted"
 
 
 def test_bones_are_drawn_on_top(strip):
-    for panel in strip.panels[:3]:
+    for panel in strip.panels[:5]:
         pix = panel.pixels(panel.joints)
         checked = 0
         for p, c in panel.bones:
@@ -129,11 +143,72 @@ def test_bones_are_drawn_on_top(strip):
 
 
 def test_posed_frames_move_and_match_the_source_timing(strip):
-    bind, frames = strip.panels[0], strip.panels[2:5]
+    bind, frames = strip.panels[0], strip.panels[4:7]
     for f in frames:
         assert np.isfinite(f.vertices).all()
         assert np.abs(f.vertices - bind.vertices).max() > 1e-3 * np.ptp(bind.vertices, axis=0).max()
     assert frames[0].time < frames[1].time < frames[2].time
+
+
+def _arm_drop(panel, names) -> float:
+    """Degrees below the screen's horizontal of CesiumMan's shoulder → wrist, mean of both arms."""
+    s = panel.screen(panel.joints)
+    arms = [
+        ("Skeleton_arm_joint_L__4_", "Skeleton_arm_joint_L__2_"),
+        ("Skeleton_arm_joint_R", "Skeleton_arm_joint_R__3_"),
+    ]
+    d = [s[names.index(b)] - s[names.index(a)] for a, b in arms]
+    return float(np.mean([np.degrees(np.arctan2(-v[1], abs(v[0]))) for v in d]))
+
+
+def test_source_rest_pose_beside_the_bind_pose(transferred):
+    """With a source, the top row is target bind / source rest, front then side, one row of four
+    equal panels; the source panels show its IBMs' bind pose placed by the output's armature, so
+    CesiumMan's lowered arms stand beside the T-posed SMPL (the pose difference the rest-pose
+    correction removes), at the same size."""
+    src = cvp_rs.load_rig(SOURCES / "CesiumMan.glb")
+    out = cvp_rs.load_rig(transferred)
+    pv = render_preview(out, source=src)
+    assert [(p.view, p.rig_path) for p in pv.panels] == [
+        ("front", out.path),
+        ("front", src.path),
+        ("side", out.path),
+        ("side", src.path),
+    ]
+    assert pv.image.shape[1] == 4 * 360
+    rects = [p.rect for p in pv.panels]
+    assert len({(r[1], r[3]) for r in rects}) == 1, rects  # one row
+    assert [r[0] for r in rects] == sorted(r[0] for r in rects)
+    assert len({r[2] - r[0] for r in rects}) == 1, rects  # equal widths
+    front = pv.panels[1]
+    m = out.skin_to_world
+    np.testing.assert_allclose(front.vertices, src.positions @ m[:3, :3].T + m[:3, 3], atol=1e-9)
+    np.testing.assert_allclose(front.joints, src.bind_positions @ m[:3, :3].T + m[:3, 3], atol=1e-9)
+    np.testing.assert_allclose(front.up, pv.panels[0].up)
+    np.testing.assert_allclose(front.facing, pv.panels[0].facing)
+    # Same size and place: the source's height on screen is the output's within 15 %.
+    h = [np.ptp(p.screen(p.vertices)[:, 1]) for p in pv.panels[:2]]
+    assert abs(h[1] / h[0] - 1) < 0.15, h
+    # The poses differ as modelled: SMPL's arms are level (measured 2°), CesiumMan's 27–31° down.
+    assert _arm_drop(pv.panels[0], out.joint_names) < 8
+    assert _arm_drop(front, src.joint_names) > 20
+    # And the panel is painted: a real share of its pixels is not background.
+    c0, r0, c1, r1 = front.rect
+    assert (~_is_background(pv.image[r0:r1, c0:c1])).mean() > 0.05
+
+
+def test_unrelated_source_rest_pose_is_turned_and_scaled(transferred):
+    """A rig with other joints (no armature between them) is drawn upright in the output's frame,
+    scaled to its height and centred on it."""
+    pv = render_preview(transferred, source=SOURCES / "Fox.glb")
+    target, fox = pv.panels[0], pv.panels[1]
+    assert fox.rig_path.endswith("Fox.glb") and fox.view == "front"
+    t, f = target.screen(target.vertices), fox.screen(fox.vertices)
+    assert np.ptp(f[:, 1]) == pytest.approx(np.ptp(t[:, 1]), rel=1e-6)
+    np.testing.assert_allclose((f.min(0) + f.max(0)) / 2, (t.min(0) + t.max(0)) / 2, atol=1e-6 * np.ptp(t))
+    # Upright: the fox is longer than tall seen from its side, taller than wide from its front.
+    side = pv.panels[3].screen(pv.panels[3].vertices)
+    assert np.ptp(side[:, 0]) > np.ptp(side[:, 1]) > np.ptp(f[:, 0])
 
 
 def test_heat_map_of_one_joint(transferred):
@@ -315,7 +390,7 @@ def test_both_strips_stand_upright_and_face_the_viewer(pair_outputs, pair):
     Before the fix the Z-up Husky was drawn 90° off (seen from above)."""
     tr, glb = pair_outputs[pair]
     pv = render_preview(glb, source=tr.source, frames=1)
-    target_panel, source_panel = pv.panels[2], pv.panels[3]
+    target_panel, source_panel = pv.panels[4], pv.panels[5]
     p = tr.pairs
     up, ahead = _anatomy(p.names, tr.target.positions[p.target_vertex])
     # Measured 1.2–3.3°: the anatomy is not quite axis-aligned; a wrong axis is 90° or 180° off.
@@ -343,8 +418,11 @@ def test_z_up_husky_is_drawn_standing(pair_outputs):
     pv = render_preview(glb, source=tr.source, frames=1)
     np.testing.assert_allclose(pv.panels[0].up, [0, 0, 1], atol=1e-12)
     np.testing.assert_allclose(pv.panels[0].facing, [0, -1, 0], atol=1e-12)
-    np.testing.assert_allclose(pv.panels[3].up, [0, 1, 0], atol=1e-12)
-    np.testing.assert_allclose(pv.panels[3].facing, [0, 0, 1], atol=1e-12)
+    np.testing.assert_allclose(pv.panels[5].up, [0, 1, 0], atol=1e-12)
+    np.testing.assert_allclose(pv.panels[5].facing, [0, 0, 1], atol=1e-12)
+    # The source's rest pose beside the bind pose is drawn in the target's world and frame.
+    np.testing.assert_allclose(pv.panels[1].up, [0, 0, 1], atol=1e-12)
+    np.testing.assert_allclose(pv.panels[1].facing, [0, -1, 0], atol=1e-12)
     # Without the source, the target's own skeleton gives the same frame.
     alone = render_preview(glb).panels[0]
     np.testing.assert_allclose(alone.up, [0, 0, 1], atol=1e-12)

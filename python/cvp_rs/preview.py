@@ -12,6 +12,13 @@ a `source`, the source's frame is carried over through the two rigs' skin frames
 skin frame is the source's, placed by the armature similarity), so both strips show the same
 motion from the same side.
 
+With a `source`, the top row shows the output's bind pose and the source's rest (bind) pose side
+by side, front and side view each: the target as modelled against the pose the source's clips
+were made for, so a pose mismatch (a T-posed target under an A-posed source) shows at a glance.
+A transfer's source is drawn through the output's armature (its skin frame placed by the
+armature similarity), at the output's size and place; another rig is turned onto the output's
+up and facing and scaled to its height.
+
 Colours: by default every vertex takes the colour of its dominant joint from a fixed 60-colour
 palette indexed by joint index, so a transferred rig and its source (same joints, same order)
 show corresponding regions in the same colour. With ``joint=NAME`` the weights of that one joint
@@ -506,7 +513,9 @@ def _draw_panel(ax: Axes, panel: Panel, colours: np.ndarray) -> None:
     width_px = ax.get_position().width * fig.get_figwidth() * fig.dpi
     room = max(8, int(width_px / 6.5))
     title = panel.title if len(panel.title) <= room else panel.title[: room - 1] + "…"
-    ax.set_title(title, fontsize=8, loc="left")
+    # A fixed y: the axes are off, so the automatic placement (tick bounding boxes, ~30 ms a panel)
+    # would put it at 1.0 too.
+    ax.set_title(title, fontsize=8, loc="left", y=1.0)
 
 
 def render_preview(
@@ -522,7 +531,9 @@ def render_preview(
 ) -> Preview:
     """Renders a preview of `rig` (typically a transfer's output glb).
 
-    Top row: the rig in its bind pose, front and side, weights as colours, bones on top. With
+    Top row: the rig in its bind pose, front and side, weights as colours, bones on top; with
+    `source`, the source's rest (bind) pose beside each view (panels: rig front, source front, rig
+    side, source side), in the same view and scale (:func:`source_rest_panels`). With
     ``frames=N > 0``: a row of N frames of `clip` spread over the clip (default: the first clip
     whose name contains "walk", else "run", else the first);
     with `source`, a second row with the source posed by its own clip of the same name at the same
@@ -556,27 +567,29 @@ def render_preview(
     mode = f"weights of {joint}" if joint else "colour = dominant joint"
     rows: list[list[tuple[Panel, np.ndarray]]] = []
     v, jp = _bind_state(rig)
-    rows.append(
-        [
-            (
-                Panel(
-                    f"{name}: bind pose, {view} ({mode})",
-                    rig.path,
-                    None,
-                    None,
-                    view,
-                    v,
-                    rig.faces,
-                    jp,
-                    bones,
-                    up=frame[0],
-                    facing=frame[1],
-                ),
-                colours,
-            )
-            for view in ("front", "side")
-        ]
-    )
+    first = [
+        (
+            Panel(
+                f"{name}: bind pose, {view} ({mode})",
+                rig.path,
+                None,
+                None,
+                view,
+                v,
+                rig.faces,
+                jp,
+                bones,
+                up=frame[0],
+                facing=frame[1],
+            ),
+            colours,
+        )
+        for view in ("front", "side")
+    ]
+    if src is not None:
+        rest = source_rest_panels(src, rig, frame, s_frame, joint)
+        first = [first[0], rest[0], first[1], rest[1]]
+    rows.append(first)
     if frames:
         c = _find_clip(rig, clip)
         times = frame_times(c, frames)
@@ -596,7 +609,82 @@ def render_preview(
     return _compose(rows, panel_width)
 
 
-def _compose(rows: list[list[tuple[Panel, np.ndarray]]], panel_width: int) -> Preview:
+def _apply(m: np.ndarray, points: np.ndarray) -> np.ndarray:
+    return np.asarray(points, dtype=np.float64) @ m[:3, :3].T + m[:3, 3]
+
+
+def _frame_basis(frame: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """(3, 3) rows: left, up, facing of a character frame (the front view's basis)."""
+    return view_basis("front", frame[0], frame[1])
+
+
+def source_placement(
+    src: Rig,
+    rig: Rig,
+    frame: tuple[np.ndarray, np.ndarray],
+    s_frame: tuple[np.ndarray, np.ndarray] | None = None,
+) -> np.ndarray:
+    """(4, 4) source skin space → `rig`'s world, where the source's rest pose is drawn beside
+    `rig`'s bind pose. A transfer's source (same joints) goes through `rig`'s skin frame (its
+    armature: the similarity the transfer fitted), so it stands where and as large as the output.
+    Another rig is turned so its own frame `s_frame` (up, facing) lands on `frame`, scaled to
+    `rig`'s height along up and centred on it."""
+    if src.joint_names == rig.joint_names:
+        return np.array(rig.skin_to_world, dtype=np.float64)
+    s_frame = s_frame if s_frame is not None else character_frame(src)
+    rot = _frame_basis(frame).T @ _frame_basis(s_frame)
+    sv = src.to_world(src.positions) @ rot.T
+    tv = rig.to_world(rig.positions)
+    up = frame[0]
+    height = lambda p: float(np.ptp(p @ up)) or 1.0  # noqa: E731
+    scale = height(tv) / height(sv)
+    centre = lambda p: (p.min(0) + p.max(0)) / 2  # noqa: E731
+    m = np.eye(4)
+    m[:3, :3] = scale * rot
+    m[:3, 3] = centre(tv) - scale * centre(sv)
+    return m @ src.skin_to_world
+
+
+def source_rest_panels(
+    src: Rig,
+    rig: Rig,
+    frame: tuple[np.ndarray, np.ndarray],
+    s_frame: tuple[np.ndarray, np.ndarray] | None = None,
+    joint: str | None = None,
+) -> list[tuple[Panel, np.ndarray]]:
+    """The source's rest (bind) pose, front and side, placed by :func:`source_placement` and
+    seen in `rig`'s `frame`: its IBMs' bind pose, not the pose its nodes store (the knight's
+    nodes hold its arms down while it is bound in a T-pose)."""
+    m = source_placement(src, rig, frame, s_frame)
+    verts, joints = _apply(m, src.positions), _apply(m, src.bind_positions)
+    colours = vertex_colours(src, joint if joint in src.joint_names else None)
+    name = os.path.basename(src.path)
+    return [
+        (
+            Panel(
+                f"source {name}: rest pose, {view}",
+                src.path,
+                None,
+                None,
+                view,
+                verts,
+                src.faces,
+                joints,
+                _bones(src),
+                up=frame[0],
+                facing=frame[1],
+            ),
+            colours,
+        )
+        for view in ("front", "side")
+    ]
+
+
+def _compose(
+    rows: list[list[tuple[Panel, np.ndarray]]], panel_width: int, same_scale: bool = False
+) -> Preview:
+    """The panels drawn row by row. One scale and window per row (the union of its panels' screen
+    bounds); with `same_scale` (rows of equal length in one world), one for the whole picture."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -610,6 +698,9 @@ def _compose(rows: list[list[tuple[Panel, np.ndarray]]], panel_width: int) -> Pr
         ext = hi - lo
         lo, hi = lo - 0.06 * ext.max(), hi + 0.06 * ext.max()
         row_bounds.append((lo, hi))
+    if same_scale:
+        lo, hi = np.min([b[0] for b in row_bounds], axis=0), np.max([b[1] for b in row_bounds], axis=0)
+        row_bounds = [(lo, hi)] * len(rows)
     # Every row spans the full width (a two-view row gets wider panels) and has its own height,
     # from its union bounds' aspect (tall characters, wide T-poses).
     width = cols * panel_width
