@@ -20,7 +20,9 @@ Manifests (relative paths are relative to the manifest's folder):
 Options (:data:`OPTIONS`): ``max_influences`` (4 or 8), ``clips`` (a list, or names separated by
 ``;`` in CSV), ``complete`` (complete the given pairs first, default true), ``envelope``,
 ``parts``, ``proxy_above`` (a whole number, or ``"never"``: as :func:`cvp_rs.transfer`),
-``kind`` (for ``"suggest"``: :func:`cvp_rs.suggest_features`). ``"features": "suggest"`` finds
+``kind`` (for ``"suggest"``: :func:`cvp_rs.suggest_features`), ``rest`` (``"target"`` or
+``"source"``), ``normalize_pose`` (default false) and ``rest_correction`` (default true), as
+:func:`cvp_rs.transfer`'s. ``"features": "suggest"`` finds
 the pairs automatically; given pairs are completed unless ``complete`` is false.
 
 Engines: ``"local"`` runs a pool of ``jobs`` worker processes on this machine; ``"dask"`` submits
@@ -74,6 +76,9 @@ OPTIONS: dict[str, Any] = {
     "parts": "auto",
     "kind": "auto",
     "proxy_above": 30_000,
+    "rest": "target",
+    "normalize_pose": False,
+    "rest_correction": True,
 }
 FEATURE_MODES = ("suggest",)
 MESH_SUFFIXES = (".obj", ".off", ".ply", ".stl", ".glb", ".gltf")
@@ -168,6 +173,7 @@ class BatchResult:
 def _check_options(where: str, opts: dict[str, Any]) -> dict[str, Any]:
     """The options with defaults filled in, checked; `where` names the file and item."""
     from .envelope import ENVELOPE_MODES, PARTS_RULES
+    from .rest_pose import REST_MODES
     from .suggest import KINDS as SUGGEST_KINDS
 
     unknown = sorted(set(opts) - set(OPTIONS))
@@ -175,21 +181,14 @@ def _check_options(where: str, opts: dict[str, Any]) -> dict[str, Any]:
         raise ArgumentError(f"{where}: unknown option(s) {', '.join(unknown)} (known: {', '.join(OPTIONS)})")
     out = dict(OPTIONS)
     out.update({k: v for k, v in opts.items() if v is not None})
+    for key in ("complete", "normalize_pose", "rest_correction"):
+        out[key] = _bool_option(where, key, out[key])
     mi = out["max_influences"]
     if isinstance(mi, str) and mi.strip().isdigit() or isinstance(mi, float) and mi.is_integer():
         mi = int(mi)
     if mi not in (4, 8) or isinstance(mi, bool):
         raise ArgumentError(f"{where}: max_influences must be 4 or 8, not {out['max_influences']!r}")
     out["max_influences"] = mi
-    c = out["complete"]
-    if isinstance(c, str):
-        low = c.strip().lower()
-        if low not in ("true", "false", "1", "0", "yes", "no"):
-            raise ArgumentError(f"{where}: complete must be true or false, not {c!r}")
-        c = low in ("true", "1", "yes")
-    if not isinstance(c, bool):
-        raise ArgumentError(f"{where}: complete must be true or false, not {c!r}")
-    out["complete"] = c
     clips = out["clips"]
     if isinstance(clips, str):
         clips = [s.strip() for s in clips.split(";") if s.strip()]
@@ -202,10 +201,28 @@ def _check_options(where: str, opts: dict[str, Any]) -> dict[str, Any]:
     if pa != "never" and (isinstance(pa, bool) or not isinstance(pa, int) or pa < 1):
         raise ArgumentError(f"{where}: proxy_above must be a whole number ≥ 1 or 'never', not {pa!r}")
     out["proxy_above"] = pa
-    for key, allowed in (("envelope", ENVELOPE_MODES), ("parts", PARTS_RULES), ("kind", SUGGEST_KINDS)):
+    choices = (
+        ("envelope", ENVELOPE_MODES),
+        ("parts", PARTS_RULES),
+        ("kind", SUGGEST_KINDS),
+        ("rest", REST_MODES),
+    )
+    for key, allowed in choices:
         if out[key] not in allowed:
             raise ArgumentError(f"{where}: {key} must be one of {', '.join(allowed)}, not {out[key]!r}")
     return out
+
+
+def _bool_option(where: str, key: str, v: Any) -> bool:
+    """A true/false option: a JSON boolean, or in CSV true/false, 1/0, yes/no."""
+    if isinstance(v, str):
+        low = v.strip().lower()
+        if low not in ("true", "false", "1", "0", "yes", "no"):
+            raise ArgumentError(f"{where}: {key} must be true or false, not {v!r}")
+        v = low in ("true", "1", "yes")
+    if not isinstance(v, bool):
+        raise ArgumentError(f"{where}: {key} must be true or false, not {v!r}")
+    return v
 
 
 def _entry(where: str, base: Path, raw: Any, defaults: dict[str, Any]) -> tuple[str, str, str, dict]:
@@ -480,6 +497,9 @@ def run_item(item: WorkItem) -> ItemResult:
             envelope=o["envelope"],
             parts=o["parts"],
             proxy_above=None if o["proxy_above"] == "never" else o["proxy_above"],
+            rest=o["rest"],
+            normalize_pose=o["normalize_pose"],
+            rest_correction=o["rest_correction"],
         )
         data = _glb_bytes(tr)
         write_atomic(item.output, data)

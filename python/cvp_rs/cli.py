@@ -16,7 +16,8 @@ from .errors import CvpError
 
 if TYPE_CHECKING:
     from .envelope import EnvelopeMode, PartsMode
-    from .results import MaxInfluences
+    from .rest_pose import RestMode
+    from .results import MaxInfluences, RestPoseSummary
 
 # cvp_rs.envelope's ENVELOPE_MODES and PARTS_RULES and cvp_rs.suggest's KINDS, here so that the
 # parser imports no numpy (tests/test_envelope.py and tests/test_suggest.py check they agree).
@@ -28,6 +29,10 @@ SUGGEST = "suggest"
 # cvp_rs.proxy's PROXY_ABOVE and PROXY_VERTICES (tests/test_proxy.py checks they agree).
 PROXY_ABOVE = 30_000
 PROXY_VERTICES = 8_000
+# cvp_rs.rest_pose's REST_MODES (tests/test_rest_pose_cli.py checks they agree).
+REST_MODES = ("target", "source")
+#: Bones named in the `rest pose:` line after a transfer (the largest corrections first).
+REST_LINE_BONES = 5
 
 
 def _positive_int(text: str) -> int:
@@ -82,6 +87,9 @@ def _run_transfer(
     parts: PartsMode = "auto",
     proxy_above: int | None = PROXY_ABOVE,
     proxy_vertices: int = PROXY_VERTICES,
+    rest: RestMode = "target",
+    normalize_pose: bool = False,
+    rest_correction: bool = True,
 ) -> int:
     from .transfer import report_json, transfer
 
@@ -112,7 +120,12 @@ def _run_transfer(
         parts=parts,
         proxy_above=proxy_above,
         proxy_vertices=proxy_vertices,
+        rest=rest,
+        normalize_pose=normalize_pose,
+        rest_correction=rest_correction,
     )
+    # transfer() itself logs each rest-pose note ("note: ...") and the single largest correction.
+    log(rest_pose_line(tr.report["rest_pose"]))
     path = tr.save(out)
     log(f"wrote {path} ({path.stat().st_size} bytes)")
     if report:
@@ -147,6 +160,35 @@ def _run_transfer(
     return 0
 
 
+def rest_pose_line(rp: RestPoseSummary) -> str:
+    """The one line the CLI prints about the rest pose: which bones were corrected most, and what
+    the file shows when no clip plays."""
+    from .rest_pose import LARGE_CORRECTION_DEGREES as LARGE
+
+    if not rp["corrected"]:
+        line = "rest pose: not corrected (--no-rest-correction: the source's bind orientations)"
+    else:
+        big = [c for c in rp["corrections"] if c["degrees"] > LARGE]
+        if big:
+            named = ", ".join(f"{c['joint']} {c['degrees']:.1f}" for c in big[:REST_LINE_BONES])
+            more = f", {len(big) - REST_LINE_BONES} more" if len(big) > REST_LINE_BONES else ""
+            bones = f"{len(big)} bone{'s' if len(big) != 1 else ''}"
+            line = f"rest pose: {bones} corrected by more than {LARGE:g} deg: {named}{more}"
+        elif rp["corrections"]:
+            top = rp["corrections"][0]
+            line = (
+                f"rest pose: no bone corrected by more than {LARGE:g} deg "
+                f"(largest {top['joint']} {top['degrees']:.1f})"
+            )
+        else:
+            line = "rest pose: no bones"
+    if rp["normalized"]:
+        line += "; bind mesh re-posed into the source's rest pose"
+    elif rp["rest"] == "source":
+        line += "; default pose: the source's rest pose"
+    return line
+
+
 def _cmd_transfer(args: argparse.Namespace) -> int:
     clips = [c for c in args.clips.split(",") if c] if args.clips else None
     return _run_transfer(
@@ -164,6 +206,9 @@ def _cmd_transfer(args: argparse.Namespace) -> int:
         parts=args.parts,
         proxy_above=None if args.full_resolution else args.proxy_above,
         proxy_vertices=args.proxy_vertices,
+        rest=args.rest,
+        normalize_pose=args.normalize_pose,
+        rest_correction=not args.no_rest_correction,
     )
 
 
@@ -429,6 +474,26 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--full-resolution", action="store_true", help="never use a proxy (slow above ~50k vertices)"
+    )
+    p.add_argument(
+        "--rest",
+        choices=REST_MODES,
+        default="target",
+        help="the pose a viewer shows when no clip plays: target (the target as modelled, the "
+        "default) or source (the target re-posed into the source's T-/A-pose); clips play the same",
+    )
+    p.add_argument(
+        "--normalize-pose",
+        action="store_true",
+        help="re-pose the target's vertices into the source's rest pose and write that as the mesh "
+        "(bind and default pose; same weights, faces and UVs)",
+    )
+    p.add_argument(
+        "--no-rest-correction",
+        action="store_true",
+        help="keep the source's bind orientations (no per-bone rest-pose correction): right only for "
+        "a target modelled in the source's rest pose; a target in another pose adds the difference "
+        "to every frame",
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(run=_cmd_transfer)
