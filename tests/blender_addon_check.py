@@ -176,8 +176,14 @@ out["result"] = {
     "actions": sorted(a.name for a in bpy.data.actions if a.name not in before_actions),
     "nla_tracks": len(rarm.animation_data.nla_tracks) if rarm and rarm.animation_data else 0,
 }
-out["poses"] = []
-if rarm and rmesh:
+
+
+def result_poses(rarm, rmesh, actions):
+    """World vertices of the evaluated mesh at one key frame of every action (cfg["frames"]), then
+    (the last entry, "clip" None) with no action: the file's default pose."""
+    poses = []
+    if not (rarm and rmesh):
+        return poses
     scene = bpy.context.scene
     rarm.data.pose_position = "POSE"
     default = {
@@ -185,7 +191,7 @@ if rarm and rmesh:
         for pb in rarm.pose.bones
     }
     clips = sorted(cfg["frames"], key=len, reverse=True)
-    for action in [a for a in bpy.data.actions if a.name not in before_actions]:
+    for action in actions:
         clip = next((c for c in clips if action.name.startswith(c)), None)
         if clip is None:
             continue
@@ -199,9 +205,42 @@ if rarm and rmesh:
         scene.frame_set(frame)
         ev = rmesh.evaluated_get(bpy.context.evaluated_depsgraph_get())
         co = [list(ev.matrix_world @ v.co) for v in ev.data.vertices]
-        out["poses"].append(
+        poses.append(
             {"action": action.name, "clip": clip, "frame": frame, "fps": scene.render.fps, "world": co}
         )
+    # No action: the file's default pose (the importer leaves it on the pose bones).
+    if rarm.animation_data is not None:
+        rarm.animation_data.action = None
+    for pb in rarm.pose.bones:
+        pb.location, pb.rotation_quaternion, pb.scale = default[pb.name]
+    bpy.context.view_layer.update()
+    ev = rmesh.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    poses.append({"clip": None, "world": [list(ev.matrix_world @ v.co) for v in ev.data.vertices]})
+    return poses
+
+
+poses = result_poses(rarm, rmesh, [a for a in bpy.data.actions if a.name not in before_actions])
+out["poses"], out["default_pose"] = poses[:-1], (poses[-1]["world"] if poses else [])
+
+# The panel's Rest pose and Normalize pose reach the transfer (tests/test_blender_addon.py
+# checks the files and how Blender poses them).
+out["variants"] = {}
+for key, rest, normalize in (("rest_source", "source", False), ("normalized", "target", True)):
+    s.rest, s.normalize_pose, s.output_path = rest, normalize, cfg[f"output_{key}"]
+    before = {o.name for o in bpy.data.objects}
+    before_actions = {a.name for a in bpy.data.actions}
+    res = op(bpy.ops.cvp_rs.transfer, background=False)
+    new = [o for o in bpy.data.objects if o.name not in before]
+    varm = next((o for o in new if o.type == "ARMATURE"), None)
+    vmesh = next((o for o in new if o.type == "MESH" and o.vertex_groups), None)
+    poses = result_poses(varm, vmesh, [a for a in bpy.data.actions if a.name not in before_actions])
+    out["variants"][key] = {
+        "transfer": res,
+        "status": s.status,
+        "poses": poses[:-1],
+        "default_pose": poses[-1]["world"] if poses else [],
+    }
+s.rest, s.normalize_pose, s.output_path = "target", False, cfg["output"]
 # The source as a .glb path only (no armature in the scene): raw file vertices, target markers.
 s.target = tgt
 s.source = None

@@ -57,6 +57,8 @@ def run(addon_zip, tmp_path_factory):
         "saved": str(tmp / "saved.json"),
         "saved_pathonly": str(tmp / "saved_pathonly.json"),
         "output": str(tmp / "out.glb"),
+        "output_rest_source": str(tmp / "out_rest_source.glb"),
+        "output_normalized": str(tmp / "out_normalized.glb"),
         "target_move": [0.5, -0.25, 0.1],
         "target_scale": 2.0,
         # The Fox's single skinned primitive imports with the file's vertex order (asserted below).
@@ -204,20 +206,63 @@ def test_transfer_builds_an_animated_armature(run):
     assert {p["clip"] for p in got["poses"]} == {c.name for c in rig.clips}
 
 
+def _default_pose(rig) -> np.ndarray:
+    """What cvp_rs's evaluator shows of a file with no clip playing (skin space)."""
+    return rig.pose_from_local(rig.rest_translation, rig.rest_rotation, rig.rest_scale)
+
+
+def _check_blender_poses(got_poses, default_pose, path, world, diag) -> None:
+    """Every Blender pose (one key frame per action, and no action) within 10⁻³ of the diagonal of
+    cvp_rs's evaluator of the saved glTF, placed where the moved, scaled target is."""
+    out = cvp_rs.load_rig(path)
+    clips = {c.name: c for c in out.clips}
+    assert {p["clip"] for p in got_poses} == set(clips)
+    cases = [(p["clip"], p["frame"], p["frame"] / p["fps"], p["world"]) for p in got_poses]
+    for clip, frame, t, blender in [*cases, ("(no action)", None, None, default_pose)]:
+        skin = _default_pose(out) if t is None else posed_positions(out, clips[clip], t)
+        ours = out.to_world(skin) @ world[:3, :3].T + world[:3, 3]  # the file's coordinates, moved
+        gap = np.sqrt(((np.array(blender)[:, None] - ours[None]) ** 2).sum(-1)).min(1)
+        print(Path(path).name, clip, frame, f"gap {gap.max() / diag:.2e} of the diagonal")
+        assert gap.max() <= 1e-3 * diag, (path, clip, frame, gap.max() / diag)
+
+
 def test_result_poses_like_cvp_rs_where_the_target_is(run):
     got, cfg, _, _ = run
     world = np.array(got["target_world"])
     # The poses are compared where the moved, scaled target is: this checks the placement too.
     diag = np.linalg.norm(np.ptp(np.array(got["poses"][0]["world"]), axis=0))
-    out = cvp_rs.load_rig(cfg["output"])
-    clips = {c.name: c for c in out.clips}
-    for p in got["poses"]:
-        ours = out.to_world(posed_positions(out, clips[p["clip"]], p["frame"] / p["fps"]))
-        ours = ours @ world[:3, :3].T + world[:3, 3]  # the file's coordinates where the target is
-        blender = np.array(p["world"])
-        gap = np.sqrt(((blender[:, None] - ours[None]) ** 2).sum(-1)).min(1)
-        print(p["clip"], p["frame"], f"gap {gap.max() / diag:.2e} of the diagonal")
-        assert gap.max() <= 1e-3 * diag, (p["clip"], p["frame"], gap.max() / diag)
+    _check_blender_poses(got["poses"], got["default_pose"], cfg["output"], world, diag)
+
+
+def test_rest_pose_and_normalize_pose_reach_the_transfer(run):
+    """The panel's Rest pose (Source rest pose) and Normalize pose: the files say so, and Blender
+    poses each like cvp_rs, with no action too (the static Husky sits; the Fox stands)."""
+    got, cfg, _, _ = run
+    world = np.array(got["target_world"])
+    diag = np.linalg.norm(np.ptp(np.array(got["poses"][0]["world"]), axis=0))
+    base = cvp_rs.load_rig(cfg["output"])
+    src = cvp_rs.load_rig(cfg["output_rest_source"])
+    norm = cvp_rs.load_rig(cfg["output_normalized"])
+    d = float(np.linalg.norm(np.ptp(base.positions, axis=0)))
+
+    def gap(a, b):
+        return float(np.linalg.norm(np.asarray(a) - np.asarray(b), axis=1).max()) / d
+
+    # Target as modelled: the default pose is the bind mesh, the Husky as the file has it.
+    husky = cvp_rs.load_mesh(TARGET).positions
+    n = len(husky)
+    assert gap(base.to_world(base.positions[:n]), husky) < 1e-5
+    assert gap(_default_pose(base), base.positions) < 1e-5
+    # Source rest pose: the same bind mesh, but the default pose is the Husky standing like the Fox.
+    assert gap(src.positions, base.positions) < 1e-6
+    assert gap(_default_pose(src), src.positions) > 0.05, gap(_default_pose(src), src.positions)
+    # Normalized: that standing Husky is the bind mesh (and the default pose).
+    assert gap(norm.to_world(norm.positions), src.to_world(_default_pose(src))) < 1e-4
+    assert gap(_default_pose(norm), norm.positions) < 1e-5
+    for key, path in (("rest_source", cfg["output_rest_source"]), ("normalized", cfg["output_normalized"])):
+        v = got["variants"][key]
+        assert v["transfer"] == [["FINISHED"], None], (key, v["transfer"], v["status"])
+        _check_blender_poses(v["poses"], v["default_pose"], path, world, diag)
 
 
 ROUNDTRIP = [

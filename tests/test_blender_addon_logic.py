@@ -229,3 +229,39 @@ def test_nearest_corner_of_a_clicked_face():
     assert spaces.nearest_corner(corners, [10, 11, 12, 13], [0.1, 0.2, 0.0]) == 10
     with pytest.raises(ValueError):
         spaces.nearest_corner(corners, [1, 2], [0, 0, 0])
+
+
+@pytest.mark.parametrize(("rest", "normalize"), [("target", False), ("source", False), ("target", True)])
+def test_a_transfer_job_passes_the_rest_pose_settings(tmp_path, rest, normalize):
+    """The panel's Rest pose and Normalize pose reach cvp_rs.transfer (its report says so), and
+    the panel's messages are the CLI's `rest pose:` line and the report's notes."""
+    src, tgt = SOURCES / "Fox.glb", TARGETS / "Quaternius_Husky_static.obj"
+    shared = cvp_rs.load_features(FEATURES / "Fox__Quaternius_Husky_static.json", src, tgt)
+    mesh = cvp_rs.load_mesh(tgt)
+    doc = {
+        "format": "cvp-features/1",
+        "pairs": [
+            {"name": n, "source": int(s), "target": int(t)}
+            for n, s, t in zip(shared.names, shared.source_vertex, shared.target_vertex)
+        ],
+    }
+    out = tmp_path / "out.glb"
+    inputs = core.TransferInputs(
+        str(src), "husky", mesh.positions, mesh.faces, doc, str(out), rest=rest, normalize_pose=normalize
+    )
+    job = core.TransferJob(inputs).start()
+    job.wait(120)
+    assert job.done and job.error is None, job.error
+    rp = job.report["rest_pose"]
+    assert (rp["rest"], rp["normalized"], rp["corrected"]) == (rest, normalize, True)
+    line, notes = core.rest_pose_messages(job.report)
+    from cvp_rs.cli import rest_pose_line
+
+    assert line == rest_pose_line(rp) and notes == rp["notes"]
+    assert "corrected by more than 20 deg" in line
+    rig = cvp_rs.load_rig(out)
+    default = rig.pose_from_local(rig.rest_translation, rig.rest_rotation, rig.rest_scale)
+    moved = float(np.abs(default - rig.positions).max()) / float(np.ptp(rig.positions, axis=0).max())
+    # Only rest="source" (not normalized) shows another pose than the bind mesh with no clip.
+    assert (moved > 0.05) == (rest == "source" and not normalize), moved
+    assert core.rest_pose_messages(None) == (None, [])

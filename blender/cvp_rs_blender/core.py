@@ -57,6 +57,39 @@ def source_poses(rig) -> list[spaces.Pose]:
     ]
 
 
+def default_pose_matrices(
+    rig, bone_rest: Mapping[str, np.ndarray], armature_world: np.ndarray
+) -> dict[str, np.ndarray]:
+    """Per bone, the armature-space matrix (``PoseBone.matrix``) that shows the file's default pose
+    (its nodes' stored TRS: what a viewer shows with no clip playing, the panel's *Rest pose*),
+    for the armature `rig` as the glTF importer made it (`armature_world` its ``matrix_world``).
+
+    The importer builds each bone's rest matrix (`bone_rest`, ``Bone.matrix_local``) from the bind
+    pose (*Guess Original Bind Pose*): ``T · B_j · K_j``, with ``B_j`` the joint's bind transform
+    in skin space, ``T`` a similarity and ``K_j`` its turn of the bone. A pose whose skinning
+    matrices (skin space) are ``S_j`` shows in Blender as ``P · S_j · T⁻¹`` per bone, ``P`` the
+    similarity that puts skin space where the file's scene has it (``inv(armature_world) ·
+    Y-up→Z-up · skin_to_world``), so the bone's pose matrix is ``P · S_j · T⁻¹ · rest_j``. ``T``
+    is fitted to the bind joint positions and the bones' rest heads. Empty when fewer than 3
+    bones match by name."""
+    from cvp_rs.geometry import forward_kinematics, trs_to_matrix
+
+    names = [n for n in rig.joint_names if n in bone_rest]
+    if len(names) < 3:
+        return {}
+    index = {n: j for j, n in enumerate(rig.joint_names)}
+    heads = np.array([np.asarray(bone_rest[n], dtype=np.float64)[:3, 3] for n in names])
+    try:
+        t, _ = spaces.fit_similarity(rig.bind_positions[[index[n] for n in names]], heads)
+    except ValueError:
+        return {}
+    p = np.linalg.inv(np.asarray(armature_world, dtype=np.float64)) @ spaces.Y_UP_TO_Z_UP @ rig.skin_to_world
+    rest = (rig.rest_translation, rig.rest_rotation, rig.rest_scale)
+    skin = forward_kinematics(trs_to_matrix(*rest), rig.joint_parents) @ rig.inverse_bind_matrices
+    t_inv = np.linalg.inv(t)
+    return {n: p @ skin[index[n]] @ t_inv @ np.asarray(bone_rest[n], dtype=np.float64) for n in names}
+
+
 def source_match(rig, bone_heads: Mapping[str, Sequence[float]]) -> spaces.SourceMatch:
     try:
         return spaces.SourceMatch(bone_heads, list(rig.joint_names), source_poses(rig))
@@ -169,6 +202,11 @@ class TransferInputs:
     output: str  # the .glb to write
     complete: bool = True
     max_influences: int = 4
+    #: What the result shows when no action plays: "target" (as modelled) or "source" (the
+    #: source's rest pose); clips play the same (``cvp_rs.transfer``'s ``rest``).
+    rest: str = "target"
+    #: Re-pose the target's vertices into the source's rest pose as the bind mesh.
+    normalize_pose: bool = False
 
 
 @dataclass
@@ -209,6 +247,8 @@ class TransferJob:
                 pairs,
                 complete=inp.complete,
                 max_influences=inp.max_influences,  # type: ignore[arg-type]
+                rest=inp.rest,  # type: ignore[arg-type]
+                normalize_pose=inp.normalize_pose,
                 progress=self.messages.append,
             )
             tr.save(inp.output)
@@ -217,6 +257,16 @@ class TransferJob:
             self.error = str(e)
         except Exception as e:  # a bug: still one line, never a half-built scene
             self.error = f"internal error: {type(e).__name__}: {e}"
+
+
+def rest_pose_messages(report: Mapping | None) -> tuple[str | None, list[str]]:
+    """(the CLI's ``rest pose:`` line, the notes to warn about) of a transfer's report."""
+    rp = (report or {}).get("rest_pose")
+    if not rp:
+        return None, []
+    from cvp_rs.cli import rest_pose_line
+
+    return rest_pose_line(rp), list(rp.get("notes", []))
 
 
 #: The transfer's progress messages that start a stage (``cvp_rs.transfer``'s ``progress``).

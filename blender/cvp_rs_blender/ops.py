@@ -77,6 +77,30 @@ class CVP_Settings(bpy.types.PropertyGroup):
         description="Let the transfer add pairs where the skeleton needs them (cvp-rs --no-complete)",
     )
     max_influences: EnumProperty(name="Influences", items=[("4", "4", ""), ("8", "8", "")], default="4")
+    rest: EnumProperty(
+        name="Rest pose",
+        items=[
+            (
+                "target",
+                "Target as modelled",
+                "With no action playing, the result stands as the target was modelled",
+            ),
+            (
+                "source",
+                "Source rest pose",
+                "With no action playing, the result stands in the source's rest (T-/A-) pose; "
+                "the actions play the same",
+            ),
+        ],
+        default="target",
+        description="The pose the result shows when no action plays (cvp-rs --rest)",
+    )
+    normalize_pose: BoolProperty(
+        name="Normalize pose",
+        default=False,
+        description="Re-pose the target's vertices into the source's rest pose and use that as the "
+        "rigged mesh, same weights and UVs (cvp-rs --normalize-pose)",
+    )
     output_path: StringProperty(
         name="Also save .glb", subtype="FILE_PATH", description="Keep the transfer's glTF here (optional)"
     )
@@ -752,6 +776,8 @@ def transfer_inputs(context, output: str) -> tuple[core.TransferInputs, dict]:
         output=output,
         complete=s.complete,
         max_influences=int(s.max_influences),
+        rest=s.rest,
+        normalize_pose=s.normalize_pose,
     )
     place = spaces.result_placement(_matrix(sc.target.matrix_world), sc.k)
     return inputs, {"target": sc.target.name, "placement": place}
@@ -795,6 +821,7 @@ def build_result(context, glb: str, meta: dict) -> list:
                 f"{glb}: the import made {len(arms)} armatures, {len(skinned)} skinned meshes",
             )
         arm, mesh = arms[0], skinned[0]
+        stand_in_default_pose(context, arm, glb)
         coll = bpy.data.collections.new(f"cvp-rs {target.name}")
         context.scene.collection.children.link(coll)
         for o in new:
@@ -818,6 +845,32 @@ def build_result(context, glb: str, meta: dict) -> list:
     except BaseException:
         _remove_new(before)
         raise
+
+
+def stand_in_default_pose(context, arm, glb: str) -> None:
+    """The result with no action active, its bones in the file's default pose (the panel's Rest
+    pose; the importer leaves the first action playing). The actions stay in their NLA tracks."""
+    if arm.animation_data is not None:
+        arm.animation_data.action = None
+    import cvp_rs
+    from mathutils import Matrix
+
+    rest = {b.name: _matrix(b.matrix_local) for b in arm.data.bones}
+    # Not cached: a temporary file. Before the result is placed (the importer's world matrix).
+    mats = core.default_pose_matrices(cvp_rs.load_rig(glb), rest, _matrix(arm.matrix_world))
+
+    def depth(b) -> int:
+        return 0 if b.parent is None else 1 + depth(b.parent)
+
+    # A pose bone's matrix is set against its parent's evaluated pose: one level at a time.
+    by_depth: dict[int, list] = {}
+    for pb in arm.pose.bones:
+        by_depth.setdefault(depth(pb.bone), []).append(pb)
+    for level in sorted(by_depth):
+        for pb in by_depth[level]:
+            if pb.name in mats:
+                pb.matrix = Matrix([list(r) for r in mats[pb.name]])
+        context.view_layer.update()
 
 
 def _report_status(context, text: str | None) -> None:
@@ -882,6 +935,11 @@ class CVP_OT_transfer(bpy.types.Operator):
                 return {"CANCELLED"}
             for w in (job.report or {}).get("warnings", []):
                 self.report({"WARNING"}, w)
+            line, notes = core.rest_pose_messages(job.report)
+            for n in notes:
+                self.report({"WARNING"}, n)
+            if line:
+                self.report({"INFO"}, line)
             s.status = f"transfer: {arm.name} and {mesh.name}"
             self.report({"INFO"}, s.status)
             return {"FINISHED"}
