@@ -1,7 +1,9 @@
 //! `cargo run --release --example transfer -- SOURCE.glb TARGET.obj PAIRS.json`
 //!
 //! Gives TARGET the skeleton, weights and UVs of SOURCE through the feature pairs, with the core
-//! alone (no Python), and prints a summary. Writing glTF is the Python façade's job
+//! alone (no Python), and prints a summary, the largest rest-pose corrections among it (the bind
+//! frames in `TransferResult::bind` carry them; `TransferOptions::rest_correction = false` keeps
+//! the source's). Writing glTF is the Python façade's job
 //! (`cvp-rs transfer`); this shows what a Rust tool gets from `cvp_core::transfer::transfer`.
 
 mod support;
@@ -69,6 +71,22 @@ fn main() -> ExitCode {
         }
     );
     println!("weights: {n} vertices x {k} influences, {dominant_joints} joints dominate somewhere");
+    let angles = r.rest_correction.angles_degrees();
+    let mut order: Vec<usize> = (0..names.len()).collect();
+    order.sort_by(|&a, &b| angles[b].total_cmp(&angles[a]));
+    let top: Vec<String> = order
+        .iter()
+        .take(3)
+        .map(|&j| {
+            format!(
+                "{} {:.1} deg ({})",
+                names[j],
+                angles[j],
+                r.rest_correction.kind[j].name()
+            )
+        })
+        .collect();
+    println!("rest pose: largest corrections {}", top.join(", "));
     match &r.uv {
         Some(_) => println!(
             "uvs: copied, {} vertices split along seams",

@@ -4,30 +4,33 @@
 //! source instead of adding the pose difference to every frame.
 //!
 //! Everything here is in the *armature frame* (the source's skin space; the target mapped back by
-//! the inverse of the armature similarity). A joint's correction is found, in this order:
+//! the inverse of the armature similarity). A joint's *ring* is the set of source vertices it
+//! drives by more than [`RING_MIN_WEIGHT`], against their surface-map images. A joint's correction
+//! is found, in this order:
 //!
-//! 1. **Its ring** ([`CorrectionKind::Ring`]): the best rotation (Kabsch) of the source vertices
-//!    the joint drives (by more than [`RING_MIN_WEIGHT`]) onto their surface-map images, each set
-//!    about its own centroid. This reads swing *and* twist straight off the surface map, and does
-//!    not depend on where the volume map put the joints (on a posed target the volume map moves a
-//!    short bone's ends by a few percent of the diagonal: a neck's direction would be off by tens
-//!    of degrees, its ring's rotation is not).
-//! 2. **No usable ring** (no or too few vertices, or all on one line), **one deforming child**
-//!    ([`CorrectionKind::Bone`]): the minimal swing from the parent's correction onto the child's
-//!    mapped direction; the twist is the parent's.
-//! 3. **No usable ring, several deforming children** ([`CorrectionKind::Children`]): the best
-//!    rotation of the child directions.
-//! 4. **Nothing to read** ([`CorrectionKind::Parent`]): the parent's correction (identity at the
+//! 1. **One deforming child** ([`CorrectionKind::Bone`]): the minimal swing taking the parent's
+//!    corrected bone direction onto the mapped one, so every bone points where the source's does
+//!    at every key, then the twist about that direction that best turns the ring (each set about
+//!    its own centroid, projected onto the plane normal to the bone) onto its image. Without a
+//!    usable ring (none, or all on the bone's axis) the twist is the parent's
+//!    ([`CorrectionKind::BoneNoRing`]).
+//! 2. **No or several deforming children** ([`CorrectionKind::Ring`]): the best rotation (Kabsch)
+//!    of the ring (about its centroids) and the child bones' directions, each set normalized to
+//!    equal weight: a head, a hand without fingers, a pelvis with its legs and spine.
+//! 3. **Nothing to read** ([`CorrectionKind::Parent`]): the parent's correction (identity at the
 //!    roots): leaf bones, IK targets and helper bones that drive no vertex.
 //!
 //! A "deforming child" is a child whose subtree drives some vertex and which lies away from the
 //! joint (zero-length bones give no direction). Where the two rest poses agree every correction is
-//! the identity up to the maps' noise.
+//! the identity up to the maps' noise. Exact bone directions make a chain's joints follow the
+//! source's (a foot placed by its own keys stays at the shin's end); the price is that a bone's
+//! direction is only as good as the volume map's joints, which on a strongly posed target are off
+//! by 1–2 % of the diagonal at short bones (`refine_pose` maps such a target again in one pose).
 
 use glam::{DQuat, DVec3};
 
 use crate::error::{CvpError, Result};
-use crate::mesh::fit::{rotation_fit_weighted, rotation_fit_weighted_spread};
+use crate::mesh::fit::rotation_fit_weighted_spread;
 
 /// A ring vertex counts with weight `((w − RING_MIN_WEIGHT) / (1 − RING_MIN_WEIGHT))²` for its
 /// weight `w` on the joint: vertices the joint drives alone count fully, those it shares half or
@@ -38,16 +41,19 @@ pub const RING_MIN_WEIGHT: f64 = 0.5;
 /// first (a ring on one line says nothing about the turn about that line).
 pub const RING_MIN_SPREAD: f64 = 1e-3;
 
+/// A twist is read off the ring only where the ring's spread about the bone axis is at least this
+/// share of its spread overall (rings all on the axis say nothing about twist).
+pub const TWIST_MIN_SPREAD: f64 = 0.01;
+
 /// How one joint's correction was found (see the module docs).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum CorrectionKind {
-    /// The best rotation of the joint's ring of vertices onto its image.
-    Ring,
-    /// No usable ring, one deforming child: the minimal swing from the parent's correction onto
-    /// the child's mapped direction (the twist is the parent's).
+    /// Swing onto the one deforming child's mapped direction, twist from the ring.
     Bone,
-    /// No usable ring, several deforming children: the best rotation of their directions.
-    Children,
+    /// Swing onto the child's mapped direction, twist from the parent (no usable ring).
+    BoneNoRing,
+    /// Best rotation of the ring and the child directions.
+    Ring,
     /// The parent's correction (identity at a root): nothing to read off the maps.
     Parent,
 }
@@ -56,9 +62,9 @@ impl CorrectionKind {
     /// The name the façade reports.
     pub fn name(self) -> &'static str {
         match self {
-            CorrectionKind::Ring => "ring",
             CorrectionKind::Bone => "bone",
-            CorrectionKind::Children => "children",
+            CorrectionKind::BoneNoRing => "bone_no_ring",
+            CorrectionKind::Ring => "ring",
             CorrectionKind::Parent => "parent",
         }
     }
@@ -149,15 +155,14 @@ fn parents_first(parents: &[Option<usize>]) -> Result<Vec<usize>> {
     Ok(order)
 }
 
-/// The best rotation (Kabsch) of a joint's ring, each set about its own weighted centroid (so it
-/// does not depend on where the volume map put the joint), or `None` for fewer than three points
-/// or a ring on one line.
-fn ring_rotation(input: &RestPoseInput<'_>, ring: &[(usize, f64)]) -> Option<DQuat> {
-    if ring.len() < 3 {
-        return None;
-    }
+/// A joint's ring about its own weighted centroids: (source offsets, image offsets, weights), or
+/// `None` for fewer than three points.
+fn centred_ring(
+    input: &RestPoseInput<'_>,
+    ring: &[(usize, f64)],
+) -> Option<(Vec<DVec3>, Vec<DVec3>, Vec<f64>)> {
     let total: f64 = ring.iter().map(|e| e.1).sum();
-    if total <= 0.0 {
+    if ring.len() < 3 || total <= 0.0 {
         return None;
     }
     let image = |i: usize| input.images[i].unwrap_or(DVec3::ZERO);
@@ -167,10 +172,28 @@ fn ring_rotation(input: &RestPoseInput<'_>, ring: &[(usize, f64)]) -> Option<DQu
         .sum::<DVec3>()
         / total;
     let ct = ring.iter().map(|&(i, w)| image(i) * w).sum::<DVec3>() / total;
-    let from: Vec<DVec3> = ring.iter().map(|&(i, _)| input.points[i] - cs).collect();
-    let to: Vec<DVec3> = ring.iter().map(|&(i, _)| image(i) - ct).collect();
-    let weight: Vec<f64> = ring.iter().map(|e| e.1).collect();
-    rotation_fit_weighted_spread(&from, &to, &weight, RING_MIN_SPREAD).map(|r| DQuat::from_mat3(&r))
+    Some((
+        ring.iter().map(|&(i, _)| input.points[i] - cs).collect(),
+        ring.iter().map(|&(i, _)| image(i) - ct).collect(),
+        ring.iter().map(|e| e.1).collect(),
+    ))
+}
+
+/// The rotation about unit `axis` that best turns the `from` offsets onto the `to` offsets
+/// (weighted, both projected onto the plane normal to `axis`), or `None` where their spread about
+/// the axis is below [`TWIST_MIN_SPREAD`] of their spread overall.
+fn best_twist(axis: DVec3, from: &[DVec3], to: &[DVec3], weight: &[f64]) -> Option<DQuat> {
+    let (mut c, mut s, mut spread, mut total) = (0.0, 0.0, 0.0, 0.0);
+    for ((a, b), &w) in from.iter().zip(to).zip(weight) {
+        let pa = *a - axis * a.dot(axis);
+        let pb = *b - axis * b.dot(axis);
+        c += w * pa.dot(pb);
+        s += w * pa.cross(pb).dot(axis);
+        spread += w * pa.length() * pb.length();
+        total += w * a.length() * b.length();
+    }
+    (total > 0.0 && spread > TWIST_MIN_SPREAD * total && (c != 0.0 || s != 0.0))
+        .then(|| DQuat::from_axis_angle(axis, s.atan2(c)))
 }
 
 /// Every joint's rest-pose correction (see the module docs). Errors: inputs of unequal lengths,
@@ -251,25 +274,43 @@ pub fn rest_corrections(input: &RestPoseInput<'_>) -> Result<RestCorrection> {
     for &j in &order {
         let base = input.parents[j].map_or(DQuat::IDENTITY, |p| out.rotation[p]);
         let (sj, tj) = (input.source_joints[j], input.target_joints[j]);
-        let ring = &rings[j];
-        out.ring_vertices[j] = ring.len();
-        let (rotation, kind) = if let Some(r) = ring_rotation(input, ring) {
-            (r, CorrectionKind::Ring)
-        } else if let [c] = children[j][..] {
+        let ring = centred_ring(input, &rings[j]);
+        out.ring_vertices[j] = rings[j].len();
+        let (rotation, kind) = if let [c] = children[j][..] {
             let ds = (input.source_joints[c] - sj).normalize();
             let dt = (input.target_joints[c] - tj).normalize();
             let swung = DQuat::from_rotation_arc((base * ds).normalize(), dt) * base;
-            (swung, CorrectionKind::Bone)
+            let twist = ring.and_then(|(from, to, w)| {
+                let turned: Vec<DVec3> = from.iter().map(|a| swung * *a).collect();
+                best_twist(dt, &turned, &to, &w)
+            });
+            match twist {
+                Some(twist) => (twist * swung, CorrectionKind::Bone),
+                None => (swung, CorrectionKind::BoneNoRing),
+            }
         } else {
-            let (f, t): (Vec<DVec3>, Vec<DVec3>) = children[j]
-                .iter()
-                .map(|&c| {
-                    let (a, b) = (input.source_joints[c] - sj, input.target_joints[c] - tj);
-                    (a.normalize(), b.normalize())
-                })
-                .unzip();
-            match rotation_fit_weighted(&f, &t, &vec![1.0; f.len()]) {
-                Some(r) => (DQuat::from_mat3(&r), CorrectionKind::Children),
+            let (mut f, mut t, mut w) = (Vec::new(), Vec::new(), Vec::new());
+            if let Some((from, to, weight)) = ring {
+                let mass: f64 = from
+                    .iter()
+                    .zip(&to)
+                    .zip(&weight)
+                    .map(|((a, b), &x)| x * a.length() * b.length())
+                    .sum();
+                if mass > 0.0 {
+                    w.extend(weight.iter().map(|x| x / mass));
+                    f.extend(from);
+                    t.extend(to);
+                }
+            }
+            for &c in &children[j] {
+                let (a, b) = (input.source_joints[c] - sj, input.target_joints[c] - tj);
+                f.push(a);
+                t.push(b);
+                w.push(1.0 / (children[j].len() as f64 * a.length() * b.length()));
+            }
+            match rotation_fit_weighted_spread(&f, &t, &w, RING_MIN_SPREAD) {
+                Some(r) => (DQuat::from_mat3(&r), CorrectionKind::Ring),
                 None => (base, CorrectionKind::Parent),
             }
         };
@@ -367,7 +408,14 @@ mod tests {
                 c.rotation[j]
             );
         }
-        assert_eq!(c.kind, [CorrectionKind::Ring; 3]);
+        assert_eq!(
+            c.kind,
+            [
+                CorrectionKind::Bone,
+                CorrectionKind::Bone,
+                CorrectionKind::Ring
+            ]
+        );
     }
 
     #[test]
@@ -402,8 +450,8 @@ mod tests {
         assert_eq!(
             c.kind,
             [
-                CorrectionKind::Bone,
-                CorrectionKind::Bone,
+                CorrectionKind::BoneNoRing,
+                CorrectionKind::BoneNoRing,
                 CorrectionKind::Parent,
                 CorrectionKind::Parent
             ]
