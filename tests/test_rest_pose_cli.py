@@ -27,6 +27,34 @@ FEATS = FEATURES / "Fox__Quaternius_Husky_static.json"
 
 def test_the_cli_knows_the_rest_modes_of_the_library():
     assert cli.REST_MODES == rest_pose.REST_MODES
+    assert cli.REFINE_MODES == rest_pose.REFINE_MODES
+
+
+def test_refine_pose_maps_twice_and_reports_it(tmp_path, capsys):
+    """--refine-pose always: a second pass is reported (passes, its time, the first pass's largest
+    correction) and its mapping line logged; a bad mode exits 2."""
+    _, rep, err = _transfer(tmp_path, capsys, "--refine-pose", "always")
+    rp = rep["rest_pose"]
+    assert rp["passes"] == 2 and rp["first_pass_largest_degrees"] > 0
+    assert rep["times"]["refine_pose"] > 0
+    assert "mapping again against the target re-posed" in err
+    one = _transfer(tmp_path, capsys, name="one")[1]
+    assert one["rest_pose"]["passes"] == 1 and "refine_pose" not in one["times"]
+    with pytest.raises(SystemExit) as e:
+        main(
+            [
+                "transfer",
+                str(SOURCE),
+                str(TARGET),
+                "--features",
+                str(FEATS),
+                "-o",
+                "x.glb",
+                "--refine-pose",
+                "x",
+            ]
+        )
+    assert e.value.code == 2
 
 
 def _transfer(tmp_path, capsys, *flags: str, name: str = "out"):

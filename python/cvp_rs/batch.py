@@ -21,7 +21,8 @@ Options (:data:`OPTIONS`): ``max_influences`` (4 or 8), ``clips`` (a list, or na
 ``;`` in CSV), ``complete`` (complete the given pairs first, default true), ``envelope``,
 ``parts``, ``proxy_above`` (a whole number, or ``"never"``: as :func:`cvp_rs.transfer`),
 ``kind`` (for ``"suggest"``: :func:`cvp_rs.suggest_features`), ``rest`` (``"target"`` or
-``"source"``), ``normalize_pose`` (default false) and ``rest_correction`` (default true), as
+``"source"``), ``normalize_pose`` (default false), ``rest_correction`` (default true) and
+``refine_pose`` (``"never"``, ``"auto"`` or ``"always"``), as
 :func:`cvp_rs.transfer`'s. ``"features": "suggest"`` finds
 the pairs automatically; given pairs are completed unless ``complete`` is false.
 
@@ -79,6 +80,7 @@ OPTIONS: dict[str, Any] = {
     "rest": "target",
     "normalize_pose": False,
     "rest_correction": True,
+    "refine_pose": "never",
 }
 FEATURE_MODES = ("suggest",)
 MESH_SUFFIXES = (".obj", ".off", ".ply", ".stl", ".glb", ".gltf")
@@ -173,7 +175,7 @@ class BatchResult:
 def _check_options(where: str, opts: dict[str, Any]) -> dict[str, Any]:
     """The options with defaults filled in, checked; `where` names the file and item."""
     from .envelope import ENVELOPE_MODES, PARTS_RULES
-    from .rest_pose import REST_MODES
+    from .rest_pose import REFINE_MODES, REST_MODES
     from .suggest import KINDS as SUGGEST_KINDS
 
     unknown = sorted(set(opts) - set(OPTIONS))
@@ -206,6 +208,7 @@ def _check_options(where: str, opts: dict[str, Any]) -> dict[str, Any]:
         ("parts", PARTS_RULES),
         ("kind", SUGGEST_KINDS),
         ("rest", REST_MODES),
+        ("refine_pose", REFINE_MODES),
     )
     for key, allowed in choices:
         if out[key] not in allowed:
@@ -500,6 +503,7 @@ def run_item(item: WorkItem) -> ItemResult:
             rest=o["rest"],
             normalize_pose=o["normalize_pose"],
             rest_correction=o["rest_correction"],
+            refine_pose=o["refine_pose"],
         )
         data = _glb_bytes(tr)
         write_atomic(item.output, data)

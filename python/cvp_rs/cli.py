@@ -16,7 +16,7 @@ from .errors import CvpError
 
 if TYPE_CHECKING:
     from .envelope import EnvelopeMode, PartsMode
-    from .rest_pose import RestMode
+    from .rest_pose import RefineMode, RestMode
     from .results import MaxInfluences, RestPoseSummary
 
 # cvp_rs.envelope's ENVELOPE_MODES and PARTS_RULES and cvp_rs.suggest's KINDS, here so that the
@@ -29,8 +29,9 @@ SUGGEST = "suggest"
 # cvp_rs.proxy's PROXY_ABOVE and PROXY_VERTICES (tests/test_proxy.py checks they agree).
 PROXY_ABOVE = 30_000
 PROXY_VERTICES = 8_000
-# cvp_rs.rest_pose's REST_MODES (tests/test_rest_pose_cli.py checks they agree).
+# cvp_rs.rest_pose's REST_MODES and REFINE_MODES (tests/test_rest_pose_cli.py checks they agree).
 REST_MODES = ("target", "source")
+REFINE_MODES = ("auto", "always", "never")
 #: Bones named in the `rest pose:` line after a transfer (the largest corrections first).
 REST_LINE_BONES = 5
 
@@ -90,6 +91,7 @@ def _run_transfer(
     rest: RestMode = "target",
     normalize_pose: bool = False,
     rest_correction: bool = True,
+    refine_pose: RefineMode = "never",
 ) -> int:
     from .transfer import report_json, transfer
 
@@ -123,8 +125,9 @@ def _run_transfer(
         rest=rest,
         normalize_pose=normalize_pose,
         rest_correction=rest_correction,
+        refine_pose=refine_pose,
     )
-    # transfer() itself logs each rest-pose note ("note: ...") and the single largest correction.
+    # transfer() itself logs each rest-pose note ("note: ...").
     log(rest_pose_line(tr.report["rest_pose"]))
     path = tr.save(out)
     log(f"wrote {path} ({path.stat().st_size} bytes)")
@@ -209,6 +212,7 @@ def _cmd_transfer(args: argparse.Namespace) -> int:
         rest=args.rest,
         normalize_pose=args.normalize_pose,
         rest_correction=not args.no_rest_correction,
+        refine_pose=args.refine_pose,
     )
 
 
@@ -494,6 +498,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="keep the source's bind orientations (no per-bone rest-pose correction): right only for "
         "a target modelled in the source's rest pose; a target in another pose adds the difference "
         "to every frame",
+    )
+    p.add_argument(
+        "--refine-pose",
+        choices=REFINE_MODES,
+        default="never",
+        help="map a target in another pose a second time, against itself re-posed into the source's "
+        "rest pose (about twice the time; closer on strongly posed targets): always, auto (when the "
+        "mean correction exceeds 15 deg) or never (the default)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(run=_cmd_transfer)

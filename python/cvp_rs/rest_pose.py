@@ -38,6 +38,9 @@ if TYPE_CHECKING:
 
 RestMode = Literal["target", "source"]
 REST_MODES: tuple[RestMode, ...] = ("target", "source")
+#: ``refine_pose``: map a second time against the target re-posed into the source's rest pose.
+RefineMode = Literal["auto", "always", "never"]
+REFINE_MODES: tuple[RefineMode, ...] = ("auto", "always", "never")
 
 #: A correction above this many degrees whose joint's ring was degenerate is named in the report.
 LARGE_CORRECTION_DEGREES = 20.0
@@ -52,9 +55,11 @@ REFINE_ABOVE_DEGREES = 15.0
 FILL_TOLERANCE = 1e-6
 
 
-def check_rest_mode(rest: str) -> None:
+def check_rest_mode(rest: str, refine_pose: str = "never") -> None:
     if rest not in REST_MODES:
         raise ArgumentError(f"rest: must be one of {', '.join(REST_MODES)}, not {rest!r}")
+    if refine_pose not in REFINE_MODES:
+        raise ArgumentError(f"refine_pose: must be one of {', '.join(REFINE_MODES)}, not {refine_pose!r}")
 
 
 def node_pose(tr: Transfer) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -17,7 +17,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -40,7 +40,15 @@ from .errors import ArgumentError, FileFormatError
 from .features import FORMAT, FeaturePairs, load_features, parse_features
 from .gltf_writer import write_transfer
 from .proxy import PROXY_ABOVE, PROXY_VERTICES, lift_cross_map, lift_pairs, with_proxies
-from .rest_pose import RestMode, check_rest_mode, correction_report, needs_refinement, normalized, to_posed
+from .rest_pose import (
+    RefineMode,
+    RestMode,
+    check_rest_mode,
+    correction_report,
+    needs_refinement,
+    normalized,
+    to_posed,
+)
 from .results import FeatureEntry, MaxInfluences, PartRule, TransferReport, TransferTimes
 from .rig import Mesh, Rig, load_mesh, load_rig
 
@@ -48,7 +56,6 @@ if TYPE_CHECKING:
     from ._core import _TransferDict
 
 Progress = Callable[[str], None]
-RefineMode = Literal["auto", "always", "never"]
 
 
 @dataclass(eq=False)
@@ -141,9 +148,7 @@ def transfer(
     """
     if max_influences not in (4, 8):
         raise ArgumentError(f"max_influences: must be 4 or 8, not {max_influences}")
-    check_rest_mode(rest)
-    if refine_pose not in ("auto", "always", "never"):
-        raise ArgumentError(f"refine_pose: must be auto, always or never, not {refine_pose!r}")
+    check_rest_mode(rest, refine_pose)
     check_modes(envelope, parts)
     log = progress or (lambda _msg: None)
     times: dict[str, float] = {}
@@ -238,9 +243,6 @@ def transfer(
     corrections, rest_notes = correction_report(
         src.joint_names, r["rest_correction"], r["rest_correction_kind"], r["rest_correction_ring"]
     )
-    if corrections:
-        top = corrections[0]
-        log(f"rest pose: largest correction {top['degrees']:.1f} deg ({top['joint']})")
     report: TransferReport = {
         "source": src.path,
         "target": tgt.path,
