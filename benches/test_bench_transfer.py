@@ -25,6 +25,27 @@ def test_baseline_process_start_and_import(benchmark):
     benchmark.pedantic(_run, args=([sys.executable, "-c", "import cvp_rs"],), rounds=5, iterations=1)
 
 
+#: The rest-pose choices on the paper-size pair: the correction off is the baseline (issue 25:
+#: the correction may cost ≤ 10 ms end to end); the second pass is the price of --refine-pose.
+REST_FLAGS = {
+    "no-rest-correction": ["--no-rest-correction"],
+    "default": [],
+    "normalize-pose": ["--normalize-pose"],
+    "refine-pose": ["--refine-pose", "always"],
+}
+
+
+@pytest.mark.benchmark(group="cvp-rs transfer CesiumMan -> SMPL, rest-pose choices")
+@pytest.mark.parametrize("flags", REST_FLAGS, ids=list(REST_FLAGS))
+@pytest.mark.needs_data
+def test_transfer_rest_pose_choices(benchmark, tmp_path, flags):
+    s, t, f = pair_files("CesiumMan__SMPL_human_man.json")
+    out = tmp_path / "out.glb"
+    cmd = [sys.executable, "-m", "cvp_rs", "transfer", str(s), str(t), "--features", str(f), "-o", str(out)]
+    benchmark.pedantic(_run, args=([*cmd, "--quiet", *REST_FLAGS[flags]],), rounds=7, iterations=1)
+    assert out.stat().st_size > 0
+
+
 @pytest.mark.benchmark(group="cvp-rs transfer, process start to file written")
 @pytest.mark.parametrize("name", PAIRS)
 @pytest.mark.needs_data
