@@ -285,7 +285,7 @@ class RestCorrectionEntry(TypedDict):
     ring_vertices: int
 
 
-class RestPoseSummary(TypedDict, total=False):
+class RestPoseSummary(TypedDict):
     """``report["rest_pose"]``: which rest pose the file shows and every joint's correction."""
 
     #: ``target`` (the default pose is the target as modelled) or ``source`` (the source's rest pose).
@@ -300,7 +300,7 @@ class RestPoseSummary(TypedDict, total=False):
     notes: list[str]
     #: 1, or 2 when the target was mapped again re-posed into the source's rest pose.
     passes: int
-    #: With two passes: the first pass's largest correction.
+    #: The first (with one pass: the only) pass's largest correction.
     first_pass_largest_degrees: float
 
 

@@ -280,6 +280,7 @@ def transfer(
             "corrections": corrections,
             "notes": rest_notes,
             "passes": 1,
+            "first_pass_largest_degrees": corrections[0]["degrees"] if corrections else 0.0,
         },
     }
     for w in report["warnings"]:
