@@ -39,7 +39,7 @@ def test_refine_pose_maps_twice_and_reports_it(tmp_path, capsys):
     assert rep["times"]["refine_pose"] > 0
     assert "mapping again against the target re-posed" in err
     one = _transfer(tmp_path, capsys, name="one")[1]
-    assert one["rest_pose"]["passes"] == 1 and "refine_pose" not in one["times"]
+    assert one["rest_pose"]["passes"] == 1 and one["times"]["refine_pose"] == 0
     with pytest.raises(SystemExit) as e:
         main(
             [

@@ -226,7 +226,10 @@ class PatchNormalMismatch(TypedDict):
     target_share: float
 
 
-class _TransferTimesAlways(TypedDict):
+class TransferTimes(TypedDict):
+    """Seconds per stage of :func:`cvp_rs.transfer` (with a second pass in the source's rest
+    pose, each stage's time is the sum of both passes')."""
+
     load: float
     #: Decimating the characters above ``proxy_above`` vertices (0 when none is).
     proxy: float
@@ -234,13 +237,7 @@ class _TransferTimesAlways(TypedDict):
     complete: float
     cross_parameterize: float
     transfer: float
-
-
-class TransferTimes(_TransferTimesAlways, total=False):
-    """Seconds per stage of :func:`cvp_rs.transfer` (with a second pass in the source's rest
-    pose, each stage's time is the sum of both passes')."""
-
-    #: The second pass, all its stages (``refine_pose``; absent with one pass).
+    #: The second pass, all its stages (``refine_pose``; 0 with one pass).
     refine_pose: float
 
 

@@ -268,6 +268,7 @@ def transfer(
             complete=times.get("complete", 0.0),
             cross_parameterize=times["cross_parameterize"],
             transfer=times["transfer"],
+            refine_pose=0.0,
         ),
         "warnings": feature_warnings(src, tgt, given_pairs, r["armature"]),
         "envelope": envelopes,
