@@ -9,18 +9,42 @@ use glam::{DMat3, DMat4, DVec3};
 /// best orthogonal fit is a mirror, its last axis is flipped. `src` and `dst` have equal length
 /// (at least one point); points all at one place give scale 1.
 pub fn similarity_fit(src: &[DVec3], dst: &[DVec3]) -> DMat4 {
-    let n = src.len() as f64;
-    let ms = src.iter().copied().sum::<DVec3>() / n;
-    let md = dst.iter().copied().sum::<DVec3>() / n;
-    // Cross-covariance Σ (dst − md)(src − ms)ᵀ / n.
+    similarity_fit_weighted(src, dst, &vec![1.0; src.len()])
+}
+
+/// [`similarity_fit`] with a weight per pair (non-negative, not all zero; all zero gives the
+/// translation between the plain means).
+pub fn similarity_fit_weighted(src: &[DVec3], dst: &[DVec3], weight: &[f64]) -> DMat4 {
+    let total: f64 = weight.iter().sum();
+    let n = if total > 0.0 { total } else { src.len() as f64 };
+    let w = |i: usize| if total > 0.0 { weight[i] } else { 1.0 };
+    let ms = src
+        .iter()
+        .enumerate()
+        .map(|(i, p)| *p * w(i))
+        .sum::<DVec3>()
+        / n;
+    let md = dst
+        .iter()
+        .enumerate()
+        .map(|(i, p)| *p * w(i))
+        .sum::<DVec3>()
+        / n;
+    // Cross-covariance Σ w (dst − md)(src − ms)ᵀ / Σ w.
     let cov = Mat::<f64>::from_fn(3, 3, |r, c| {
         src.iter()
             .zip(dst)
-            .map(|(a, b)| (*b - md)[r] * (*a - ms)[c])
+            .enumerate()
+            .map(|(i, (a, b))| w(i) * (*b - md)[r] * (*a - ms)[c])
             .sum::<f64>()
             / n
     });
-    let var = src.iter().map(|a| (*a - ms).length_squared()).sum::<f64>() / n;
+    let var = src
+        .iter()
+        .enumerate()
+        .map(|(i, a)| w(i) * (*a - ms).length_squared())
+        .sum::<f64>()
+        / n;
     let Ok(svd) = cov.svd() else {
         return DMat4::from_translation(md - ms);
     };

@@ -13,7 +13,7 @@ pub mod rest_pose;
 mod uv_seams;
 mod weights;
 
-pub use crate::mesh::fit::similarity_fit;
+pub use crate::mesh::fit::{similarity_fit, similarity_fit_weighted};
 pub use rest_pose::{rest_corrections, CorrectionKind, RestCorrection, RestPoseInput};
 pub use uv_seams::{split_uv_seams, uv_charts, SeamSplit};
 pub use weights::{interpolate_weights, source_weights, top_k, SparseWeights};
@@ -261,6 +261,42 @@ fn check_lengths(
     Ok(())
 }
 
+/// Rounds of reweighting in [`robust_armature`].
+pub const ARMATURE_ROUNDS: usize = 10;
+
+/// The armature: starting from `init` (the feature pairs' similarity), the similarity that best
+/// aligns the source's surface `from` with its images `to` where most of the body agrees on it,
+/// by iteratively reweighted least squares (Cauchy weights 1 / (1 + (r / m)²), m the median
+/// residual). On a target in another pose than the source's rest pose (arms down, head low) a fit
+/// to all points is turned and shrunk by the limbs that moved (the knight's arms down: 3°, its
+/// run: 52° and ×0.63); this one follows the part that did not, so the clips play upright and
+/// at size. Where the two poses agree it stays near the plain fit.
+pub fn robust_armature(init: DMat4, from: &[DVec3], to: &[DVec3]) -> DMat4 {
+    let mut armature = init;
+    if from.len() < 4 || from.len() != to.len() {
+        return armature;
+    }
+    for _ in 0..ARMATURE_ROUNDS {
+        let residual: Vec<f64> = from
+            .iter()
+            .zip(to)
+            .map(|(x, y)| (armature.transform_point3(*x) - *y).length())
+            .collect();
+        let mut sorted = residual.clone();
+        sorted.sort_by(f64::total_cmp);
+        let median = sorted[sorted.len() / 2];
+        if !(median > 0.0 && median.is_finite()) {
+            break;
+        }
+        let weight: Vec<f64> = residual
+            .iter()
+            .map(|&r| 1.0 / (1.0 + (r / median).powi(2)))
+            .collect();
+        armature = similarity_fit_weighted(from, to, &weight);
+    }
+    armature
+}
+
 /// Images of `points`' positions on `onto`'s raw mesh.
 fn image_positions(
     points: &SurfacePoints,
@@ -376,10 +412,15 @@ pub fn transfer(
 
     let feats =
         |pos: &[DVec3], raw: &[u32]| raw.iter().map(|&v| pos[v as usize]).collect::<Vec<_>>();
-    let armature = similarity_fit(
+    let by_features = similarity_fit(
         &feats(source.positions, &pairs.raw_vertex[0]),
         &feats(target.positions, &pairs.raw_vertex[1]),
     );
+    let armature = if opts.rest_correction {
+        robust_armature(by_features, &sc.vertices, &sc.images)
+    } else {
+        by_features
+    };
     let (sv, sf) = source.surface.closed_main()?;
     let joints_moved_inside = joints_inside::keep_joints_inside(
         (&sv, &sf),
