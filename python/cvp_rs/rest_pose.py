@@ -71,12 +71,30 @@ def node_pose(tr: Transfer) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def root_translation_scale(tr: Transfer) -> float:
-    """How much larger the output skeleton is than the source's (root translation keys scale by it)."""
+    """How much larger the output skeleton is than the source's, in the armature frame (root
+    translation keys scale by it): the ratio of the bones' total lengths, over the bones whose
+    child's subtree drives vertices. Bone lengths do not change with the pose, so a target in
+    another pose gets its root motion at its size (a bounding box of the joints shrinks with the
+    arms down: the knight's was 0.65-0.77 of the true scale); without such bones, the joints'
+    bounding boxes."""
+    src = tr.source
+    parents = src.joint_parents
+    drives = np.zeros(src.joint_count, dtype=bool)
+    drives[np.unique(src.joints[src.weights > 0])] = True
+    deforms = drives.copy()
+    for _ in range(src.joint_count):  # a subtree deforms when any joint in it drives a vertex
+        up = deforms & (parents >= 0)
+        deforms[parents[up]] = True
+    bones = np.flatnonzero((parents >= 0) & deforms)
+    ours = np.linalg.norm(tr.bind[bones, :3, 3] - tr.bind[parents[bones], :3, 3], axis=1).sum()
+    theirs = np.linalg.norm(src.bind_positions[bones] - src.bind_positions[parents[bones]], axis=1).sum()
+    if len(bones) and ours > 0 and theirs > 0:
+        return float(ours / theirs)
 
     def ext(b: np.ndarray) -> float:
         return float(np.linalg.norm(b.max(0) - b.min(0))) or 1.0
 
-    return ext(tr.bind[:, :3, 3]) / ext(tr.source.bind_positions)
+    return ext(tr.bind[:, :3, 3]) / ext(src.bind_positions)
 
 
 def map_values(
@@ -92,16 +110,16 @@ def map_values(
     """Source local values of one joint (keys, or the stored pose as a single key) for the output.
 
     Rotations and scales copy: every joint's bind frame carries its rest-pose correction, so an
-    unchanged local rotation gives the source's world orientation. Non-root translations keep
-    their offset from the source's bind pose (`src_t`, the source's bind-local translations);
-    root translations scale by `rho` (the armature node above the roots applies the aligning
-    similarity). CUBICSPLINE tangents scale like the values.
+    unchanged local rotation gives the source's world orientation. Translations are the output's
+    bind offset plus the source's move from its bind offset (`src_t`, the source's bind-local
+    translations) scaled by `rho` (:func:`root_translation_scale`; the armature node above the
+    roots applies the aligning similarity): root motion, and joints placed by their own keys (IK
+    targets, an IK bake's feet), move at the target's size. CUBICSPLINE tangents scale alike.
     """
     v = v.astype(np.float64)
     if path != "translation":
         return v
-    root = tr.source.joint_parents[joint] < 0
-    factor = rho if root else 1.0
+    factor = rho
     out = v * factor if cubic else np.empty_like(v)
     vals = slice(1, None, 3) if cubic else slice(None)
     out[vals] = local_t[joint] + (v[vals] - src_t[joint]) * factor
