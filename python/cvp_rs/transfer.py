@@ -194,9 +194,10 @@ def transfer(
     # A first pass that will be mapped again skips the reprojection: its smoothed alignment assumes
     # one pose, and on a posed target it drags images across the bends (method §6.1).
     first_of_two = refine_pose == "always" and rest_correction and not (envelopes or proxies)
-    cm = cross_parameterize(
-        map_src, map_tgt, map_pairs, guide=guide, **({"reproject_rounds": 0} if first_of_two else {})
-    )
+    if first_of_two:
+        cm = cross_parameterize(map_src, map_tgt, map_pairs, guide=guide, reproject_rounds=0)
+    else:
+        cm = cross_parameterize(map_src, map_tgt, map_pairs, guide=guide)
     if proxies:
         pairs = lift_pairs(map_pairs, map_src, map_tgt, given=given_pairs)
         cm = lift_cross_map(cm, pairs)
