@@ -23,6 +23,7 @@ SOURCE = SOURCES / "Fox.glb"
 #: The static Husky sits up with its hind legs off the ground: far from the Fox's rest pose.
 TARGET = TARGETS / "Quaternius_Husky_static.obj"
 FEATS = FEATURES / "Fox__Quaternius_Husky_static.json"
+_ARGV = ["transfer", str(SOURCE), str(TARGET), "--features", str(FEATS)]
 
 
 def test_the_cli_knows_the_rest_modes_of_the_library():
@@ -41,25 +42,13 @@ def test_refine_pose_maps_twice_and_reports_it(tmp_path, capsys):
     one = _transfer(tmp_path, capsys, name="one")[1]
     assert one["rest_pose"]["passes"] == 1 and one["times"]["refine_pose"] == 0
     with pytest.raises(SystemExit) as e:
-        main(
-            [
-                "transfer",
-                str(SOURCE),
-                str(TARGET),
-                "--features",
-                str(FEATS),
-                "-o",
-                "x.glb",
-                "--refine-pose",
-                "x",
-            ]
-        )
+        main([*_ARGV, "-o", "x.glb", "--refine-pose", "x"])
     assert e.value.code == 2
 
 
 def _transfer(tmp_path, capsys, *flags: str, name: str = "out"):
     out, report = tmp_path / f"{name}.glb", tmp_path / f"{name}.json"
-    argv = ["transfer", str(SOURCE), str(TARGET), "--features", str(FEATS), "-o", str(out)]
+    argv = [*_ARGV, "-o", str(out)]
     code = main([*argv, "--report", str(report), *flags])
     err = capsys.readouterr().err
     assert code == 0, err
@@ -83,19 +72,7 @@ def default_run(tmp_path_factory):
     buf = io.StringIO()  # capsys is function-scoped: stderr by hand
     with contextlib.redirect_stderr(buf):
         out, report = tmp / "out.glb", tmp / "out.json"
-        code = main(
-            [
-                "transfer",
-                str(SOURCE),
-                str(TARGET),
-                "--features",
-                str(FEATS),
-                "-o",
-                str(out),
-                "--report",
-                str(report),
-            ]
-        )
+        code = main([*_ARGV, "-o", str(out), "--report", str(report)])
     assert code == 0, buf.getvalue()
     return cvp_rs.load_rig(out), json.loads(report.read_text()), buf.getvalue()
 
@@ -189,7 +166,7 @@ def test_each_note_is_printed_once(tmp_path, capsys, monkeypatch):
 @pytest.mark.parametrize("value", ["tpose", "Source", ""])
 def test_a_bad_rest_exits_2_with_one_line(tmp_path, capsys, value):
     out = tmp_path / "out.glb"
-    argv = ["transfer", str(SOURCE), str(TARGET), "--features", str(FEATS), "-o", str(out), "--rest", value]
+    argv = [*_ARGV, "-o", str(out), "--rest", value]
     with pytest.raises(SystemExit) as e:
         main(argv)
     assert e.value.code == 2
