@@ -12,7 +12,7 @@ import zipfile
 import cvp_rs
 import numpy as np
 import pytest
-from data_paths import FEATURES, ROOT, SOURCES, TARGETS
+from data_paths import FEATURES, ROOT, SOURCES, TARGETS, pair_files
 
 sys.path.insert(0, str(ROOT / "blender"))
 from blender_build import build  # noqa: E402
@@ -254,6 +254,7 @@ def test_a_transfer_job_passes_the_rest_pose_settings(tmp_path, rest, normalize)
     assert job.done and job.error is None, job.error
     rp = job.report["rest_pose"]
     assert (rp["rest"], rp["normalized"], rp["corrected"]) == (rest, normalize, True)
+    assert rp["passes"] == 1
     line, notes = core.rest_pose_messages(job.report)
     from cvp_rs.cli import rest_pose_line
 
@@ -265,3 +266,25 @@ def test_a_transfer_job_passes_the_rest_pose_settings(tmp_path, rest, normalize)
     # Only rest="source" (not normalized) shows another pose than the bind mesh with no clip.
     assert (moved > 0.05) == (rest == "source" and not normalize), moved
     assert core.rest_pose_messages(None) == (None, [])
+
+
+def test_refine_pose_setting_reaches_the_transfer(tmp_path):
+    """The panel's *Refine pose* maps twice (the report's passes)."""
+    src, tgt, f = pair_files("Fox__Quaternius_Husky_static.json")
+    rig, mesh = cvp_rs.load_rig(src), cvp_rs.load_mesh(tgt)
+    pairs = cvp_rs.load_features(f, rig, mesh)
+    doc = {
+        "format": "cvp-features/1",
+        "pairs": [
+            {"name": n, "source": int(s), "target": int(t)}
+            for n, s, t in zip(pairs.names, pairs.source_vertex, pairs.target_vertex)
+        ],
+    }
+    out = tmp_path / "refined.glb"
+    inputs = core.TransferInputs(
+        str(src), "husky", mesh.positions, mesh.faces, doc, str(out), refine_pose=True
+    )
+    job = core.TransferJob(inputs).start()
+    job.wait(120)
+    assert job.done and job.error is None, job.error
+    assert job.report["rest_pose"]["passes"] == 2 and out.stat().st_size > 0

@@ -207,6 +207,8 @@ class TransferInputs:
     rest: str = "target"
     #: Re-pose the target's vertices into the source's rest pose as the bind mesh.
     normalize_pose: bool = False
+    #: Map a target in another pose a second time in the source's rest pose (``refine_pose``).
+    refine_pose: bool = False
 
 
 @dataclass
@@ -249,6 +251,7 @@ class TransferJob:
                 max_influences=inp.max_influences,  # type: ignore[arg-type]
                 rest=inp.rest,  # type: ignore[arg-type]
                 normalize_pose=inp.normalize_pose,
+                refine_pose="always" if inp.refine_pose else "never",
                 progress=self.messages.append,
             )
             tr.save(inp.output)

@@ -101,6 +101,12 @@ class CVP_Settings(bpy.types.PropertyGroup):
         description="Re-pose the target's vertices into the source's rest pose and use that as the "
         "rigged mesh, same weights and UVs (cvp-rs --normalize-pose)",
     )
+    refine_pose: BoolProperty(
+        name="Refine pose",
+        default=False,
+        description="For a target modelled in another pose than the source's: map it a second time "
+        "re-posed into the source's rest pose (about twice the time; cvp-rs --refine-pose always)",
+    )
     output_path: StringProperty(
         name="Also save .glb", subtype="FILE_PATH", description="Keep the transfer's glTF here (optional)"
     )
@@ -778,6 +784,7 @@ def transfer_inputs(context, output: str) -> tuple[core.TransferInputs, dict]:
         max_influences=int(s.max_influences),
         rest=s.rest,
         normalize_pose=s.normalize_pose,
+        refine_pose=s.refine_pose,
     )
     place = spaces.result_placement(_matrix(sc.target.matrix_world), sc.k)
     return inputs, {"target": sc.target.name, "placement": place}

@@ -65,7 +65,9 @@ class CVP_PT_panel(bpy.types.Panel):
         row = box.row()
         row.active = not s.normalize_pose  # normalized: bind and default pose are the source's rest
         row.prop(s, "rest")
-        box.prop(s, "normalize_pose")
+        row = box.row()
+        row.prop(s, "normalize_pose")
+        row.prop(s, "refine_pose")
         box.prop(s, "output_path")
         box.prop(s, "hide_target")
         if s.running:
