@@ -157,7 +157,7 @@ def transfer(
     tgt0 = target if isinstance(target, Mesh) else load_mesh(target)
     src, tgt, envelopes = with_envelopes(src0, tgt0, envelope, log)
     if isinstance(features, FeaturePairs):
-        pairs = features if not envelopes else _onto_envelopes(features, src, tgt)
+        pairs = features if not envelopes else _by_vertex(features, src, tgt)
     else:
         pairs = load_features(features, src, tgt)
     names = [c.name for c in src.clips]
@@ -331,7 +331,7 @@ def transfer(
         log("mapping again against the target re-posed into the source's rest pose")
         t = time.perf_counter()
         flat = normalized(out)
-        flat_pairs = _on_same_vertices(given_pairs, src0, flat.target)
+        flat_pairs = _by_vertex(given_pairs, src0, flat.target)
         second = transfer(
             src0,
             flat.target,
@@ -351,7 +351,7 @@ def transfer(
         rep["target"] = tgt0.path
         rep["features_file"] = report["features_file"]
         entries, notes = correction_report(
-            src.joint_names, out.rest_correction, second_kinds(second), second_rings(second)
+            src.joint_names, out.rest_correction, _kinds(second), _rings(second)
         )
         rep["rest_pose"] = {
             "rest": rest,
@@ -370,31 +370,20 @@ def transfer(
     return normalized(out) if normalize_pose else out
 
 
-def second_kinds(tr: Transfer) -> list[str]:
+def _kinds(tr: Transfer) -> list[str]:
     """Per joint (joint order), how the refined pass found its correction."""
     by = {e["joint"]: e["kind"] for e in tr.report["rest_pose"]["corrections"]}
     return [by[n] for n in tr.source.joint_names]
 
 
-def second_rings(tr: Transfer) -> np.ndarray:
+def _rings(tr: Transfer) -> np.ndarray:
     by = {e["joint"]: e["ring_vertices"] for e in tr.report["rest_pose"]["corrections"]}
     return np.array([by[n] for n in tr.source.joint_names])
 
 
-def _on_same_vertices(pairs: FeaturePairs, src: Rig, tgt: Mesh) -> FeaturePairs:
-    """The given pairs on `tgt`, a re-posed copy of the target with the same vertices."""
-    data = {
-        "format": FORMAT,
-        "pairs": [
-            {"name": n, "source": int(a), "target": int(b)}
-            for n, a, b in zip(pairs.names, pairs.source_vertex, pairs.target_vertex)
-        ],
-    }
-    return parse_features(data, src, tgt, pairs.path)
-
-
-def _onto_envelopes(pairs: FeaturePairs, src: Rig, tgt: Mesh) -> FeaturePairs:
-    """Pairs given as raw vertices of the original pieces, on the envelope stand-ins."""
+def _by_vertex(pairs: FeaturePairs, src: Rig, tgt: Mesh) -> FeaturePairs:
+    """The pairs by their raw vertices on `src` and `tgt`: the envelope stand-ins of the original
+    pieces, or the target re-posed (same vertices) for a second pass."""
     data = {
         "format": FORMAT,
         "pairs": [
