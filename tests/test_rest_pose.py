@@ -265,3 +265,19 @@ def test_deterministic_across_thread_counts(tmp_path):
 def test_bad_rest_mode_is_named():
     with pytest.raises(cvp_rs.ArgumentError, match="rest: must be one of target, source"):
         cvp_rs.transfer(SOURCES / "Fox.glb", SOURCES / "Fox.glb", "unused.json", rest="bind")
+
+
+def test_report_notes_large_corrections_not_read_off_their_ring():
+    """One note names the bones that drive vertices, are corrected by more than 20°, and whose
+    correction (or its twist) came from the parent; a large correction read off a ring, or one of
+    a bone that drives nothing, is not noted."""
+    half = np.radians(np.array([30.0, 30.0, 30.0, 10.0, 30.0])) / 2
+    q = np.stack([np.sin(half), np.zeros(5), np.zeros(5), np.cos(half)], axis=1)
+    kinds = ["bone_no_ring", "bone", "parent", "parent", "parent"]
+    ring = np.array([4, 50, 2, 3, 0])
+    entries, notes = cvp_rs.rest_pose.correction_report(["a", "b", "c", "d", "e"], q, kinds, ring)
+    assert [e["joint"] for e in entries][:3] == ["a", "b", "c"] and entries[-1]["joint"] == "d"
+    assert abs(entries[0]["degrees"] - 30.0) < 1e-9
+    assert len(notes) == 1
+    assert "a 30.0 (twist from its parent)" in notes[0] and "c 30.0 (all from its parent)" in notes[0]
+    assert " b " not in notes[0] and " d " not in notes[0] and " e " not in notes[0]

@@ -231,9 +231,9 @@ def to_posed(normalized_tr: Transfer, first: Transfer, refined: Transfer) -> Tra
 def correction_report(
     names: list[str], rotation: np.ndarray, kind: list[str], ring: np.ndarray
 ) -> tuple[list[RestCorrectionEntry], list[str]]:
-    """(per-joint entries, largest correction first; notes) for the report's ``rest_pose``: a
-    note names each joint that drives vertices but whose large correction was not read off its
-    own ring (a degenerate ring: twist, or all of it, taken from the parent)."""
+    """(per-joint entries, largest correction first; notes) for the report's ``rest_pose``: one
+    note names the joints that drive vertices but whose large correction was not read off their
+    own ring (a degenerate ring: the twist, or all of it, taken from the parent)."""
     vec = np.linalg.norm(np.asarray(rotation, dtype=np.float64)[:, :3], axis=1)
     degrees = np.degrees(2 * np.arcsin(np.clip(vec, 0.0, 1.0)))
     order = np.argsort(-degrees, kind="stable")
@@ -243,15 +243,17 @@ def correction_report(
         )
         for j in order
     ]
-    how = {
-        "parent": "taken from its parent",
-        "bone": "swing onto the bone, twist from its parent",
-        "children": "from its child bones' directions",
-    }
-    notes = [
-        f"{names[j]}: corrected by {degrees[j]:.1f} deg without a usable ring of vertices "
-        f"({how[kind[j]]}): check its twist in the preview"
-        for j in order
-        if degrees[j] > LARGE_CORRECTION_DEGREES and kind[j] in how and ring[j] > 0
-    ]
+    # Kinds whose correction (all of it, or its twist) was not read off the joint's own ring.
+    how = {"parent": "all from its parent", "bone_no_ring": "twist from its parent"}
+    unread = [j for j in order if degrees[j] > LARGE_CORRECTION_DEGREES and kind[j] in how and ring[j] > 0]
+    notes = (
+        [
+            f"{len(unread)} bone(s) corrected by more than {LARGE_CORRECTION_DEGREES:g} deg without a "
+            "usable ring of vertices: "
+            + ", ".join(f"{names[j]} {degrees[j]:.1f} ({how[kind[j]]})" for j in unread)
+            + "; check their twist in the preview"
+        ]
+        if unread
+        else []
+    )
     return entries, notes
