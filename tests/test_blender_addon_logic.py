@@ -12,7 +12,7 @@ import zipfile
 import cvp_rs
 import numpy as np
 import pytest
-from data_paths import FEATURES, ROOT, SOURCES, TARGETS, pair_files
+from data_paths import FEATURES, ROOT, SOURCES, TARGETS
 
 sys.path.insert(0, str(ROOT / "blender"))
 from blender_build import build  # noqa: E402
@@ -231,10 +231,9 @@ def test_nearest_corner_of_a_clicked_face():
         spaces.nearest_corner(corners, [1, 2], [0, 0, 0])
 
 
-@pytest.mark.parametrize(("rest", "normalize"), [("target", False), ("source", False), ("target", True)])
-def test_a_transfer_job_passes_the_rest_pose_settings(tmp_path, rest, normalize):
-    """The panel's Rest pose and Normalize pose reach cvp_rs.transfer (its report says so), and
-    the panel's messages are the CLI's `rest pose:` line and the report's notes."""
+def _fox_onto_husky_job(out, **settings):
+    """A finished TransferJob of the Fox onto the static Husky with the shared pairs by vertex
+    index (as the panel sends them) and the given panel settings."""
     src, tgt = SOURCES / "Fox.glb", TARGETS / "Quaternius_Husky_static.obj"
     shared = cvp_rs.load_features(FEATURES / "Fox__Quaternius_Husky_static.json", src, tgt)
     mesh = cvp_rs.load_mesh(tgt)
@@ -245,13 +244,19 @@ def test_a_transfer_job_passes_the_rest_pose_settings(tmp_path, rest, normalize)
             for n, s, t in zip(shared.names, shared.source_vertex, shared.target_vertex)
         ],
     }
-    out = tmp_path / "out.glb"
-    inputs = core.TransferInputs(
-        str(src), "husky", mesh.positions, mesh.faces, doc, str(out), rest=rest, normalize_pose=normalize
-    )
+    inputs = core.TransferInputs(str(src), "husky", mesh.positions, mesh.faces, doc, str(out), **settings)
     job = core.TransferJob(inputs).start()
     job.wait(120)
     assert job.done and job.error is None, job.error
+    return job
+
+
+@pytest.mark.parametrize(("rest", "normalize"), [("target", False), ("source", False), ("target", True)])
+def test_a_transfer_job_passes_the_rest_pose_settings(tmp_path, rest, normalize):
+    """The panel's Rest pose and Normalize pose reach cvp_rs.transfer (its report says so), and
+    the panel's messages are the CLI's `rest pose:` line and the report's notes."""
+    out = tmp_path / "out.glb"
+    job = _fox_onto_husky_job(out, rest=rest, normalize_pose=normalize)
     rp = job.report["rest_pose"]
     assert (rp["rest"], rp["normalized"], rp["corrected"]) == (rest, normalize, True)
     assert rp["passes"] == 1
@@ -270,21 +275,6 @@ def test_a_transfer_job_passes_the_rest_pose_settings(tmp_path, rest, normalize)
 
 def test_refine_pose_setting_reaches_the_transfer(tmp_path):
     """The panel's *Refine pose* maps twice (the report's passes)."""
-    src, tgt, f = pair_files("Fox__Quaternius_Husky_static.json")
-    rig, mesh = cvp_rs.load_rig(src), cvp_rs.load_mesh(tgt)
-    pairs = cvp_rs.load_features(f, rig, mesh)
-    doc = {
-        "format": "cvp-features/1",
-        "pairs": [
-            {"name": n, "source": int(s), "target": int(t)}
-            for n, s, t in zip(pairs.names, pairs.source_vertex, pairs.target_vertex)
-        ],
-    }
     out = tmp_path / "refined.glb"
-    inputs = core.TransferInputs(
-        str(src), "husky", mesh.positions, mesh.faces, doc, str(out), refine_pose=True
-    )
-    job = core.TransferJob(inputs).start()
-    job.wait(120)
-    assert job.done and job.error is None, job.error
+    job = _fox_onto_husky_job(out, refine_pose=True)
     assert job.report["rest_pose"]["passes"] == 2 and out.stat().st_size > 0
